@@ -1,0 +1,155 @@
+// The link to the server: one WebSocket (telemetry in, commands out) that reconnects by
+// itself with a capped back-off, and a REST fallback for commands while it is down.
+//
+// Messages in: {type: "hello" | "telemetry" | "event" | "ack" | "pong" | "error", ...}.
+// Commands out: {type: "command", id, name, args} -> the server answers {type: "ack", id, ok,
+// result | error}; command() returns a Promise of that ack.
+
+const REST_ROUTES = {
+  go: ["POST", "/api/buttons/go"],
+  rest: ["POST", "/api/buttons/rest"],
+  place_screw: ["POST", "/api/screws"],
+  push: ["POST", "/api/human/force"],
+  set_gains: ["PATCH", "/api/config/gains"],
+  pause: ["POST", "/api/sim/pause"],
+  resume: ["POST", "/api/sim/resume"],
+  step: ["POST", "/api/sim/step"],
+  speed: ["POST", "/api/sim/speed"],
+  reset: ["POST", "/api/sim/reset"],
+};
+
+export class Connection {
+  constructor({ onTelemetry, onEvent, onStatus, onHello }) {
+    this.onTelemetry = onTelemetry;
+    this.onEvent = onEvent;
+    this.onStatus = onStatus;
+    this.onHello = onHello;
+    this.ws = null;
+    this.nextId = 1;
+    this.pending = new Map();
+    this.backoffMs = 250;
+    this.status = "connecting";
+    this.lastMessageAt = 0;
+    this.rateCount = 0;
+    this.rate = 0;
+    setInterval(() => {
+      this.rate = this.rateCount;
+      this.rateCount = 0;
+      // No telemetry for 3 s on an "open" socket: treat it as dead and reconnect.
+      if (this.status === "open" && performance.now() - this.lastMessageAt > 3000) {
+        this.ws?.close();
+      }
+    }, 1000);
+  }
+
+  url() {
+    const proto = location.protocol === "https:" ? "wss:" : "ws:";
+    return `${proto}//${location.host}/ws`;
+  }
+
+  setStatus(s) {
+    this.status = s;
+    this.onStatus?.(s);
+  }
+
+  connect() {
+    this.setStatus(this.status === "open" ? "reconnecting" : this.status);
+    let ws;
+    try {
+      ws = new WebSocket(this.url());
+    } catch (e) {
+      this.scheduleReconnect();
+      return;
+    }
+    this.ws = ws;
+    ws.onopen = () => {
+      this.backoffMs = 250;
+      this.lastMessageAt = performance.now();
+      this.setStatus("open");
+    };
+    ws.onmessage = (ev) => this.handle(ev.data);
+    ws.onclose = () => {
+      if (this.ws !== ws) return;
+      this.ws = null;
+      for (const [, p] of this.pending) p.reject(new Error("connection lost"));
+      this.pending.clear();
+      this.setStatus("reconnecting");
+      this.scheduleReconnect();
+    };
+    ws.onerror = () => ws.close();
+  }
+
+  scheduleReconnect() {
+    const delay = this.backoffMs;
+    this.backoffMs = Math.min(this.backoffMs * 2, 4000);
+    setTimeout(() => this.connect(), delay);
+  }
+
+  handle(text) {
+    let msg;
+    try {
+      msg = JSON.parse(text);
+    } catch {
+      return;
+    }
+    this.lastMessageAt = performance.now();
+    switch (msg.type) {
+      case "telemetry":
+        this.rateCount += 1;
+        this.onTelemetry?.(msg);
+        break;
+      case "event":
+        this.onEvent?.(msg.event, msg);
+        break;
+      case "hello":
+        this.onHello?.(msg);
+        break;
+      case "ack": {
+        const p = this.pending.get(msg.id);
+        if (p) {
+          this.pending.delete(msg.id);
+          p.resolve(msg);
+        }
+        break;
+      }
+      default:
+        break;
+    }
+  }
+
+  // Send a command; resolves with {ok, result | error}. Falls back to REST when offline.
+  command(name, args = {}) {
+    if (this.ws && this.ws.readyState === WebSocket.OPEN) {
+      const id = this.nextId++;
+      return new Promise((resolve, reject) => {
+        this.pending.set(id, { resolve, reject });
+        this.ws.send(JSON.stringify({ type: "command", id, name, args }));
+        setTimeout(() => {
+          if (this.pending.delete(id)) reject(new Error("no answer"));
+        }, 10000);
+      });
+    }
+    return this.rest(name, args);
+  }
+
+  async rest(name, args) {
+    const route = REST_ROUTES[name];
+    if (!route) return { ok: false, error: { detail: [{ msg: `unknown command ${name}` }] } };
+    const [method, path] = route;
+    const res = await fetch(path, {
+      method,
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify(args),
+    });
+    const body = await res.json().catch(() => ({}));
+    return res.ok ? { ok: true, result: body } : { ok: false, error: { status: res.status, ...body } };
+  }
+}
+
+export function errorText(ack) {
+  const d = ack?.error?.detail;
+  if (Array.isArray(d) && d.length) {
+    return d.map((e) => `${(e.loc || []).join(".")}: ${e.msg}`).join("; ");
+  }
+  return ack?.error?.message || String(ack?.error || "failed");
+}

@@ -1,0 +1,118 @@
+// cotwin operator page: wires the connection, the panels, the charts, the pad and the buttons.
+
+import { Charts } from "./charts.js";
+import { Connection, errorText } from "./connection.js";
+import { Panels, norm3 } from "./panels.js";
+import { setupPad } from "./pad.js";
+
+const $ = (sel) => document.querySelector(sel);
+
+const panels = new Panels();
+const charts = new Charts($("[data-testid=chart-force]"), $("[data-testid=chart-energy]"));
+const errorEl = $("[data-testid=last-error]");
+const confirmEl = $("[data-testid=button-confirm]");
+let holesShown = -1;
+
+function showError(ack) {
+  errorEl.textContent = errorText(ack);
+}
+
+function renderHoles(n) {
+  if (n === holesShown) return;
+  holesShown = n;
+  const box = $("[data-testid=holes]");
+  box.replaceChildren();
+  for (let i = 0; i < n; i++) {
+    const b = document.createElement("button");
+    b.textContent = String(i);
+    b.dataset.testid = `place-hole-${i}`;
+    b.addEventListener("click", async () => {
+      const ack = await conn.command("place_screw", { hole: i }).catch((e) => ({ ok: false, error: e }));
+      if (!ack.ok) showError(ack);
+    });
+    box.append(b);
+  }
+}
+
+function onTelemetry(msg) {
+  window.__cotwin = { last: msg, count: (window.__cotwin?.count ?? 0) + 1 };
+  panels.render(msg);
+  const fT = Array.isArray(msg.F_ext_T) ? msg.F_ext_T[2] : NaN;
+  const E = typeof msg.E === "number" ? msg.E : norm3(msg.E);
+  charts.add(msg.sim_time_s, fT, norm3(msg.F_H), E, norm3(msg.F_ext_E));
+  window.__cotwin.chartPoints = charts.points;
+  window.__cotwin.chartRedraws = charts.redraws;
+  const holes = msg.n_holes ?? msg.holes?.length;
+  if (typeof holes === "number") renderHoles(holes);
+}
+
+function setViewer(port) {
+  const frame = $("[data-testid=viewer]");
+  const missing = $("[data-testid=viewer-missing]");
+  if (!port) {
+    frame.hidden = true;
+    missing.hidden = false;
+    return;
+  }
+  const url = `${location.protocol}//${location.hostname}:${port}/`;
+  if (frame.getAttribute("src") !== url) frame.src = url;
+  $("[data-testid=viewer-link]").href = url;
+  frame.hidden = false;
+  missing.hidden = true;
+}
+
+const conn = new Connection({
+  onTelemetry,
+  onEvent: (ev) => panels.logEvent(ev),
+  onHello: (hello) => setViewer(hello.viser_port),
+  onStatus: (s) => {
+    const pill = $("[data-testid=connection]");
+    pill.dataset.state = s;
+    pill.textContent = { open: "live", reconnecting: "reconnecting…", connecting: "connecting…" }[s] ?? s;
+  },
+});
+conn.connect();
+window.__cotwinConn = conn;
+
+async function press(name, btn) {
+  btn.classList.add("flash");
+  setTimeout(() => btn.classList.remove("flash"), 250);
+  let ack;
+  try {
+    ack = await conn.command(name, { source: "gui" });
+  } catch (e) {
+    ack = { ok: false, error: { message: String(e) } };
+  }
+  if (ack.ok) {
+    const r = ack.result ?? {};
+    const note = typeof r.result === "string" ? ` (${r.result})` : "";
+    confirmEl.textContent = `${r.confirmed ?? name.toUpperCase()} ✓${note}`;
+    confirmEl.className = "confirm";
+  } else {
+    confirmEl.textContent = `${name.toUpperCase()} refused: ${errorText(ack)}`;
+    confirmEl.className = "confirm bad";
+  }
+}
+
+$("[data-testid=btn-go]").addEventListener("click", (e) => press("go", e.currentTarget));
+$("[data-testid=btn-rest]").addEventListener("click", (e) => press("rest", e.currentTarget));
+
+for (const btn of document.querySelectorAll(".sim-controls [data-cmd]")) {
+  btn.addEventListener("click", async () => {
+    const ack = await conn.command(btn.dataset.cmd, {}).catch((e) => ({ ok: false, error: e }));
+    if (!ack.ok) showError(ack);
+  });
+}
+$("[data-testid=sim-speed]").addEventListener("change", async (ev) => {
+  const v = ev.target.value;
+  const ack = await conn.command("speed", { factor: v === "max" ? "max" : Number(v) });
+  if (!ack.ok) showError(ack);
+});
+
+setupPad($("[data-testid=pad]"), conn, showError);
+
+// The 3D view's port also comes from /api/info (in case the hello was missed).
+fetch("/api/info")
+  .then((r) => r.json())
+  .then((info) => setViewer(info.viser_port))
+  .catch(() => {});

@@ -1,0 +1,34 @@
+<!--
+  Screw test rig: the drill's spindle (same inertia, bit and tcp as models/drill.xml) on a vertical
+  slide above one threaded hole, so the thread, clutch and cam-out can be measured under a known,
+  held axial force without the arm and its controller (sim.scenarios.screw_physics, tests).
+  sim.world.add_screw attaches models/screw.xml at site "hole_0".
+-->
+<mujoco model="screw_rig">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.001" integrator="implicitfast"/>
+  <worldbody>
+    <geom name="plate_g" type="box" pos="0 0 -0.01" size="0.05 0.05 0.01" contype="1"
+          conaffinity="2"/>
+    <site name="hole_0" pos="0 0 0"/>
+    <body name="rig" pos="0 0 0.0315">
+      <joint name="rig_z" type="slide" axis="0 0 1" damping="50"/>
+      <inertial pos="0 0 0" mass="1.3" diaginertia="0.01 0.01 0.01"/>
+      <body name="drill" quat="0 1 0 0">
+        <body name="spindle">
+          <joint name="spindle" type="hinge" axis="0 0 1" damping="0.0005" frictionloss="0.01"/>
+          <inertial pos="0 0 0" mass="0.1" diaginertia="2.0e-4 2.0e-4 2.0e-4"/>
+          <geom name="bit_tip" type="sphere" pos="0 0 0.0025" size="0.0025" contype="2"
+                conaffinity="1" solref="0.004 1" solimp="0.99 0.999 0.0005"/>
+          <site name="tcp" pos="0 0 0.005"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <!-- DC motor line tau = stall*u - (stall/omega_0)*omega, clutch = forcerange; sim.screw sets
+         the numbers from DrillConfig. Velocity term is an actuator bias: integrated implicitly. -->
+    <general name="drill_motor" joint="spindle" gaintype="fixed" gainprm="5" biastype="affine"
+             biasprm="0 0 -0.1194" forcerange="-1.2 1.2" ctrlrange="-1 1"/>
+  </actuator>
+</mujoco>

@@ -1,0 +1,54 @@
+"""The operator's actions on the cell: GO/REST buttons, placing screws, pushing the robot."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Body, Depends
+
+from server.api.deps import get_bus
+from server.auth import authorise
+from server.bus import CommandBus
+from server.schemas import (
+    ButtonRequest,
+    CommandResult,
+    ErrorResponse,
+    HumanForceRequest,
+    PlaceScrewRequest,
+)
+
+_ERRORS: dict[int | str, dict[str, object]] = {
+    409: {"model": ErrorResponse, "description": "not allowed in the cell's current state"},
+    422: {"model": ErrorResponse, "description": "invalid request (field and reason)"},
+}
+
+router = APIRouter(
+    prefix="/api", tags=["cell"], dependencies=[Depends(authorise("operator"))], responses=_ERRORS
+)
+
+
+@router.post("/buttons/go", response_model=CommandResult)
+async def press_go(
+    body: ButtonRequest | None = Body(None), bus: CommandBus = Depends(get_bus)
+) -> CommandResult:
+    """Press GO (the paper's BUTTON_GO): start the next screw (S1) or insert it (S2)."""
+    return await bus.run("go", body or ButtonRequest(), source="rest")
+
+
+@router.post("/buttons/rest", response_model=CommandResult)
+async def press_rest(
+    body: ButtonRequest | None = Body(None), bus: CommandBus = Depends(get_bus)
+) -> CommandResult:
+    """Press REST (BUTTON_REST): send the robot to its rest pose (S3)."""
+    return await bus.run("rest", body or ButtonRequest(), source="rest")
+
+
+@router.post("/screws", response_model=CommandResult)
+async def place_screw(body: PlaceScrewRequest, bus: CommandBus = Depends(get_bus)) -> CommandResult:
+    """Place a screw, hand-mated, in hole ``hole`` or at table point (``x``, ``y``) [m]; the
+    simulated operator holds it until the vision detects it. ``result`` is the screw's id."""
+    return await bus.run("place_screw", body, source="rest")
+
+
+@router.post("/human/force", response_model=CommandResult)
+async def human_force(body: HumanForceRequest, bus: CommandBus = Depends(get_bus)) -> CommandResult:
+    """Apply a human wrench (N, N·m, base frame) at the flange or on the tool for a while."""
+    return await bus.run("push", body, source="rest")

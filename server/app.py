@@ -1,0 +1,189 @@
+"""The FastAPI application: lifespan (sim thread, 3D view, run store), routers, static GUI.
+
+``create_app(settings)`` builds the app; the lifespan starts the simulation thread (one
+``sim.twin.Twin``), the WebSocket hub, the SQLite run store and the viser 3D view, and stops
+them in the reverse order on shutdown. ``serve(host, port, viser_port, speed)`` is what
+``cotwin serve`` calls.
+
+Layout: ``/`` the operator page (``frontend/index.html``), ``/src/*`` its ES modules,
+``/vendor/uplot/*`` uPlot from ``frontend/node_modules`` (installed by npm), ``/api/*`` REST
+(OpenAPI at ``/docs``), ``/ws`` the telemetry/command WebSocket; the 3D view on its own port.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import sys
+from collections.abc import AsyncIterator, Callable
+from importlib import metadata
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from server import ws
+from server.api import ROUTERS
+from server.bus import CommandBus
+from server.errors import ApiError
+from server.runner import Frame, SimRunner, TwinLike
+from server.settings import ServerSettings
+from server.store import RunStore
+
+log = logging.getLogger("cotwin.server")
+
+try:
+    VERSION = metadata.version("cotwin")
+except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+    VERSION = "0.0.0"
+
+
+def default_twin_factory(settings: ServerSettings) -> Callable[[], TwinLike]:
+    """The real cell: ``sim.twin.Twin(seed=settings.seed)`` (imported in the sim thread)."""
+
+    def make() -> TwinLike:
+        from sim.twin import Twin
+
+        twin: TwinLike = Twin(seed=settings.seed)
+        return twin
+
+    return make
+
+
+class _StoreRecorder:
+    """Sim-thread subscriber: opens a run per generation and queues the twin's events."""
+
+    def __init__(self, store: RunStore, settings: ServerSettings) -> None:
+        self.store = store
+        self.settings = settings
+        self.generation: int | None = None
+
+    def __call__(self, frame: Frame) -> None:
+        if frame.generation != self.generation:
+            self.generation = frame.generation
+            self.store.start_run(
+                frame.generation, seed=self.settings.seed, version=VERSION, source="live"
+            )
+        for ev in frame.events:
+            kind = str(ev.get("kind") or ev.get("type") or ev.get("name") or "event")
+            t = ev.get("t", ev.get("sim_time_s", frame.sim_time_s))
+            self.store.record_event(
+                frame.generation,
+                kind,
+                ev,
+                sim_time_s=t if isinstance(t, int | float) else frame.sim_time_s,
+            )
+
+
+def create_app(
+    settings: ServerSettings | None = None,
+    twin_factory: Callable[[], TwinLike] | None = None,
+) -> FastAPI:
+    """Build the app. ``twin_factory`` defaults to the real Twin (tests may pass their own)."""
+    settings = settings or ServerSettings.from_env()
+    factory = twin_factory or default_twin_factory(settings)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # Short GIL slices: the 1 kHz sim thread must not wait 5 ms behind JSON encoding.
+        previous_switch = sys.getswitchinterval()
+        sys.setswitchinterval(0.0005)
+        runner = SimRunner(factory, speed=settings.speed, publish_hz=settings.telemetry_hz)
+        store = RunStore(settings.db_path) if settings.db_path is not None else None
+        if store is not None:
+            runner.subscribe(_StoreRecorder(store, settings))
+        await asyncio.to_thread(runner.start)
+        hub = ws.TelemetryHub(runner, settings.telemetry_hz)
+        hub.attach(asyncio.get_running_loop())
+        app.state.runner = runner
+        app.state.store = store
+        app.state.hub = hub
+        app.state.bus = CommandBus(runner, store)
+        app.state.viewer = None
+        app.state.viser_port = None
+        if settings.viewer:
+            from server.viewer import ViewerService
+
+            viewer = ViewerService(runner, settings.host, settings.viser_port, settings.viewer_hz)
+            try:
+                await asyncio.to_thread(viewer.start)
+            except Exception as exc:  # the GUI still works without the 3D view
+                log.warning("3D view disabled: %s", exc)
+            else:
+                app.state.viewer = viewer
+                app.state.viser_port = viewer.port
+        try:
+            yield
+        finally:
+            if app.state.viewer is not None:
+                await asyncio.to_thread(app.state.viewer.stop)
+            hub.detach()
+            await asyncio.to_thread(runner.stop)
+            if store is not None:
+                await asyncio.to_thread(store.close)
+            sys.setswitchinterval(previous_switch)
+
+    app = FastAPI(
+        title="cotwin",
+        version=VERSION,
+        description="Digital twin of the collaborative screwing cell: REST, WebSocket `/ws`, "
+        "operator GUI at `/`, 3D view on the viser port.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+
+    @app.exception_handler(ApiError)
+    async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
+        return JSONResponse(exc.body(), status_code=exc.status)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        items = [
+            {"loc": list(e.get("loc", [])), "msg": e.get("msg", ""), "type": e.get("type", "")}
+            for e in exc.errors()
+        ]
+        return JSONResponse({"detail": items}, status_code=422)
+
+    for router in ROUTERS:
+        app.include_router(router)
+    app.include_router(ws.router)
+    _mount_frontend(app, settings)
+    return app
+
+
+def _mount_frontend(app: FastAPI, settings: ServerSettings) -> None:
+    front = settings.frontend_dir
+    index = front / "index.html"
+
+    @app.get("/", include_in_schema=False)
+    def _index() -> Any:
+        if not index.is_file():
+            return JSONResponse({"detail": f"no GUI at {index}"}, status_code=404)
+        return FileResponse(index, headers={"Cache-Control": "no-cache"})
+
+    if (front / "src").is_dir():
+        app.mount("/src", StaticFiles(directory=front / "src"), name="src")
+    if settings.uplot_dir.is_dir():
+        app.mount("/vendor/uplot", StaticFiles(directory=settings.uplot_dir), name="uplot")
+    else:
+        log.warning("uPlot missing at %s: run `make install` (npm ci)", settings.uplot_dir)
+
+
+def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
+    """Run the server until Ctrl-C: the GUI on ``port``, the 3D view on ``viser_port``."""
+    import uvicorn
+
+    settings = ServerSettings.from_env(host=host, port=port, viser_port=viser_port, speed=speed)
+    app = create_app(settings)
+    shown = "localhost" if host in {"0.0.0.0", "::", ""} else host
+    print(f"cotwin GUI:     http://{shown}:{port}/", flush=True)
+    print(f"cotwin 3D view: http://{shown}:{viser_port}/", flush=True)
+    print(f"cotwin API:     http://{shown}:{port}/docs", flush=True)
+    config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_ping_interval=20)
+    server = uvicorn.Server(config)
+    with contextlib.suppress(KeyboardInterrupt):
+        server.run()
+    print("cotwin: stopped", flush=True)

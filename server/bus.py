@@ -1,0 +1,65 @@
+"""The command bus: validate → authorise → run in the sim thread → record, for REST and WS alike."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from pydantic import BaseModel
+
+from server import auth, commands, errors
+from server.runner import SimRunner
+from server.schemas import CommandResult
+from server.store import RunStore
+
+
+class CommandBus:
+    """Runs commands on the live twin and records each one (and its outcome) in the store."""
+
+    def __init__(self, runner: SimRunner, store: RunStore | None) -> None:
+        self.runner = runner
+        self.store = store
+
+    async def run(
+        self,
+        name: str,
+        args: BaseModel,
+        source: str,
+        prefix: tuple[str | int, ...] = ("body",),
+    ) -> CommandResult:
+        """Run an already-validated command; raise :class:`errors.ApiError` on failure."""
+        try:
+            result = await commands.execute(self.runner, name, args, prefix)
+        except errors.ApiError as exc:
+            self._record(name, args, source, ok=False, error=exc.detail)
+            raise
+        self._record(name, args, source, ok=True, result=result.result)
+        return result
+
+    async def run_ws(self, name: Any, raw_args: Any, token: str | None) -> tuple[bool, Any]:
+        """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``."""
+        try:
+            if not isinstance(name, str):
+                raise errors.ApiError(
+                    422, [{"loc": ["name"], "msg": "a command name is required", "type": "missing"}]
+                )
+            spec = commands.COMMANDS.get(name)
+            if spec is not None and not auth.check(token, spec.role):  # pragma: no cover
+                raise errors.ApiError(403, [{"loc": [], "msg": "forbidden", "type": "auth"}])
+            args = commands.parse_args(name, raw_args, prefix=("args",))
+            result = await self.run(name, args, source="ws", prefix=("args",))
+        except errors.ApiError as exc:
+            return False, {"status": exc.status, "detail": exc.detail}
+        return True, result.model_dump(mode="json")
+
+    def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:
+        if self.store is None or name == "get_gains":
+            return
+        frame = self.runner.latest
+        self.store.record_event(
+            frame.generation if frame is not None else 0,
+            "command",
+            {"name": name, "args": args.model_dump(mode="json"), "source": source, **outcome},
+            sim_time_s=frame.sim_time_s if frame is not None else None,
+            t_wall=time.time(),
+        )

@@ -1,0 +1,193 @@
+"""The commands clients may send, shared by the REST routes and the WebSocket.
+
+Each command validates its arguments with a pydantic schema, then runs in the simulation thread
+(``SimRunner.submit``) as a call on the Twin, or drives the runner's clock. No cell logic here:
+what a button press or a push *does* is decided by the Twin.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pydantic import BaseModel, ValidationError
+
+from server import errors
+from server.auth import Role
+from server.runner import SimRunner
+from server.schemas import (
+    ButtonRequest,
+    CommandResult,
+    EmptyRequest,
+    HumanForceRequest,
+    PlaceScrewRequest,
+    ResetRequest,
+    SpeedRequest,
+    StepRequest,
+)
+
+CommandTimeout = 10.0
+
+
+class GainChanges(BaseModel):
+    """Free-form gain changes: the Twin's ``set_gains`` validates names and values."""
+
+    model_config = {"extra": "allow"}
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    name: str
+    args: type[BaseModel]
+    run: Callable[[SimRunner, Any], Awaitable[CommandResult]]
+    role: Role = "operator"
+    doc: str = ""
+
+
+def _result(name: str, runner: SimRunner, result: Any = None, **extra: Any) -> CommandResult:
+    frame = runner.latest
+    data = frame.data if frame is not None else {}
+    return CommandResult(
+        command=name,
+        result=_jsonable(result),
+        fsm_state=data.get("fsm_state"),
+        sim_time_s=data.get("sim_time_s"),
+        **extra,
+    )
+
+
+def _jsonable(value: Any) -> Any:
+    """Command results as JSON-safe values (numpy scalars/arrays, pydantic models, tuples)."""
+    if value is None or isinstance(value, str | bool | int):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, BaseModel):
+        return value.model_dump(mode="json")
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist):
+        return _jsonable(tolist())
+    return str(value)
+
+
+async def _press(runner: SimRunner, button: str, args: ButtonRequest) -> CommandResult:
+    out = await runner.call(lambda twin: twin.press(button, source=args.source), CommandTimeout)
+    return _result(button.lower(), runner, out, confirmed=f"BUTTON_{button}")
+
+
+async def _go(runner: SimRunner, args: ButtonRequest) -> CommandResult:
+    return await _press(runner, "GO", args)
+
+
+async def _rest(runner: SimRunner, args: ButtonRequest) -> CommandResult:
+    return await _press(runner, "REST", args)
+
+
+async def _place_screw(runner: SimRunner, args: PlaceScrewRequest) -> CommandResult:
+    xy = (args.x, args.y) if args.x is not None and args.y is not None else None
+    out = await runner.call(lambda twin: twin.place_screw(hole=args.hole, xy=xy), CommandTimeout)
+    return _result("place_screw", runner, out)
+
+
+async def _push(runner: SimRunner, args: HumanForceRequest) -> CommandResult:
+    def run(twin: Any) -> Any:
+        return twin.push(args.point, list(args.force), list(args.torque), args.duration_s)
+
+    out = await runner.call(run, CommandTimeout)
+    return _result("push", runner, out)
+
+
+async def _set_gains(runner: SimRunner, args: GainChanges) -> CommandResult:
+    changes = args.model_dump()
+    out = await runner.call(lambda twin: twin.set_gains(changes), CommandTimeout)
+    return _result("set_gains", runner, out)
+
+
+async def _get_gains(runner: SimRunner, _args: EmptyRequest) -> CommandResult:
+    return _result("get_gains", runner, await runner.call(read_gains, CommandTimeout))
+
+
+def read_gains(twin: Any) -> Any:
+    """The Twin's current gains (in the sim thread): ``get_gains()`` or ``config.gains``."""
+    getter = getattr(twin, "get_gains", None)
+    if callable(getter):
+        return getter()
+    config = twin.config
+    gains = getattr(config, "gains", None) or getattr(config, "controller", None) or config
+    return gains.model_dump(mode="json") if isinstance(gains, BaseModel) else gains
+
+
+async def _clock(runner: SimRunner, name: str, fut: Any) -> CommandResult:
+    import asyncio
+
+    await asyncio.wait_for(asyncio.wrap_future(fut), CommandTimeout)
+    return _result(name, runner, runner.status())
+
+
+async def _pause(runner: SimRunner, _a: EmptyRequest) -> CommandResult:
+    return await _clock(runner, "pause", runner.pause())
+
+
+async def _resume(runner: SimRunner, _a: EmptyRequest) -> CommandResult:
+    return await _clock(runner, "resume", runner.resume())
+
+
+async def _step(runner: SimRunner, args: StepRequest) -> CommandResult:
+    return await _clock(runner, "step", runner.step(args.n))
+
+
+async def _speed(runner: SimRunner, args: SpeedRequest) -> CommandResult:
+    return await _clock(runner, "speed", runner.set_speed(args.as_float()))
+
+
+async def _reset(runner: SimRunner, args: ResetRequest) -> CommandResult:
+    return await _clock(runner, "reset", runner.reset(args.seed))
+
+
+COMMANDS: dict[str, CommandSpec] = {
+    c.name: c
+    for c in (
+        CommandSpec("go", ButtonRequest, _go, doc="press GO"),
+        CommandSpec("rest", ButtonRequest, _rest, doc="press REST"),
+        CommandSpec("place_screw", PlaceScrewRequest, _place_screw, doc="place a screw"),
+        CommandSpec("push", HumanForceRequest, _push, doc="apply a human wrench"),
+        CommandSpec("set_gains", GainChanges, _set_gains, doc="change controller gains"),
+        CommandSpec("get_gains", EmptyRequest, _get_gains, role="viewer", doc="read gains"),
+        CommandSpec("pause", EmptyRequest, _pause, doc="pause the clock"),
+        CommandSpec("resume", EmptyRequest, _resume, doc="resume the clock"),
+        CommandSpec("step", StepRequest, _step, doc="advance n ticks (pauses)"),
+        CommandSpec("speed", SpeedRequest, _speed, doc="set the real-time factor"),
+        CommandSpec("reset", ResetRequest, _reset, doc="reset the cell"),
+    )
+}
+
+
+def parse_args(name: str, raw: Any, prefix: tuple[str | int, ...] = ("body",)) -> BaseModel:
+    """Validate a command's arguments; raise :class:`errors.ApiError` (422) when they are bad."""
+    spec = COMMANDS.get(name)
+    if spec is None:
+        msg = f"unknown command {name!r}; one of {sorted(COMMANDS)}"
+        raise errors.ApiError(422, [{"loc": ["name"], "msg": msg, "type": "value_error"}])
+    try:
+        return spec.args.model_validate(raw if raw is not None else {})
+    except ValidationError as exc:
+        raise errors.from_validation(exc, prefix) from exc
+
+
+async def execute(
+    runner: SimRunner, name: str, args: BaseModel, prefix: tuple[str | int, ...] = ("body",)
+) -> CommandResult:
+    """Run a validated command; every failure comes back as :class:`errors.ApiError`."""
+    spec = COMMANDS[name]
+    try:
+        return await spec.run(runner, args)
+    except errors.ApiError:
+        raise
+    except Exception as exc:
+        raise errors.from_exception(exc, prefix) from exc

@@ -1,0 +1,199 @@
+"""Pydantic schemas of everything that goes in or out of the web service (REST and WebSocket).
+
+Units are SI: N, N·m, m, s. Vectors are resolved in the robot base frame X_B. The bounds on
+forces and torques are there to refuse typos (1000 N instead of 10 N), not to model the cell:
+the twin's own limits (joint torques, F/T ranges) still apply inside it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+
+MAX_PUSH_FORCE_N = 200.0
+MAX_PUSH_TORQUE_NM = 20.0
+MAX_PUSH_DURATION_S = 10.0
+MAX_STEP_TICKS = 10_000
+MIN_SPEED = 0.1
+MAX_SPEED = 100.0
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ---------------------------------------------------------------------------- requests
+
+
+class ButtonRequest(_Strict):
+    """A press on the GUI's GO or REST button (body optional)."""
+
+    source: str = Field("gui", max_length=32, description="who pressed: gui, api, test, ...")
+
+
+class PlaceScrewRequest(_Strict):
+    """Place a screw in a threaded hole (``hole``) or at a table position (``x``, ``y``) [m]."""
+
+    hole: int | None = Field(None, ge=0, le=1000)
+    x: FiniteFloat | None = Field(None, ge=-5.0, le=5.0)
+    y: FiniteFloat | None = Field(None, ge=-5.0, le=5.0)
+
+    @model_validator(mode="after")
+    def _one_target(self) -> PlaceScrewRequest:
+        has_xy = self.x is not None or self.y is not None
+        if self.hole is None and not has_xy:
+            raise ValueError("give either 'hole' or both 'x' and 'y'")
+        if self.hole is not None and has_xy:
+            raise ValueError("give 'hole' or 'x'/'y', not both")
+        if has_xy and (self.x is None or self.y is None):
+            raise ValueError("'x' and 'y' go together")
+        return self
+
+
+class HumanForceRequest(_Strict):
+    """A wrench the (simulated) human applies for ``duration_s`` seconds, in X_B.
+
+    ``point = "flange"``: contact on the robot body (seen by the joint torques only, so it is
+    the human's wrench F_H: hand guiding). ``point = "tool"``: contact on the bit (seen by the
+    F/T sensor too, like the screw's reaction).
+    """
+
+    point: Literal["flange", "tool"]
+    force: Vec3 = Field(description="force [N] in X_B")
+    torque: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="torque [N·m]")
+    duration_s: FiniteFloat = Field(gt=0.0, le=MAX_PUSH_DURATION_S)
+
+    @field_validator("force")
+    @classmethod
+    def _force_bounded(cls, v: list[float]) -> list[float]:
+        if math.hypot(*v) > MAX_PUSH_FORCE_N:
+            raise ValueError(f"|force| must be at most {MAX_PUSH_FORCE_N:g} N")
+        return v
+
+    @field_validator("torque")
+    @classmethod
+    def _torque_bounded(cls, v: list[float]) -> list[float]:
+        if math.hypot(*v) > MAX_PUSH_TORQUE_NM:
+            raise ValueError(f"|torque| must be at most {MAX_PUSH_TORQUE_NM:g} N·m")
+        return v
+
+
+class SpeedRequest(_Strict):
+    """Target real-time factor: a number in [0.1, 100] or ``"max"`` (as fast as possible)."""
+
+    factor: FiniteFloat | Literal["max"]
+
+    @field_validator("factor")
+    @classmethod
+    def _in_range(cls, v: float | str) -> float | str:
+        if isinstance(v, float | int) and not MIN_SPEED <= v <= MAX_SPEED:
+            raise ValueError(f"factor must be in [{MIN_SPEED}, {MAX_SPEED}] or 'max'")
+        return v
+
+    def as_float(self) -> float:
+        return math.inf if self.factor == "max" else float(self.factor)
+
+
+class StepRequest(_Strict):
+    """Advance ``n`` 1-ms ticks (the simulation is paused first if it is running)."""
+
+    n: int = Field(1, ge=1, le=MAX_STEP_TICKS)
+
+
+class ResetRequest(_Strict):
+    """Reset the cell (a new run record starts); ``seed`` None keeps the current one."""
+
+    seed: int | None = Field(None, ge=0, le=2**31 - 1)
+
+
+class EmptyRequest(_Strict):
+    """No arguments."""
+
+
+class WsCommand(BaseModel):
+    """A command over the WebSocket: the same names and arguments as the REST routes."""
+
+    type: Literal["command"]
+    id: str | int | None = None
+    name: str = Field(max_length=64)
+    args: dict[str, Any] = Field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------- responses
+
+
+class CommandResult(BaseModel):
+    """What a command did. ``confirmed`` echoes the paper GUI's "BUTTON_GO"/"BUTTON_REST"."""
+
+    ok: bool = True
+    command: str
+    result: Any = None
+    confirmed: str | None = None
+    fsm_state: str | None = None
+    sim_time_s: float | None = None
+
+
+class RunnerStatus(BaseModel):
+    """The pacing thread's own figures."""
+
+    running: bool
+    paused: bool
+    speed: float | None = Field(description="target real-time factor; null = max")
+    rtf: float = Field(description="measured real-time factor over the last ~1 s of wall time")
+    sim_time_s: float
+    ticks: int
+    generation: int = Field(description="increments on every reset")
+    overruns: int = Field(description="times the thread fell behind and dropped the lag")
+    step_cost_ms: float = Field(description="mean wall time of one Twin tick")
+    error: str | None = None
+
+
+class HealthResponse(BaseModel):
+    status: Literal["ok", "degraded"]
+    version: str
+    viser_port: int | None
+    viewer: bool
+    runner: RunnerStatus
+    ws_clients: int
+    run_id: int | None
+
+
+class InfoResponse(BaseModel):
+    version: str
+    viser_port: int | None
+    telemetry_hz: float
+    dt: float
+    commands: list[str]
+
+
+class ErrorItem(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class ErrorResponse(BaseModel):
+    detail: list[ErrorItem]
+
+
+class RunRecord(BaseModel):
+    id: int
+    started_at: float
+    ended_at: float | None
+    seed: int | None
+    n_events: int
+    meta: dict[str, Any]
+
+
+class EventRecord(BaseModel):
+    id: int
+    run_id: int
+    t_wall: float
+    sim_time_s: float | None
+    kind: str
+    data: dict[str, Any]

@@ -1,0 +1,72 @@
+"""Settings of the web service (one typed object, validated at load).
+
+Defaults come from the code, then ``COTWIN_*`` environment variables, then explicit keyword
+arguments (the CLI's flags). Nothing here knows about the cell: the twin has its own config.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+_REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _default_frontend_dir() -> Path:
+    """The operator page's folder: $COTWIN_FRONTEND_DIR, next to the package, or ./frontend."""
+    env = os.environ.get("COTWIN_FRONTEND_DIR")
+    if env:
+        return Path(env)
+    here = _REPO_ROOT / "frontend"
+    return here if here.is_dir() else Path.cwd() / "frontend"
+
+
+class ServerSettings(BaseModel):
+    """How the server runs: addresses, pacing, telemetry rate, 3D viewer, run store."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    viser_port: int = Field(8080, ge=0, le=65535, description="port of the viser 3D view")
+    viewer: bool = Field(True, description="start the viser 3D view")
+    viewer_hz: float = Field(30.0, ge=1.0, le=60.0, description="3D view update rate")
+    speed: float = Field(1.0, gt=0.0, description="initial real-time factor target (inf = max)")
+    seed: int = 0
+    telemetry_hz: float = Field(60.0, ge=50.0, le=200.0, description="WebSocket telemetry rate")
+    db_path: Path | None = Field(
+        Path("runs/cotwin.db"), description="SQLite run store; None disables recording"
+    )
+    frontend_dir: Path = Field(default_factory=_default_frontend_dir)
+
+    @classmethod
+    def from_env(cls, **overrides: Any) -> ServerSettings:
+        """Build settings from ``COTWIN_*`` variables, then ``overrides`` (which win)."""
+        env: dict[str, Any] = {}
+        names = {
+            "COTWIN_HOST": "host",
+            "COTWIN_PORT": "port",
+            "COTWIN_VISER_PORT": "viser_port",
+            "COTWIN_SPEED": "speed",
+            "COTWIN_SEED": "seed",
+            "COTWIN_TELEMETRY_HZ": "telemetry_hz",
+            "COTWIN_VIEWER_HZ": "viewer_hz",
+            "COTWIN_DB": "db_path",
+        }
+        for var, field in names.items():
+            if var in os.environ:
+                env[field] = os.environ[var]
+        if os.environ.get("COTWIN_VIEWER", "").lower() in {"0", "false", "no", "off"}:
+            env["viewer"] = False
+        if env.get("db_path") in {"", "none", "off"}:
+            env["db_path"] = None
+        env.update(overrides)
+        return cls.model_validate(env)
+
+    @property
+    def uplot_dir(self) -> Path:
+        """uPlot's distribution folder, installed by ``npm ci`` (never copied into the repo)."""
+        return self.frontend_dir / "node_modules" / "uplot" / "dist"

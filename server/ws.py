@@ -1,0 +1,238 @@
+"""WebSocket ``/ws``: telemetry out, commands in.
+
+Server → client messages (JSON objects, each with a ``type``):
+
+* ``hello``: once, on connect: ``{type, version, telemetry_hz, viser_port, commands}``;
+* ``telemetry``: about ``telemetry_hz`` a second: ``{type, seq, generation, t_wall_tick,
+  t_wall_sent, sim_time_s, paused, speed, rtf, fsm_state, screws, vision, F_ext_T, F_ext_E,
+  F_H, E, x, x_c, drill, fault, ...}``: the twin's snapshot (without its event log) plus the
+  runner's clock; ``t_wall_tick`` is the wall-clock time (``time.time()``, s) of the tick that
+  produced it, so ``now − t_wall_tick`` is the sim-to-client latency;
+* ``event``: each new twin event once: ``{type: "event", generation, event: {...}}``;
+* ``ack``: the answer to a command: ``{type, id, ok, result | error}``, where ``error`` is
+  ``{status, detail: [{loc, msg, type}]}`` (the REST error shape);
+* ``pong``: answer to ``{type: "ping", t}``: ``{type, t, t_server}``.
+
+Client → server: ``{type: "command", id, name, args}`` with the REST commands' names and
+bodies (``go``, ``rest``, ``place_screw``, ``push``, ``set_gains``, ``pause``, ``resume``,
+``step``, ``speed``, ``reset``, ...), and ``ping``.
+
+Back-pressure: each client has a one-frame telemetry slot (a newer frame replaces a stale one),
+a bounded deque for events and acks, and its own sender task. The hub serialises each frame
+once and never awaits a client, so a slow client only loses its own stale frames.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import json
+import math
+import threading
+import time
+from typing import Any
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from server import auth
+from server.runner import Frame, SimRunner
+
+router = APIRouter()
+
+_TELEMETRY_DROP = ("events",)
+
+
+def dumps(obj: Any) -> str:
+    """JSON text; NaN/inf (a faulted twin) become null rather than invalid JSON."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        return json.dumps(_sanitize(obj), separators=(",", ":"), allow_nan=False)
+
+
+def _sanitize(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _sanitize(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_sanitize(v) for v in obj]
+    return obj
+
+
+def telemetry_message(frame: Frame) -> dict[str, Any]:
+    """The ``telemetry`` message of a frame (also what ``GET /api/state`` returns)."""
+    msg: dict[str, Any] = {k: v for k, v in frame.data.items() if k not in _TELEMETRY_DROP}
+    msg.update(
+        type="telemetry",
+        seq=frame.seq,
+        generation=frame.generation,
+        t_wall_tick=frame.t_wall_tick,
+        sim_time_s=frame.sim_time_s,
+        paused=frame.paused,
+        speed=None if math.isinf(frame.speed) else frame.speed,
+        rtf=round(frame.rtf, 4),
+    )
+    return msg
+
+
+class _Client:
+    """One connection's outbox: a latest-frame slot plus a bounded deque of other messages."""
+
+    def __init__(self, ws: WebSocket, max_messages: int = 512) -> None:
+        self.ws = ws
+        self.frame: str | None = None
+        self.messages: collections.deque[str] = collections.deque(maxlen=max_messages)
+        self.wake = asyncio.Event()
+        self.sent = 0
+        self.dropped = 0
+
+    def offer_frame(self, text: str) -> None:
+        if self.frame is not None:
+            self.dropped += 1
+        self.frame = text
+        self.wake.set()
+
+    def offer(self, text: str) -> None:
+        self.messages.append(text)
+        self.wake.set()
+
+    async def sender(self) -> None:
+        while True:
+            await self.wake.wait()
+            self.wake.clear()
+            while self.messages:
+                await self.ws.send_text(self.messages.popleft())
+            text, self.frame = self.frame, None
+            if text is not None:
+                # Stamp the send time without re-serialising the whole frame.
+                await self.ws.send_text(f'{text[:-1]},"t_wall_sent":{time.time():.6f}}}')
+                self.sent += 1
+
+
+class TelemetryHub:
+    """Fans the runner's frames out to every connected WebSocket client."""
+
+    def __init__(self, runner: SimRunner, telemetry_hz: float) -> None:
+        self.runner = runner
+        self.telemetry_hz = telemetry_hz
+        self.clients: set[_Client] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._lock = threading.Lock()
+        self._pending: Frame | None = None
+        self._pending_events: list[tuple[int, dict[str, Any]]] = []
+        self._scheduled = False
+        self._unsubscribe: Any = None
+
+    def attach(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._unsubscribe = self.runner.subscribe(self._on_frame)
+
+    def detach(self) -> None:
+        if self._unsubscribe is not None:
+            self._unsubscribe()
+            self._unsubscribe = None
+
+    def _on_frame(self, frame: Frame) -> None:
+        """Sim thread: hand the frame to the loop (at most one wake-up pending at a time)."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        with self._lock:
+            self._pending = frame
+            self._pending_events.extend((frame.generation, ev) for ev in frame.events)
+            if self._scheduled:
+                return
+            self._scheduled = True
+        with contextlib.suppress(RuntimeError):  # loop closing
+            loop.call_soon_threadsafe(self._dispatch)
+
+    def _dispatch(self) -> None:
+        with self._lock:
+            frame, self._pending = self._pending, None
+            events, self._pending_events = self._pending_events, []
+            self._scheduled = False
+        if not self.clients:
+            return
+        for gen, ev in events:
+            text = dumps({"type": "event", "generation": gen, "event": ev})
+            for c in self.clients:
+                c.offer(text)
+        if frame is not None:
+            text = dumps(telemetry_message(frame))
+            for c in self.clients:
+                c.offer_frame(text)
+
+
+async def _handle_message(hub: TelemetryHub, client: _Client, raw: str, token: str | None) -> None:
+    try:
+        msg = json.loads(raw)
+    except ValueError:
+        client.offer(dumps({"type": "error", "error": "not JSON"}))
+        return
+    if not isinstance(msg, dict):
+        client.offer(dumps({"type": "error", "error": "expected an object"}))
+        return
+    kind = msg.get("type")
+    if kind == "ping":
+        client.offer(dumps({"type": "pong", "t": msg.get("t"), "t_server": time.time()}))
+        return
+    if kind != "command":
+        client.offer(dumps({"type": "error", "error": f"unknown message type {kind!r}"}))
+        return
+    cmd_id = msg.get("id")
+    bus = client.ws.app.state.bus
+    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token)
+    ack: dict[str, Any] = {"type": "ack", "id": cmd_id, "ok": ok, "name": msg.get("name")}
+    ack["result" if ok else "error"] = payload
+    client.offer(dumps(ack))
+
+
+@router.websocket("/ws")
+async def websocket_endpoint(ws: WebSocket) -> None:
+    token = ws.query_params.get("token")
+    if not auth.check(token, "viewer"):  # pragma: no cover - stub allows all
+        await ws.close(code=1008)
+        return
+    hub: TelemetryHub = ws.app.state.hub
+    await ws.accept()
+    client = _Client(ws)
+    from server.commands import COMMANDS
+
+    client.offer(
+        dumps(
+            {
+                "type": "hello",
+                "version": ws.app.version,
+                "telemetry_hz": hub.telemetry_hz,
+                "viser_port": ws.app.state.viser_port,
+                "commands": sorted(COMMANDS),
+            }
+        )
+    )
+    if hub.runner.latest is not None:
+        client.offer_frame(dumps(telemetry_message(hub.runner.latest)))
+    hub.clients.add(client)
+    sender = asyncio.create_task(client.sender())
+    tasks: set[asyncio.Task[None]] = set()
+    try:
+        while True:
+            receive = asyncio.ensure_future(ws.receive_text())
+            done, _ = await asyncio.wait({receive, sender}, return_when=asyncio.FIRST_COMPLETED)
+            if sender in done:
+                receive.cancel()
+                break
+            raw = receive.result()
+            task = asyncio.create_task(_handle_message(hub, client, raw, token))
+            tasks.add(task)
+            task.add_done_callback(tasks.discard)
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        hub.clients.discard(client)
+        sender.cancel()
+        for t in list(tasks):
+            t.cancel()
+        with contextlib.suppress(BaseException):
+            await sender

@@ -1,0 +1,1 @@
+"""Controllers of the paper: Cartesian impedance, wrench estimation, the contact-adaptive law."""

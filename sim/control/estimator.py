@@ -1,0 +1,303 @@
+"""External wrenches of the paper: F_ext^E from the joint torques, F_ext^T from the F/T sensor.
+
+Frames (PAPER_NOTES): X_B base (= world), X_E flange, X_T F/T sensor, X_C bit tip. Wrenches are
+6-vectors [force (3) N; moment (3) N·m]; "at P, in X_A" means the moment is taken about point P
+and both parts are resolved in X_A.
+
+Momentum observer (De Luca et al.), Eq. (1): M q̈ + C q̇ + g = τ_J + τ_ext, p = M q̇,
+ṗ = τ_J + Cᵀq̇ − g + τ_ext with Cᵀq̇ = Ṁq̇ − Cq̇, so
+
+    r = K_O (p − p0 − ∫ (τ_J + Ṁ q̇ − bias + r) dt),      bias = C q̇ + g.
+
+Discretised per tick (dt): Ṁq̇·dt ≈ (M_k − M_{k−1}) q̇_k, i.e. the integral accumulates
+(M_k q̇_k − M_{k−1} q̇_k) + dt (τ_J − bias + r_{k−1}). In continuous time r is a first-order
+low-pass of τ_ext with bandwidth K_O [rad/s] (default 100 rad/s ≈ 16 Hz, 95 % of a step after
+3/K_O = 30 ms); discretely r_k ≈ (1 − K_O dt) r_{k−1} + K_O dt τ_ext. τ_J is the *measured*
+joint torque, never the simulator's contact forces.
+
+Wrench from τ_ext: least squares F = (J Jᵀ)⁻¹ J τ_ext (a solve). The controller maps with J_C,
+which gives F_ext^E re-referenced at X_C directly: J_C = T J_E with T invertible, so the least-
+squares solutions satisfy F_E = Tᵀ F_C exactly (the same wrench, moment about another point).
+:class:`WrenchMap` caches the (6, 7) map and refreshes it every N ticks.
+
+Tool compensation, sign convention (constructor argument ``reading``):
+  * "tool_on_sensor" (default, RobotState's convention): ft_T is the wrench the tool exerts on
+    the sensor, in X_T at X_T. At rest it is the tool's weight [m R_TBᵀ g_B; c × m R_TBᵀ g_B].
+  * "sensor_on_tool": the opposite sign. MuJoCo's <force>/<torque> sensors on a site of the tool
+    body report this one (checked: a hanging 1.3 kg tool reads +12.75 N along +z of X_B).
+  F_ext^T = s·ft_T − W_T, s = ±1, W_T the tool's weight (and optionally inertial) wrench, is the
+  external wrench acting ON the tool (screw on the bit, or a hand on the drill), in X_T at X_T:
+  ≈ 0 at rest without contact, +f for a force f pushing on the tool. With ``a_com_B`` the
+  translational inertial term is removed too (W uses m (g − a) instead of m g); the rotational
+  inertia of the tool (I α + ω × I ω) is neglected (ToolParams has no inertia tensor).
+
+Human wrench, Eq. (7): F_H = F_ext^E − F_ext^T, both at the same point and in the same frame.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.control.state import Pose
+
+Vec = NDArray[np.float64]
+
+G_BASE = np.array([0.0, 0.0, -9.81])  # gravity in X_B [m/s²]
+Reading = Literal["tool_on_sensor", "sensor_on_tool"]
+
+
+# --------------------------------------------------------------------------------------------
+# wrench transforms
+# --------------------------------------------------------------------------------------------
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    out = np.empty(3)
+    mujoco.mju_cross(out, np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, float))
+    return out
+
+
+def shift_wrench(F: Vec, p_from: Vec, p_to: Vec) -> Vec:
+    """Same wrench, moment taken about ``p_to``: m_to = m_from + (p_from − p_to) × f."""
+    out = np.array(F, dtype=float)
+    out[3:] += _cross(np.subtract(p_from, p_to), out[:3])
+    return out
+
+
+def rotate_wrench(F: Vec, R: Vec) -> Vec:
+    """Resolve a wrench in another frame: [R f; R m], R (3, 3) from source to target axes."""
+    F = np.asarray(F, dtype=float)
+    return np.concatenate((R @ F[:3], R @ F[3:]))
+
+
+def wrench_to_base(F_A: Vec, X_A: Pose, p_ref: Vec) -> Vec:
+    """A wrench given in X_A at X_A's origin -> in X_B at ``p_ref`` (e.g. X_E.p or X_C.p)."""
+    return shift_wrench(rotate_wrench(F_A, X_A.R), X_A.p, p_ref)
+
+
+def human_wrench(F_ext_E: Vec, F_ext_T: Vec) -> Vec:
+    """Eq. (7): F_H = F_ext^E − F_ext^T (both at the same point, resolved in the same frame)."""
+    return np.subtract(F_ext_E, F_ext_T)
+
+
+def wrench_from_joint_torques(J: Vec, tau_ext: Vec) -> Vec:
+    """Least-squares wrench F (6,) with Jᵀ F ≈ τ_ext: F = (J Jᵀ)⁻¹ J τ_ext (solve, no pinv)."""
+    return np.linalg.solve(J @ J.T, J @ tau_ext)
+
+
+# --------------------------------------------------------------------------------------------
+# momentum observer
+# --------------------------------------------------------------------------------------------
+
+
+class MomentumObserver:
+    """Generalized-momentum observer of τ_ext (7,) [N·m] from τ_J, M, q̇ and bias.
+
+    ``K_O`` [rad/s] scalar or (7,): bandwidth of the first-order response; K_O·dt must be < 1.
+    """
+
+    def __init__(self, K_O: float | Vec = 100.0, dt: float = 0.001, n: int = 7) -> None:
+        K = np.broadcast_to(np.asarray(K_O, dtype=float), (n,)).copy()
+        if np.any(K <= 0) or np.any(K * dt >= 1.0):
+            raise ValueError(f"observer gain K_O must be in (0, 1/dt), got {K_O}")
+        self.K_O = K
+        self.dt = dt
+        self._M_prev = np.zeros((n, n))
+        self._p = np.zeros(n)
+        self._pm = np.zeros(n)
+        self._s = np.zeros(n)  # p0 + ∫(τ_J + Ṁq̇ − bias + r) dt
+        self._w = np.zeros(n)
+        self._r = np.zeros(n)
+        self._ready = False
+
+    def reset(self, M: Vec, dq: Vec) -> None:
+        """p0 = M q̇ of the first sample; r = 0."""
+        np.copyto(self._M_prev, M)
+        np.matmul(M, dq, out=self._s)
+        self._r[:] = 0.0
+        self._ready = True
+
+    def update(self, tau_J: Vec, M: Vec, dq: Vec, bias: Vec) -> Vec:
+        """One tick; returns τ_ext (internal buffer, overwritten next tick)."""
+        if not self._ready:
+            self.reset(M, dq)
+            return self._r
+        np.matmul(self._M_prev, dq, out=self._pm)
+        np.matmul(M, dq, out=self._p)
+        np.copyto(self._M_prev, M)
+        w = self._w
+        np.subtract(tau_J, bias, out=w)
+        w += self._r
+        w *= self.dt
+        w += self._p
+        w -= self._pm  # + Ṁ q̇ dt
+        self._s += w
+        np.subtract(self._p, self._s, out=self._r)
+        self._r *= self.K_O
+        return self._r
+
+    @property
+    def tau_ext(self) -> Vec:
+        return self._r.copy()
+
+
+class WrenchMap:
+    """Least-squares map τ_ext (7,) -> F (6,) = (J Jᵀ)⁻¹ J τ_ext, map refreshed every N ticks."""
+
+    def __init__(self, refresh_every: int = 10, reg: float = 1e-9) -> None:
+        if refresh_every < 1:
+            raise ValueError("refresh_every must be >= 1")
+        self.refresh_every = refresh_every
+        self.reg = reg
+        self.P = np.zeros((6, 7))
+        self._tick = 0
+
+    def refresh(self, J: Vec) -> None:
+        A = J @ J.T
+        A.flat[::7] += self.reg
+        self.P = np.linalg.solve(A, J)
+
+    def reset(self, J: Vec) -> None:
+        self.refresh(J)
+        self._tick = 1
+
+    def map(self, J: Vec, tau_ext: Vec, out: Vec) -> Vec:
+        if self._tick % self.refresh_every == 0:
+            self.refresh(J)
+        self._tick += 1
+        np.matmul(self.P, tau_ext, out=out)
+        return out
+
+
+class FirstOrderFilter:
+    """y ← y + α (x − y), α = K·dt: the discrete response of the momentum observer."""
+
+    def __init__(self, n: int, bandwidth: float, dt: float) -> None:
+        self.alpha = float(bandwidth * dt)
+        if not 0.0 < self.alpha <= 1.0:
+            raise ValueError("bandwidth·dt must be in (0, 1]")
+        self.y = np.zeros(n)
+        self._tmp = np.zeros(n)
+
+    def reset(self, x: Vec | None = None) -> None:
+        self.y[:] = 0.0 if x is None else x
+
+    def update(self, x: Vec) -> Vec:
+        np.subtract(x, self.y, out=self._tmp)
+        self._tmp *= self.alpha
+        self.y += self._tmp
+        return self.y
+
+
+# --------------------------------------------------------------------------------------------
+# tool (drill) compensation for the F/T sensor
+# --------------------------------------------------------------------------------------------
+
+
+class ToolParams(BaseModel):
+    """The tool hanging on the F/T sensor: mass and centre of mass in X_T."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    mass_kg: float = Field(1.3, ge=0, description="tool mass behind the sensor [kg]")
+    com_T: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.06), description="centre of mass in X_T [m]"
+    )
+
+    @field_validator("com_T")
+    @classmethod
+    def _finite(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(np.isfinite(v)):
+            raise ValueError("com_T must be finite")
+        return v
+
+
+class ToolCompensator:
+    """Raw F/T reading (X_T) -> F_ext^T, the external wrench on the tool (see module doc)."""
+
+    def __init__(
+        self,
+        params: ToolParams | None = None,
+        *,
+        reading: Reading = "tool_on_sensor",
+        gravity: Vec = G_BASE,
+        dt: float = 0.001,
+        accel_bandwidth: float = 200.0,
+    ) -> None:
+        self.params = p = params if params is not None else ToolParams()
+        if reading not in ("tool_on_sensor", "sensor_on_tool"):
+            raise ValueError(f"unknown F/T reading convention {reading!r}")
+        self.reading: Reading = reading
+        self.sign = 1.0 if reading == "tool_on_sensor" else -1.0
+        self.gravity = np.array(gravity, dtype=float)
+        self.dt = dt
+        c = np.array(p.com_T)
+        skew = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+        # wrench of a force m·a_T acting at the COM, referenced at X_T: A @ a_T, A (6, 3)
+        self._A = p.mass_kg * np.vstack((np.eye(3), skew))
+        self._com = c
+        self._acc = FirstOrderFilter(3, accel_bandwidth, dt) if accel_bandwidth * dt <= 1 else None
+        self._v_prev: Vec | None = None
+        self._W = np.zeros(6)
+        self._gT = np.zeros(3)
+
+    def weight_wrench_T(self, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
+        """Tool-on-sensor wrench of the unloaded tool (6,) in X_T at X_T: A R_TBᵀ (g − a)."""
+        g = self.gravity if a_com_B is None else self.gravity - a_com_B
+        return self._A @ (R_T_B.T @ g)
+
+    def external_T(self, ft_T: Vec, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
+        """F_ext^T in X_T at X_T (6,): s·ft_T − W_T."""
+        return self.sign * np.asarray(ft_T, dtype=float) - self.weight_wrench_T(R_T_B, a_com_B)
+
+    def external_at(
+        self, ft_T: Vec, X_T: Pose, p_ref: Vec, a_com_B: Vec | None = None, out: Vec | None = None
+    ) -> Vec:
+        """F_ext^T resolved in X_B, moment about ``p_ref`` (e.g. X_E.p or X_C.p) (6,).
+
+        Fast path (used per tick): with ``out`` given no array is allocated except a 3-vector.
+        """
+        W = self._W
+        R = X_T.R
+        if a_com_B is None:
+            np.matmul(R.T, self.gravity, out=self._gT)
+        else:
+            np.matmul(R.T, self.gravity - a_com_B, out=self._gT)
+        np.matmul(self._A, self._gT, out=W)
+        F_T = self.sign * ft_T - W if self.sign != 1.0 else ft_T - W
+        F = np.empty(6) if out is None else out
+        np.matmul(F_T.reshape(2, 3), R.T, out=F.reshape(2, 3))  # [R f; R m]
+        r = np.subtract(X_T.p, p_ref)
+        m = np.empty(3)
+        mujoco.mju_cross(m, r, F[:3])
+        F[3:] += m
+        return F
+
+    def com_acceleration(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
+        """Low-passed finite-difference acceleration of the tool COM in X_B (3,) [m/s²]."""
+        w = v_C[3:]
+        p_com = X_T.p + X_T.R @ self._com
+        v = v_C[:3] + _cross(w, p_com - X_C.p)
+        if self._v_prev is None or self._acc is None:
+            self._v_prev = v
+            return np.zeros(3)
+        a = (v - self._v_prev) / self.dt
+        self._v_prev = v
+        return self._acc.update(a).copy()
+
+    def reset(self) -> None:
+        self._v_prev = None
+        if self._acc is not None:
+            self._acc.reset()
+
+
+def infer_reading(ft_T_at_rest: Vec, R_T_B: Vec, params: ToolParams) -> Reading:
+    """Which convention a reading of the unloaded tool at rest follows (for a sign check)."""
+    W = ToolCompensator(params).weight_wrench_T(R_T_B)
+    f = np.asarray(ft_T_at_rest, dtype=float)[:3]
+    return "tool_on_sensor" if float(f @ W[:3]) >= 0.0 else "sensor_on_tool"

@@ -1,0 +1,309 @@
+"""Cartesian impedance controller of the Panda at the controlled point X_C (bit tip), Eq. (3)/(4).
+
+Control law (all vectors resolved in X_B = world, 6-vectors [linear; angular]):
+
+    e   = [p − p_c ; Log(R R_cᵀ)]                   pose error of X_C w.r.t. the command (6,)
+    F   = −K_d e − D_d (v − v_c)                     task wrench at X_C [N, N·m]    # Eq. (4)
+    τ   = J_Cᵀ F + N (K_ns (q_ns − q) − D_ns q̇) + bias                              (7,) [N·m]
+    N   = I − J_Cᵀ J̄ᵀ,   J̄ = M⁻¹ J_Cᵀ Λ,   Λ = (J_C M⁻¹ J_Cᵀ)⁻¹
+
+* ``bias`` = C(q, q̇) q̇ + g(q) is given by the caller (the real Panda compensates g itself; in
+  the twin the controller adds the full bias, i.e. gravity *and* Coriolis).
+* Orientation error: quaternion of R R_cᵀ (w ≥ 0 after a sign flip, i.e. the short way round),
+  turned into an exact rotation vector (axis·angle, |angle| ≤ π) in X_B.
+* K_d = diag(K_trans·I3, K_rot·I3) [N/m, N·m/rad]. D_d by the *factorisation design*
+  (Albu-Schäffer et al. 2003): D_d = ζ (Λ^½ K_d^½ + K_d^½ Λ^½), Λ^½ the symmetric square root
+  (eigh). For Λ diagonal this is D_ii = 2 ζ sqrt(Λ_ii K_ii), i.e. critical damping per axis at
+  ζ = 1. Λ, Λ^½, D_d and the nullspace projector N are *cached* and refreshed every
+  ``refresh_every`` ticks (default 10 ticks = 10 ms at 1 kHz): the arm's inertia changes slowly
+  against that, and this keeps the per-tick cost to a few matrix-vector products.
+* Nullspace posture term through the dynamically consistent projector N (τ_ns produces no
+  acceleration of X_C: J M⁻¹ N τ0 = 0).
+* Saturation like libfranka: the *user* torque u = τ − g(q) (what the Panda receives; it adds
+  gravity itself) is rate limited to ``dtau_max`` [N·m/s] against the last tick's user torque
+  (stateful); then the total τ is clipped to the joint torque limits ``tau_max`` [N·m].
+
+Shapes: q, dq, tau (7,), J (6, 7), M (7, 7). Quaternions are MuJoCo's [w, x, y, z].
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.control.state import Pose, RobotState
+
+Vec = NDArray[np.float64]
+
+N_JOINTS = 7
+PANDA_TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+PANDA_DTAU_MAX = 1000.0  # N·m/s
+
+
+# --------------------------------------------------------------------------------------------
+# rotation helpers (3-vectors and quaternions; fast enough to use per tick)
+# --------------------------------------------------------------------------------------------
+
+
+def quat_from_matrix(R: Vec, out: Vec | None = None) -> Vec:
+    """Unit quaternion [w, x, y, z] of a rotation matrix (3, 3)."""
+    q = np.empty(4) if out is None else out
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
+
+
+def matrix_from_quat(q: Vec) -> Vec:
+    """Rotation matrix (3, 3) of a unit quaternion [w, x, y, z]."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, q)
+    return R.reshape(3, 3)
+
+
+def rotvec_to_quat(phi: Vec, out: Vec | None = None) -> Vec:
+    """Exp map: rotation vector (3,) [rad] -> unit quaternion [w, x, y, z]."""
+    q = np.empty(4) if out is None else out
+    a, b, c = float(phi[0]), float(phi[1]), float(phi[2])
+    th = math.sqrt(a * a + b * b + c * c)
+    if th < 1e-12:
+        q[0], q[1], q[2], q[3] = 1.0, 0.5 * a, 0.5 * b, 0.5 * c
+        mujoco.mju_normalize4(q)
+    else:
+        s = math.sin(0.5 * th) / th
+        q[0], q[1], q[2], q[3] = math.cos(0.5 * th), s * a, s * b, s * c
+    return q
+
+
+def quat_to_rotvec(q: Vec, out: Vec | None = None) -> Vec:
+    """Log map, the short way round: quaternion -> rotation vector (3,), |angle| ≤ π."""
+    v = np.empty(3) if out is None else out
+    mujoco.mju_quat2Vel(v, q, 1.0)
+    return v
+
+
+def so3_exp(phi: Vec) -> Vec:
+    """Rotation matrix (3, 3) of a rotation vector (3,)."""
+    return matrix_from_quat(rotvec_to_quat(phi))
+
+
+def so3_log(R: Vec) -> Vec:
+    """Rotation vector (3,) of a rotation matrix (3, 3), |angle| ≤ π."""
+    return quat_to_rotvec(quat_from_matrix(R))
+
+
+def orientation_error(R: Vec, R_c: Vec) -> Vec:
+    """e_rot = Log(R R_cᵀ) (3,) in X_B: the rotation taking the command R_c onto R."""
+    q = quat_from_matrix(R)
+    qc_inv = quat_from_matrix(R_c)
+    mujoco.mju_negQuat(qc_inv, qc_inv)
+    qe = np.empty(4)
+    mujoco.mju_mulQuat(qe, q, qc_inv)
+    return quat_to_rotvec(qe)
+
+
+# --------------------------------------------------------------------------------------------
+# configuration
+# --------------------------------------------------------------------------------------------
+
+
+class ImpedanceConfig(BaseModel):
+    """Gains and limits of the Cartesian impedance (paper's values as defaults, SI units)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    K_trans: float = Field(1000.0, gt=0, description="translational stiffness K_d [N/m]")
+    K_rot: float = Field(30.0, gt=0, description="rotational stiffness K_d [N·m/rad]")
+    damping_ratio: float = Field(1.0, gt=0, description="ζ of the factorisation design [-]")
+    K_ns: float = Field(10.0, ge=0, description="nullspace posture stiffness [N·m/rad]")
+    D_ns: float = Field(3.0, ge=0, description="nullspace joint damping [N·m·s/rad]")
+    q_ns: tuple[float, ...] | None = Field(
+        None, description="nullspace posture (7,) [rad]; None: the q at reset()"
+    )
+    tau_max: tuple[float, ...] = Field(PANDA_TAU_MAX, description="joint torque limits [N·m]")
+    dtau_max: float = Field(PANDA_DTAU_MAX, gt=0, description="torque-rate limit [N·m/s]")
+    dt: float = Field(0.001, gt=0, description="control period [s]")
+    refresh_every: int = Field(10, ge=1, description="ticks between Λ / D_d / N refreshes")
+    lambda_reg: float = Field(
+        1e-6, ge=0, description="added to J M⁻¹ Jᵀ before inversion (near singularities)"
+    )
+
+    @field_validator("tau_max")
+    @classmethod
+    def _check_tau_max(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if len(v) != N_JOINTS or any(not (x > 0) for x in v):
+            raise ValueError(f"tau_max must be {N_JOINTS} positive numbers, got {v}")
+        return v
+
+    @field_validator("q_ns")
+    @classmethod
+    def _check_q_ns(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
+        if v is not None and (len(v) != N_JOINTS or not all(math.isfinite(x) for x in v)):
+            raise ValueError(f"q_ns must be {N_JOINTS} finite numbers, got {v}")
+        return v
+
+    @property
+    def stiffness(self) -> Vec:
+        """diag(K_d) (6,) [N/m ×3, N·m/rad ×3]."""
+        return np.array([self.K_trans] * 3 + [self.K_rot] * 3)
+
+
+def damping_factorisation(Lam: Vec, k_diag: Vec, zeta: float) -> Vec:
+    """D_d = ζ (Λ^½ K^½ + K^½ Λ^½) for K = diag(k_diag); symmetric positive definite (6, 6)."""
+    Lam_s = 0.5 * (Lam + Lam.T)
+    w, V = np.linalg.eigh(Lam_s)
+    S = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+    sk = np.sqrt(k_diag)
+    return zeta * (S * sk[None, :] + sk[:, None] * S)
+
+
+# --------------------------------------------------------------------------------------------
+# controller
+# --------------------------------------------------------------------------------------------
+
+
+class CartesianImpedance:
+    """Stateful Cartesian impedance at X_C: one :meth:`torque` call per 1 ms tick."""
+
+    def __init__(self, config: ImpedanceConfig | None = None) -> None:
+        self.config = cfg = config if config is not None else ImpedanceConfig()
+        n = N_JOINTS
+        self._N_refresh = cfg.refresh_every
+        self._k = cfg.stiffness
+        self._zeta = cfg.damping_ratio
+        self._tau_max = np.array(cfg.tau_max)
+        self._neg_tau_max = -self._tau_max
+        self._dtau = cfg.dtau_max * cfg.dt
+        self._q_ns = np.zeros(n) if cfg.q_ns is None else np.array(cfg.q_ns)
+        # cached dynamics (refreshed every N ticks)
+        self.Lambda = np.eye(6)
+        self.D = np.eye(6)
+        self.N = np.eye(n)
+        self._KD = np.zeros((6, 12))  # [K_d | D_d]  so that F = KD @ [e; v − v_c]
+        self._KD[:, :6] = np.diag(self._k)
+        self._N2 = np.zeros((n, 2 * n))  # [N K_ns | −N D_ns]  acting on [q_ns − q; q̇]
+        # work buffers (no allocation per tick)
+        self._eev = np.zeros(12)
+        self._e_lin = self._eev[0:3]
+        self._e_rot = self._eev[3:6]
+        self._ev = self._eev[6:12]
+        self._F = np.zeros(6)
+        self._z = np.zeros(2 * n)
+        self._z_q = self._z[:n]
+        self._z_dq = self._z[n:]
+        self._tau_task = np.zeros(n)
+        self._tau_ns = np.zeros(n)
+        self._u = np.zeros(n)
+        self._u_last = np.zeros(n)
+        self._tau = np.zeros(n)
+        self._quat = np.zeros(4)
+        self._qci = np.zeros(4)
+        self._qerr = np.zeros(4)
+        self._tick = 0
+
+    # ---- state -----------------------------------------------------------------------------
+    def reset(self, state: RobotState, tau_prev: Vec | None = None) -> None:
+        """Start from ``state``: posture target (if not configured) and rate-limiter memory.
+
+        The rate limiter remembers the *user* torque u = τ − g; it starts at 0 like libfranka's
+        torque interface, or at ``tau_prev − g`` when a previous command is handed over.
+        """
+        if self.config.q_ns is None:
+            self._q_ns[:] = state.q
+        if tau_prev is None:
+            self._u_last[:] = 0.0
+        else:
+            np.subtract(tau_prev, state.gravity, out=self._u_last)
+        self.refresh(state.M, state.J_C)
+        self._tick = 1  # the next refresh is due refresh_every ticks from now
+
+    @property
+    def q_ns(self) -> Vec:
+        return self._q_ns.copy()
+
+    def set_posture(self, q_ns: Vec) -> None:
+        """Change the nullspace posture target (7,) [rad]."""
+        self._q_ns[:] = q_ns
+
+    def refresh(self, M: Vec, J: Vec) -> None:
+        """Recompute Λ, D_d (factorisation design) and the dynamically consistent projector N."""
+        cfg = self.config
+        n = N_JOINTS
+        Minv = np.linalg.inv(M)
+        JMi = J @ Minv
+        Li = JMi @ J.T
+        if cfg.lambda_reg > 0.0:
+            Li.flat[::7] += cfg.lambda_reg
+        Lam = np.linalg.inv(Li)
+        Lam = 0.5 * (Lam + Lam.T)
+        self.Lambda = Lam
+        self.D = damping_factorisation(Lam, self._k, self._zeta)
+        self._KD[:, 6:] = self.D
+        JbarT = Lam @ JMi  # J̄ᵀ = Λ J M⁻¹  (6, 7)
+        self.N = np.eye(n) - J.T @ JbarT
+        self._N2[:, :n] = self.N * cfg.K_ns
+        self._N2[:, n:] = self.N * (-cfg.D_ns)
+
+    # ---- per tick --------------------------------------------------------------------------
+    def torque(self, state: RobotState, p_c: Vec, quat_c: Vec, v_c: Vec | None) -> Vec:
+        """Joint torque (7,) [N·m] pulling X_C to the command (p_c (3,), quat_c (4,), v_c (6,)).
+
+        Returns an internal buffer, overwritten on the next call (copy it to keep it).
+        """
+        if self._tick % self._N_refresh == 0:
+            self.refresh(state.M, state.J_C)
+        self._tick += 1
+        X = state.X_C
+        # pose error [p − p_c ; Log(R R_cᵀ)]
+        mujoco.mju_mat2Quat(self._quat, X.R.ravel())
+        mujoco.mju_negQuat(self._qci, quat_c)
+        mujoco.mju_mulQuat(self._qerr, self._quat, self._qci)
+        mujoco.mju_quat2Vel(self._e_rot, self._qerr, 1.0)
+        np.subtract(X.p, p_c, out=self._e_lin)
+        if v_c is None:
+            self._ev[:] = state.v_C
+        else:
+            np.subtract(state.v_C, v_c, out=self._ev)
+        # F = −(K e + D (v − v_c));  τ_task = J_Cᵀ F   (sign folded below)
+        np.matmul(self._KD, self._eev, out=self._F)
+        np.matmul(self._F, state.J_C, out=self._tau_task)
+        # nullspace: N (K_ns (q_ns − q) − D_ns q̇)
+        np.subtract(self._q_ns, state.q, out=self._z_q)
+        np.copyto(self._z_dq, state.dq)
+        np.matmul(self._N2, self._z, out=self._tau_ns)
+        return self._saturate(state)
+
+    def _saturate(self, state: RobotState) -> Vec:
+        g = state.gravity
+        u = self._u
+        # user torque u = τ − g = (bias − g) + τ_ns − J_Cᵀ(K e + D ė)
+        np.subtract(state.bias, g, out=u)
+        u += self._tau_ns
+        u -= self._tau_task
+        # rate limit against last tick's user torque
+        u -= self._u_last
+        np.minimum(u, self._dtau, out=u)
+        np.maximum(u, -self._dtau, out=u)
+        u += self._u_last
+        tau = self._tau
+        np.add(u, g, out=tau)
+        np.minimum(tau, self._tau_max, out=tau)
+        np.maximum(tau, self._neg_tau_max, out=tau)
+        np.subtract(tau, g, out=self._u_last)
+        return tau
+
+    def torque_pose(self, state: RobotState, x_c: Pose, v_c: Vec | None = None) -> Vec:
+        """Convenience: :meth:`torque` with the command as a :class:`Pose` (a copy is returned)."""
+        return self.torque(state, x_c.p, quat_from_matrix(x_c.R), v_c).copy()
+
+    @property
+    def last_wrench(self) -> Vec:
+        """The task wrench F = −K_d e − D_d (v − v_c) of the last tick (6,) at X_C, in X_B."""
+        return -self._F
+
+    @property
+    def last_error(self) -> Vec:
+        """The pose error e = [p − p_c; Log(R R_cᵀ)] of the last tick (6,)."""
+        return self._eev[:6].copy()

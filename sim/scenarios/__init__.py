@@ -1,0 +1,28 @@
+"""Headless scenarios: each drives the twin as fast as the CPU allows and returns a JSON summary.
+
+``REGISTRY`` maps the CLI name (``cotwin run NAME``) to ``module:function``; modules are imported
+lazily so a scenario's dependencies load only when it runs. Every function takes
+``(overrides: dict[str, str], seed: int)`` and returns a JSON-safe dict.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+REGISTRY: dict[str, str] = {
+    "screw-physics": "sim.scenarios.screw_physics:run",
+    "controller-check": "sim.scenarios.controller_check:run",
+    "insert": "sim.scenarios.insert:run",
+    "two-screws": "sim.scenarios.two_screws:run",
+}
+
+Scenario = Callable[..., dict[str, Any]]
+
+
+def load(name: str) -> Scenario:
+    if name not in REGISTRY:
+        raise KeyError(f"unknown scenario {name!r}; choose one of: {', '.join(sorted(REGISTRY))}")
+    module, func = REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module), func)  # type: ignore[no-any-return]

@@ -1,0 +1,335 @@
+"""Screw, bit and drill physics that depend on state; sim.world calls :class:`ScrewDrive` a tick.
+
+What MuJoCo computes by itself (models/screw.xml, models/drill.xml): the bit tip resting on the
+screw head (a real contact, so the F/T sensor and the joint torques see the axial force), the
+thread as a joint equality ``depth = p/(2 pi) * turn`` (the screw advances only by turning), the
+thread friction as the hinge's ``frictionloss``, the spindle's rigid-body dynamics and the
+reaction of the motor torque on the drill housing.
+
+What this module adds each tick (all in SI units, frames named in each function):
+
+- **Drill motor + clutch.** Spindle torque ``tau_m = tau_stall * (u - omega / omega_0)`` (DC motor
+  line, u = 1 while the trigger is on), clipped at the clutch setting ``tau_clutch``: when the
+  motor would give more than the clutch transmits, the clutch slips and the spindle gets
+  ``tau_clutch``. It is a MuJoCo actuator (gain + affine velocity bias, forcerange = clutch), so
+  the speed term is integrated implicitly: with an explicit speed term the light spindle
+  (2e-4 kg m^2) would ring at the step rate.
+- **Engagement (bit in the socket).** Engaged when the bit tip is on the screw axis within
+  ``lateral_tol_m``, the axes are parallel within ``angle_tol_deg`` and the bit presses the head
+  with at least ``engage_force_n``. While engaged, bit and screw are coupled by a stiff torsional
+  spring-damper (the hex flanks) acting as a Cartesian torque pair on the spindle and the screw
+  bodies, so the reaction reaches the drill housing, the F/T sensor and the arm.
+- **Cam-out.** The torque the hex can hold before the bit rides out of the socket grows with the
+  axial force: ``tau_cam = cam_base_nm + cam_gain_m * F_axial``. Above it the bit slips (event
+  ``cam_out``); it can re-engage only after 60 deg of relative rotation (hex symmetry).
+- **Thread friction.** Run-down torque ``T0 + mu_r * F_axial`` written into the hinge's
+  frictionloss (MuJoCo keeps it implicit and stable). Self-locking: an axial push reflects only
+  ``F p / (2 pi)`` onto the hinge (0.024 N m at 150 N), below the friction.
+- **Seating.** Once the head seats (depth = shank length L) the joint clamps: further turning
+  needs ``k_seat * (turn - turn_seat)`` (steep tightening torque), applied on the hinge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+TWO_PI = 2.0 * math.pi
+
+
+class ScrewConfig(BaseModel):
+    """An M6 socket-head cap screw in a threaded hole (defaults: M6x20, coarse pitch)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pitch_m: float = Field(1.0e-3, gt=0, le=5e-3, description="thread pitch (M6 coarse 1.0 mm)")
+    length_m: float = Field(0.020, gt=0.004, le=0.06, description="shank length L [m]")
+    mated_depth_m: float = Field(
+        0.002, ge=0, le=0.01, description="depth after the operator's initial thread mating"
+    )
+    rundown_torque_nm: float = Field(0.15, ge=0, le=5, description="thread friction T0 [N m]")
+    rundown_load_m: float = Field(
+        0.0015, ge=0, le=0.01, description="extra thread friction per newton of axial load [m]"
+    )
+    seat_stiffness_nm_per_rad: float = Field(
+        6.0, gt=0, le=500, description="tightening torque rise after seating [N m/rad]"
+    )
+    seat_damping: float = Field(0.02, ge=0, description="[N m s/rad] after seating")
+
+
+class DrillConfig(BaseModel):
+    """Electric drill (1.3 kg) on low gear with an adjustable clutch and a 5 mm hex bit."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    no_load_speed_rpm: float = Field(400.0, gt=0, le=3000)
+    stall_torque_nm: float = Field(5.0, gt=0, le=10.0)
+    clutch_torque_nm: float = Field(1.2, gt=0, le=10.0, description="clutch setting [N m]")
+    lateral_tol_m: float = Field(1.0e-3, gt=0, le=5e-3, description="bit-in-socket offset")
+    angle_tol_deg: float = Field(3.0, gt=0, le=20)
+    engage_force_n: float = Field(1.0, ge=0, le=50)
+    coupling_stiffness: float = Field(30.0, gt=0, le=200, description="hex flanks [N m/rad]")
+    coupling_damping: float = Field(0.05, ge=0, le=0.2, description="[N m s/rad]")
+    cam_base_nm: float = Field(0.25, ge=0, le=10)
+    cam_gain_m: float = Field(0.2, ge=0, le=1.0, description="cam-out torque per newton [m]")
+
+
+@dataclass(frozen=True, slots=True)
+class ScrewState:
+    """Per screw, per tick. depth from first thread engagement [m], angle of the hinge [rad]."""
+
+    index: int
+    placed: bool
+    depth_m: float
+    angle_rad: float
+    engaged: bool
+    seated: bool
+    torque_nm: float
+    axial_force_n: float
+    coupling_error_m: float
+    lateral_offset_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class DrillState:
+    on: bool
+    speed_rpm: float
+    motor_torque_nm: float
+    clutch_slipping: bool
+    engaged_screw: int | None
+    cam_out_count: int
+
+
+@dataclass(slots=True)
+class _Screw:
+    """MuJoCo addresses of one screw, resolved once, plus its mutable drive state."""
+
+    body: int
+    head_site: int
+    head_geom: int
+    depth_q: int
+    turn_q: int
+    depth_v: int
+    turn_v: int
+    placed: bool = False
+    engaged: bool = False
+    offset: float = 0.0  # spindle - screw angle at engagement [rad]
+    slip_ref: float = 0.0  # relative angle at the last cam-out [rad]
+    slipped: bool = False
+    torque: float = 0.0
+    axial: float = 0.0
+    lateral: float = 1.0
+
+
+class ScrewDrive:
+    """Drill motor, clutch, bit engagement and the screws' state-dependent torques.
+
+    Resolves every MuJoCo id once at construction (screws named ``s<i>_*`` by sim.world).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        n_screws: int,
+        screw: ScrewConfig,
+        drill: DrillConfig,
+    ) -> None:
+        self.m = model
+        self.cfg = screw
+        self.drill_cfg = drill
+        self.c = screw.pitch_m / TWO_PI  # depth per radian [m/rad]
+        J = mujoco.mjtObj.mjOBJ_JOINT
+        sp = mujoco.mj_name2id(model, J, "spindle")
+        self.spindle_q = int(model.jnt_qposadr[sp])
+        self.spindle_v = int(model.jnt_dofadr[sp])
+        self.spindle_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "spindle")
+        self.motor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "drill_motor")
+        self.omega0 = drill.no_load_speed_rpm * TWO_PI / 60.0
+        model.actuator_gainprm[self.motor, 0] = drill.stall_torque_nm
+        model.actuator_biasprm[self.motor, :3] = (0.0, 0.0, -drill.stall_torque_nm / self.omega0)
+        model.actuator_forcerange[self.motor] = (-drill.clutch_torque_nm, drill.clutch_torque_nm)
+        model.actuator_forcelimited[self.motor] = 1
+        self.tcp = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
+        self.bit_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "bit_tip")
+        self.screws: list[_Screw] = []
+        for i in range(n_screws):
+            dj = mujoco.mj_name2id(model, J, f"s{i}_depth")
+            tj = mujoco.mj_name2id(model, J, f"s{i}_turn")
+            self.screws.append(
+                _Screw(
+                    body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"s{i}_body"),
+                    head_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"s{i}_head_site"),
+                    head_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"s{i}_head_top"),
+                    depth_q=int(model.jnt_qposadr[dj]),
+                    turn_q=int(model.jnt_qposadr[tj]),
+                    depth_v=int(model.jnt_dofadr[dj]),
+                    turn_v=int(model.jnt_dofadr[tj]),
+                )
+            )
+        self._geom_screw = {s.head_geom: k for k, s in enumerate(self.screws)}
+        # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights,
+        # ignoring the polynomial coefficient; the light hinge (1/5e-4 = 2000) then makes the
+        # thread soft (0.6 mm under 150 N). Its true share in this constraint is
+        # (p/2pi)^2 / I ~ 5e-5, so the hinge's weight is set to the slide's (about 1): the
+        # coupling error drops to micrometres and the friction row (self-locking) stiffens too.
+        for s in self.screws:
+            model.dof_invweight0[s.turn_v] = model.dof_invweight0[s.depth_v]
+        self.on = False
+        self.motor_torque = 0.0
+        self.clutch_slipping = False
+        self.cam_out_count = 0
+        self.peak_torque = 0.0
+        self.events: list[tuple[str, int]] = []  # (kind, screw index), drained by the caller
+        self._f6 = np.zeros(6)
+        self._torque = np.zeros(3)
+
+    # ------------------------------------------------------------------ set-up
+    def place(self, data: mujoco.MjData, index: int, depth_m: float | None = None) -> None:
+        """Put screw ``index`` in its hole, already mated ``depth_m`` deep (operator's turns)."""
+        s = self.screws[index]
+        depth = self.cfg.mated_depth_m if depth_m is None else depth_m
+        data.qpos[s.depth_q] = depth
+        data.qpos[s.turn_q] = depth / self.c
+        data.qvel[s.depth_v] = 0.0
+        data.qvel[s.turn_v] = 0.0
+        s.placed, s.engaged, s.slipped, s.torque = True, False, False, 0.0
+        self._set_visible(index, True)
+
+    def remove(self, data: mujoco.MjData, index: int) -> None:
+        s = self.screws[index]
+        s.placed = s.engaged = False
+        data.qpos[s.depth_q] = 0.0
+        data.qpos[s.turn_q] = 0.0
+        self._set_visible(index, False)
+
+    def _set_visible(self, index: int, on: bool) -> None:
+        s = self.screws[index]
+        m = self.m
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] == s.body:
+                m.geom_rgba[g, 3] = (1.0 if on else 0.0) if g != s.head_geom else 0.0
+        m.geom_contype[s.head_geom] = 1 if on else 0
+        m.geom_conaffinity[s.head_geom] = 2 if on else 0
+
+    def seated(self, data: mujoco.MjData, index: int) -> bool:
+        s = self.screws[index]
+        return bool(s.placed and data.qpos[s.depth_q] >= self.cfg.length_m - 2e-5)
+
+    # ------------------------------------------------------------------ per tick
+    def apply(self, data: mujoco.MjData, qfrc: np.ndarray) -> None:
+        """Compute this tick's drill/screw torques (after mj_step1). Adds to ``qfrc``."""
+        dc, sc = self.drill_cfg, self.cfg
+        m = self.m
+        omega = float(data.qvel[self.spindle_v])
+        # Drill motor along its speed-torque line, clutch-limited (the actuator does the maths;
+        # here only the trigger and the read-out).
+        u = 1.0 if self.on else 0.0
+        data.ctrl[self.motor] = u
+        demand = dc.stall_torque_nm * (u - omega / self.omega0)
+        self.clutch_slipping = self.on and demand > dc.clutch_torque_nm
+        self.motor_torque = min(max(demand, -dc.clutch_torque_nm), dc.clutch_torque_nm)
+
+        axial = self._axial_forces(data)
+        tip = data.site_xpos[self.tcp]
+        bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
+        cos_tol = math.cos(math.radians(dc.angle_tol_deg))
+        for k, s in enumerate(self.screws):
+            if not s.placed:
+                continue
+            R = data.site_xmat[s.head_site].reshape(3, 3)
+            z_out = R[:, 2]
+            rel = tip - data.site_xpos[s.head_site]
+            along = float(rel @ z_out)
+            s.lateral = float(np.linalg.norm(rel - along * z_out))
+            s.axial = axial.get(k, 0.0)
+            # Thread friction grows with axial load (Coulomb on the flanks).
+            m.dof_frictionloss[s.turn_v] = sc.rundown_torque_nm + sc.rundown_load_m * s.axial
+            aligned = s.lateral <= dc.lateral_tol_m and float(-bit_axis @ z_out) >= cos_tol
+            rel_angle = float(data.qpos[self.spindle_q] - data.qpos[s.turn_q])
+            if not s.engaged:
+                rearm = not s.slipped or abs(rel_angle - s.slip_ref) >= math.pi / 3.0
+                if aligned and s.axial >= dc.engage_force_n and rearm:
+                    s.engaged, s.slipped, s.offset = True, False, rel_angle
+                    self.events.append(("engaged", k))
+            elif not aligned or s.axial < 0.5 * dc.engage_force_n:
+                s.engaged = False
+                self.events.append(("disengaged", k))
+            tau = 0.0
+            if s.engaged:
+                d_omega = omega - float(data.qvel[s.turn_v])
+                tau = dc.coupling_stiffness * (rel_angle - s.offset) + dc.coupling_damping * d_omega
+                if abs(tau) > dc.cam_base_nm + dc.cam_gain_m * s.axial:
+                    s.engaged, s.slipped, s.slip_ref = False, True, rel_angle
+                    self.cam_out_count += 1
+                    self.events.append(("cam_out", k))
+                    tau = 0.0
+            s.torque = tau
+            if tau != 0.0:
+                # Torque pair about the screw axis (into the hole = -z_out): the screw gets +tau,
+                # the spindle body -tau; the spindle's reaction reaches the housing and F/T sensor.
+                np.multiply(-z_out, tau, out=self._torque)
+                self._apply_torque(data, s.body, self._torque, qfrc)
+                np.negative(self._torque, out=self._torque)
+                self._apply_torque(data, self.spindle_body, self._torque, qfrc)
+                self.peak_torque = max(self.peak_torque, abs(tau))
+            # Seated: the clamped joint resists further turning steeply.
+            over = float(data.qpos[s.turn_q]) - sc.length_m / self.c
+            if over > 0.0:
+                qfrc[s.turn_v] -= sc.seat_stiffness_nm_per_rad * over + sc.seat_damping * float(
+                    data.qvel[s.turn_v]
+                )
+
+    def _apply_torque(
+        self, data: mujoco.MjData, body: int, torque: np.ndarray, qfrc: np.ndarray
+    ) -> None:
+        mujoco.mj_applyFT(self.m, data, np.zeros(3), torque, data.xipos[body], body, qfrc)
+
+    def _axial_forces(self, data: mujoco.MjData) -> dict[int, float]:
+        """Normal force of the bit tip on each screw head [N], from MuJoCo's contacts."""
+        out: dict[int, float] = {}
+        bit = self.bit_geom
+        for i in range(data.ncon):
+            con = data.contact[i]
+            g1, g2 = int(con.geom1), int(con.geom2)
+            if bit not in (g1, g2):
+                continue
+            other = g2 if g1 == bit else g1
+            k = self._geom_screw.get(other)
+            if k is None:
+                continue
+            mujoco.mj_contactForce(self.m, data, i, self._f6)
+            out[k] = out.get(k, 0.0) + abs(float(self._f6[0]))
+        return out
+
+    # ------------------------------------------------------------------ read-out
+    def screw_state(self, data: mujoco.MjData, index: int) -> ScrewState:
+        s = self.screws[index]
+        depth = float(data.qpos[s.depth_q])
+        turn = float(data.qpos[s.turn_q])
+        return ScrewState(
+            index=index,
+            placed=s.placed,
+            depth_m=depth,
+            angle_rad=turn,
+            engaged=s.engaged,
+            seated=self.seated(data, index),
+            torque_nm=s.torque,
+            axial_force_n=s.axial,
+            coupling_error_m=depth - self.c * turn,
+            lateral_offset_m=s.lateral,
+        )
+
+    def drill_state(self, data: mujoco.MjData) -> DrillState:
+        eng = next((k for k, s in enumerate(self.screws) if s.engaged), None)
+        return DrillState(
+            on=self.on,
+            speed_rpm=float(data.qvel[self.spindle_v]) * 60.0 / TWO_PI,
+            motor_torque_nm=self.motor_torque,
+            clutch_slipping=self.clutch_slipping,
+            engaged_screw=eng,
+            cam_out_count=self.cam_out_count,
+        )

@@ -1,0 +1,1 @@
+"""Vision on simulated sensor data: depth camera, screw pose, skeleton tracking, virtual buttons."""

@@ -1,0 +1,327 @@
+"""The cell in MuJoCo: loads and assembles the model, resolves ids once, steps at 1 ms.
+
+Assembly (MjSpec): models/cell.xml + models/panda.xml at site ``robot_mount`` + models/drill.xml at
+the flange site ``X_E`` + models/screw.xml at every ``hole_<i>`` (prefix ``s<i>_``); the plate tilt
+comes from :class:`WorldConfig`.
+
+Frames: X_B = MuJoCo world (robot base at the origin, table top z = 0); X_E flange, X_T F/T sensor
+(tool side), X_C = ``tcp`` the bit tip; X_S of screw i = site ``s<i>_head_site`` (z out of the
+plate). Poses are :class:`~sim.control.state.Pose` (p [m], R columns = axes, in X_B).
+
+A tick (:meth:`World.step`): ``mj_step1`` (kinematics, M, bias, contacts at the current state) →
+the caller reads :meth:`robot_state` and sets the arm torque → :meth:`World.step` adds the human
+wrench, the screw/drill torques and the joints' residual Coulomb friction, then ``mj_step2``.
+
+Joint torque sensors: tau_J = the torque the link side receives (actuator − residual friction +
+passive damping − rotor inertia · q̈), as on the Panda, whose sensors sit after the gearbox.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim.control.state import Pose, RobotState
+from sim.screw import DrillConfig, DrillState, ScrewConfig, ScrewDrive, ScrewState
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+N_ARM = 7
+TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+#: "ready" pose: bit pointing down, tip ~0.35 m above the table, in front of the robot.
+Q_HOME = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, 0.785398])
+TouchPoint = Literal["flange", "tool"]
+
+
+class TableConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    tilt_deg: float = Field(0.0, ge=-20.0, le=20.0, description="work plate tilt about its x")
+    tilt_axis: Literal["x", "y"] = "x"
+
+
+class WorldConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    table: TableConfig = TableConfig()
+    screw: ScrewConfig = ScrewConfig()
+    drill: DrillConfig = DrillConfig()
+    joint_coulomb_nm: tuple[float, ...] = Field(
+        (0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05),
+        description="residual Coulomb friction left by the inner torque loop [N m]",
+    )
+    torque_sensor_noise_nm: float = Field(0.0, ge=0.0, le=1.0, description="tau_J noise std")
+    ft_noise_n: float = Field(0.0, ge=0.0, le=5.0, description="F/T force noise std [N]")
+
+
+def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
+    """Assemble the cell from models/*.xml. Returns the compiled model and the number of holes."""
+    cell = mujoco.MjSpec.from_file(str(MODELS / "cell.xml"))
+    panda = mujoco.MjSpec.from_file(str(MODELS / "panda.xml"))
+    drill = mujoco.MjSpec.from_file(str(MODELS / "drill.xml"))
+    plate = cell.body("plate")
+    a = math.radians(cfg.table.tilt_deg) / 2.0
+    plate.quat = (
+        [math.cos(a), math.sin(a), 0.0, 0.0]
+        if cfg.table.tilt_axis == "x"
+        else [math.cos(a), 0.0, math.sin(a), 0.0]
+    )
+    holes = sorted(
+        (s for s in cell.sites if s.name.startswith("hole_")), key=lambda s: int(s.name[5:])
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # empty prefixes keep the published names
+        panda.attach(drill, site=panda.site("X_E"), prefix="")
+        cell.attach(panda, site=cell.site("robot_mount"), prefix="")
+        for i, site in enumerate(holes):
+            add_screw(cell, site, i, cfg.screw)
+    return quiet_compile(cell), len(holes)
+
+
+def add_screw(spec: mujoco.MjSpec, site: mujoco.MjsSite, index: int, cfg: ScrewConfig) -> None:
+    """Attach models/screw.xml at ``site`` as screw ``index`` (names ``s<index>_*``)."""
+    screw = mujoco.MjSpec.from_file(str(MODELS / "screw.xml"))
+    L = cfg.length_m
+    screw.joint("depth").range = [0.0, L + 2e-4]
+    placement = {"shank": L / 2, "head": L + 0.003, "socket": L + 0.00605, "head_top": L + 0.0045}
+    for g in screw.body("body").geoms:
+        if g.name in placement:
+            g.pos = [0.0, 0.0, placement[g.name]]
+        if g.name == "shank":
+            g.size = [0.003, L / 2, 0.0]
+    screw.site("head_site").pos = [0.0, 0.0, L + 0.006]
+    screw.equality("thread").data[1] = cfg.pitch_m / (2 * math.pi)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        spec.attach(screw, site=site, prefix=f"s{index}_")
+
+
+def quiet_compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile without MuJoCo's note about empty attach prefixes (the names are ours)."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: None)
+    try:
+        return spec.compile()
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+@dataclass(frozen=True, slots=True)
+class HumanWrench:
+    """A wrench the operator applies at a touch point, in X_B [N, N m]."""
+
+    point: TouchPoint
+    force: np.ndarray
+    torque: np.ndarray
+
+
+class World:
+    """The cell's physics. No threads, no I/O: the caller steps it."""
+
+    def __init__(self, config: WorldConfig | None = None, seed: int = 0) -> None:
+        self.config = config or WorldConfig()
+        self.model, self.n_holes = build_model(self.config)
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        self.rng = np.random.default_rng(seed)
+        m = self.model
+        name = mujoco.mj_name2id
+        jids = [name(m, mujoco.mjtObj.mjOBJ_JOINT, f"joint{i + 1}") for i in range(N_ARM)]
+        self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self.vadr = np.array([m.jnt_dofadr[j] for j in jids])
+        # Arm dofs are contiguous: slices are views, not copies.
+        assert np.all(np.diff(self.qadr) == 1) and np.all(np.diff(self.vadr) == 1)
+        self.qs = slice(int(self.qadr[0]), int(self.qadr[0]) + N_ARM)
+        self.vs = slice(int(self.vadr[0]), int(self.vadr[0]) + N_ARM)
+        self.act = np.array(
+            [name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"tau{i + 1}") for i in range(N_ARM)]
+        )
+        assert np.all(np.diff(self.act) == 1)
+        self.acts = slice(int(self.act[0]), int(self.act[0]) + N_ARM)
+        site = lambda n: name(m, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
+        self.site_E, self.site_T, self.site_C = site("X_E"), site("X_T"), site("tcp")
+        self.touch_site = {"flange": site("touch_flange"), "tool": site("touch_tool")}
+        self.touch_body = {k: int(m.site_bodyid[v]) for k, v in self.touch_site.items()}
+        self.hole_sites = [site(f"hole_{i}") for i in range(self.n_holes)]
+        self.screw_sites = [site(f"s{i}_head_site") for i in range(self.n_holes)]
+        self.camera_id = name(m, mujoco.mjtObj.mjOBJ_CAMERA, "d435i")
+        self.hand_mocap = int(m.body_mocapid[name(m, mujoco.mjtObj.mjOBJ_BODY, "operator_hand")])
+        self.torso_mocap = int(m.body_mocapid[name(m, mujoco.mjtObj.mjOBJ_BODY, "operator_torso")])
+        f_id = name(m, mujoco.mjtObj.mjOBJ_SENSOR, "ft_force")
+        t_id = name(m, mujoco.mjtObj.mjOBJ_SENSOR, "ft_torque")
+        self.ft_f = slice(int(m.sensor_adr[f_id]), int(m.sensor_adr[f_id]) + 3)
+        self.ft_t = slice(int(m.sensor_adr[t_id]), int(m.sensor_adr[t_id]) + 3)
+        self.armature = m.dof_armature[self.vs].copy()
+        self.coulomb = np.asarray(self.config.joint_coulomb_nm, dtype=float)
+        drill_body = name(m, mujoco.mjtObj.mjOBJ_BODY, "drill")
+        spindle_body = name(m, mujoco.mjtObj.mjOBJ_BODY, "spindle")
+        #: what lies beyond the F/T sensor (drill housing + spindle): mass and COM in X_T
+        self.tool_mass = float(m.body_subtreemass[drill_body])
+        self.drive = ScrewDrive(m, self.n_holes, self.config.screw, self.config.drill)
+        self._drill_body, self._spindle_body = drill_body, spindle_body
+        # Preallocated work arrays.
+        self._M = np.zeros((m.nv, m.nv))
+        self._J = np.zeros((3, m.nv))
+        self._Jr = np.zeros((3, m.nv))
+        self._JE = np.zeros((6, N_ARM))
+        self._JC = np.zeros((6, N_ARM))
+        self._tau_cmd = np.zeros(N_ARM)
+        self._tau_J = np.zeros(N_ARM)
+        self._ft = np.zeros(6)
+        self._grav = np.zeros(m.nv)
+        self.human: HumanWrench | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q: np.ndarray | None = None) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self.qs] = Q_HOME if q is None else q
+        for i in range(self.n_holes):
+            self.drive.remove(self.data, i)
+        self.drive.on = False
+        self.human = None
+        self._tau_cmd[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        self._tau_cmd[:] = self.data.qfrc_bias[self.vs]
+        self._tau_J[:] = self._tau_cmd
+        mujoco.mj_step1(self.model, self.data)
+
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    def tool_com_T(self) -> np.ndarray:
+        """Centre of mass of drill + spindle in X_T [m] (current spindle angle)."""
+        d = self.data
+        com = d.subtree_com[self._drill_body]
+        R = d.site_xmat[self.site_T].reshape(3, 3)
+        return np.asarray(R.T @ (com - d.site_xpos[self.site_T]))
+
+    def pose(self, site_id: int) -> Pose:
+        d = self.data
+        return Pose(d.site_xpos[site_id].copy(), d.site_xmat[site_id].reshape(3, 3).copy())
+
+    def site_id(self, name: str) -> int:
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
+        if i < 0:
+            raise KeyError(f"no site named {name!r}")
+        return int(i)
+
+    def jacobian(self, site_id: int, out: np.ndarray) -> np.ndarray:
+        """Geometric Jacobian (6, 7) of a site in X_B, [linear; angular], arm columns."""
+        mujoco.mj_jacSite(self.model, self.data, self._J, self._Jr, site_id)
+        out[:3] = self._J[:, self.vs]
+        out[3:] = self._Jr[:, self.vs]
+        return out
+
+    def robot_state(self) -> RobotState:
+        """What the controller measures this tick (valid after mj_step1, i.e. between steps)."""
+        m, d = self.model, self.data
+        mujoco.mj_fullM(m, d, self._M)
+        M = self._M[self.vs, self.vs] - np.diag(self.armature)
+        bias = d.qfrc_bias[self.vs].copy()
+        # g(q): bias at zero velocity (mj_rne with the velocities zeroed for one call).
+        qvel = d.qvel.copy()
+        d.qvel[:] = 0.0
+        mujoco.mj_rne(m, d, 0, self._grav)
+        d.qvel[:] = qvel
+        JE = self.jacobian(self.site_E, self._JE).copy()
+        JC = self.jacobian(self.site_C, self._JC).copy()
+        dq = d.qvel[self.vs].copy()
+        # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
+        # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
+        ft = -np.concatenate((d.sensordata[self.ft_f], d.sensordata[self.ft_t]))
+        if self.config.ft_noise_n > 0:
+            ft[:3] += self.rng.normal(0.0, self.config.ft_noise_n, 3)
+            ft[3:] += self.rng.normal(0.0, self.config.ft_noise_n * 0.01, 3)
+        tau_J = self._tau_J.copy()
+        if self.config.torque_sensor_noise_nm > 0:
+            tau_J += self.rng.normal(0.0, self.config.torque_sensor_noise_nm, N_ARM)
+        return RobotState(
+            q=d.qpos[self.qs].copy(),
+            dq=dq,
+            tau_J=tau_J,
+            tau_cmd=self._tau_cmd.copy(),
+            M=M,
+            bias=bias,
+            gravity=self._grav[self.vs].copy(),
+            X_E=self.pose(self.site_E),
+            X_T=self.pose(self.site_T),
+            X_C=self.pose(self.site_C),
+            J_E=JE,
+            J_C=JC,
+            v_C=JC @ dq,
+            ft_T=ft,
+            t=float(d.time),
+        )
+
+    # ------------------------------------------------------------------ inputs
+    def set_arm_torque(self, tau: np.ndarray) -> None:
+        """Commanded link-side torques [N m] for the next step (clipped to the Panda's limits)."""
+        np.clip(tau, -TAU_MAX, TAU_MAX, out=self._tau_cmd)
+
+    def set_human_wrench(
+        self, point: TouchPoint, force: np.ndarray, torque: np.ndarray | None = None
+    ) -> None:
+        self.human = HumanWrench(
+            point, np.asarray(force, float), np.zeros(3) if torque is None else np.asarray(torque)
+        )
+
+    def clear_human_wrench(self) -> None:
+        self.human = None
+
+    def place_screw(self, index: int, depth_m: float | None = None) -> None:
+        if not 0 <= index < self.n_holes:
+            raise ValueError(f"hole must be in 0..{self.n_holes - 1}, got {index}")
+        self.drive.place(self.data, index, depth_m)
+        mujoco.mj_step1(self.model, self.data)
+
+    def set_drill(self, on: bool) -> None:
+        self.drive.on = bool(on)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> None:
+        """Finish this tick with the commanded torque, then start the next (mj_step2, mj_step1)."""
+        m, d = self.model, self.data
+        qfrc = d.qfrc_applied
+        qfrc[:] = 0.0
+        h = self.human
+        if h is not None:
+            b = self.touch_body[h.point]
+            mujoco.mj_applyFT(
+                m, d, h.force, h.torque, d.site_xpos[self.touch_site[h.point]], b, qfrc
+            )
+        self.drive.apply(d, qfrc)
+        dq = d.qvel[self.vs]
+        friction = self.coulomb * np.tanh(dq / 0.02)
+        d.ctrl[self.acts] = self._tau_cmd - friction
+        mujoco.mj_step2(m, d)
+        # Link-side torque the joint sensors read for this step.
+        self._tau_J[:] = (
+            d.qfrc_actuator[self.vs] + d.qfrc_passive[self.vs] - self.armature * d.qacc[self.vs]
+        )
+        mujoco.mj_step1(m, d)
+
+    # ------------------------------------------------------------------ read-out
+    def screw_states(self) -> list[ScrewState]:
+        return [self.drive.screw_state(self.data, i) for i in range(self.n_holes)]
+
+    def drill_state(self) -> DrillState:
+        return self.drive.drill_state(self.data)
+
+    def screw_frame(self, index: int) -> Pose:
+        """Ground-truth X_S of screw ``index`` (head top centre, z out of the plate)."""
+        return self.pose(self.screw_sites[index])
+
+    def hole_frame(self, index: int) -> Pose:
+        return self.pose(self.hole_sites[index])
+
+    def is_finite(self) -> bool:
+        d = self.data
+        return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
