@@ -7,6 +7,7 @@ what a button press or a push *does* is decided by the Twin.
 
 from __future__ import annotations
 
+import asyncio
 import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
@@ -46,6 +47,29 @@ class CommandSpec:
     doc: str = ""
 
 
+async def _fresh_frame(runner: SimRunner, after_seq: int, timeout: float = 0.1) -> None:
+    """Wait (briefly) for a frame published after the command, so that the reply shows the
+    state the twin reached on the tick after it (e.g. the FSM's answer to GO)."""
+    if runner.status()["paused"]:
+        return
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while loop.time() < end:
+        frame = runner.latest
+        if frame is not None and frame.seq > after_seq:
+            return
+        await asyncio.sleep(0.004)
+
+
+async def _twin_call(runner: SimRunner, fn: Callable[[Any], Any]) -> Any:
+    """Run ``fn(twin)`` in the sim thread, then wait for the next frame."""
+    frame = runner.latest
+    seq = frame.seq if frame is not None else -1
+    out = await runner.call(fn, CommandTimeout)
+    await _fresh_frame(runner, seq)
+    return out
+
+
 def _result(name: str, runner: SimRunner, result: Any = None, **extra: Any) -> CommandResult:
     frame = runner.latest
     data = frame.data if frame is not None else {}
@@ -77,7 +101,7 @@ def _jsonable(value: Any) -> Any:
 
 
 async def _press(runner: SimRunner, button: str, args: ButtonRequest) -> CommandResult:
-    out = await runner.call(lambda twin: twin.press(button, source=args.source), CommandTimeout)
+    out = await _twin_call(runner, lambda twin: twin.press(button, source=args.source))
     return _result(button.lower(), runner, out, confirmed=f"BUTTON_{button}")
 
 
@@ -91,7 +115,7 @@ async def _rest(runner: SimRunner, args: ButtonRequest) -> CommandResult:
 
 async def _place_screw(runner: SimRunner, args: PlaceScrewRequest) -> CommandResult:
     xy = (args.x, args.y) if args.x is not None and args.y is not None else None
-    out = await runner.call(lambda twin: twin.place_screw(hole=args.hole, xy=xy), CommandTimeout)
+    out = await _twin_call(runner, lambda twin: twin.place_screw(hole=args.hole, xy=xy))
     return _result("place_screw", runner, out)
 
 
@@ -105,7 +129,7 @@ async def _push(runner: SimRunner, args: HumanForceRequest) -> CommandResult:
 
 async def _set_gains(runner: SimRunner, args: GainChanges) -> CommandResult:
     changes = args.model_dump()
-    out = await runner.call(lambda twin: twin.set_gains(changes), CommandTimeout)
+    out = await _twin_call(runner, lambda twin: twin.set_gains(changes))
     return _result("set_gains", runner, out)
 
 
@@ -124,8 +148,6 @@ def read_gains(twin: Any) -> Any:
 
 
 async def _clock(runner: SimRunner, name: str, fut: Any) -> CommandResult:
-    import asyncio
-
     await asyncio.wait_for(asyncio.wrap_future(fut), CommandTimeout)
     return _result(name, runner, runner.status())
 

@@ -185,7 +185,6 @@ class ScrewDrive:
         self.peak_torque = 0.0
         self.events: list[tuple[str, int]] = []  # (kind, screw index), drained by the caller
         self._f6 = np.zeros(6)
-        self._torque = np.zeros(3)
 
     # ------------------------------------------------------------------ set-up
     def place(self, data: mujoco.MjData, index: int, depth_m: float | None = None) -> None:
@@ -221,7 +220,12 @@ class ScrewDrive:
 
     # ------------------------------------------------------------------ per tick
     def apply(self, data: mujoco.MjData, qfrc: np.ndarray) -> None:
-        """Compute this tick's drill/screw torques (after mj_step1). Adds to ``qfrc``."""
+        """Compute this tick's drill/screw torques (after mj_step1).
+
+        Cartesian torques go into ``data.xfrc_applied`` (so MuJoCo's force/torque sensors see
+        them, which they don't for generalized forces); the seating torque, on the screw's own
+        hinge, is added to ``qfrc``. The caller zeroes both before the tick.
+        """
         dc, sc = self.drill_cfg, self.cfg
         m = self.m
         omega = float(data.qvel[self.spindle_v])
@@ -271,10 +275,9 @@ class ScrewDrive:
             if tau != 0.0:
                 # Torque pair about the screw axis (into the hole = -z_out): the screw gets +tau,
                 # the spindle body -tau; the spindle's reaction reaches the housing and F/T sensor.
-                np.multiply(-z_out, tau, out=self._torque)
-                self._apply_torque(data, s.body, self._torque, qfrc)
-                np.negative(self._torque, out=self._torque)
-                self._apply_torque(data, self.spindle_body, self._torque, qfrc)
+                torque = -tau * z_out
+                data.xfrc_applied[s.body, 3:] += torque
+                data.xfrc_applied[self.spindle_body, 3:] -= torque
                 self.peak_torque = max(self.peak_torque, abs(tau))
             # Seated: the clamped joint resists further turning steeply.
             over = float(data.qpos[s.turn_q]) - sc.length_m / self.c
@@ -282,11 +285,6 @@ class ScrewDrive:
                 qfrc[s.turn_v] -= sc.seat_stiffness_nm_per_rad * over + sc.seat_damping * float(
                     data.qvel[s.turn_v]
                 )
-
-    def _apply_torque(
-        self, data: mujoco.MjData, body: int, torque: np.ndarray, qfrc: np.ndarray
-    ) -> None:
-        mujoco.mj_applyFT(self.m, data, np.zeros(3), torque, data.xipos[body], body, qfrc)
 
     def _axial_forces(self, data: mujoco.MjData) -> dict[int, float]:
         """Normal force of the bit tip on each screw head [N], from MuJoCo's contacts."""

@@ -18,8 +18,10 @@ passive damping − rotor inertia · q̈), as on the Panda, whose sensors sit af
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -75,8 +77,7 @@ def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
     holes = sorted(
         (s for s in cell.sites if s.name.startswith("hole_")), key=lambda s: int(s.name[5:])
     )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # empty prefixes keep the published names
+    with quiet_mujoco():
         panda.attach(drill, site=panda.site("X_E"), prefix="")
         cell.attach(panda, site=cell.site("robot_mount"), prefix="")
         for i, site in enumerate(holes):
@@ -97,19 +98,26 @@ def add_screw(spec: mujoco.MjSpec, site: mujoco.MjsSite, index: int, cfg: ScrewC
             g.size = [0.003, L / 2, 0.0]
     screw.site("head_site").pos = [0.0, 0.0, L + 0.006]
     screw.equality("thread").data[1] = cfg.pitch_m / (2 * math.pi)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with quiet_mujoco():
         spec.attach(screw, site=site, prefix=f"s{index}_")
 
 
-def quiet_compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
-    """Compile without MuJoCo's note about empty attach prefixes (the names are ours)."""
+@contextlib.contextmanager
+def quiet_mujoco() -> Iterator[None]:
+    """Silence MuJoCo's note about empty attach prefixes (we keep the published names)."""
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda msg: None)
     try:
-        return spec.compile()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
     finally:
         mujoco.set_mju_user_warning(previous)
+
+
+def quiet_compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    with quiet_mujoco():
+        return spec.compile()
 
 
 @dataclass(frozen=True, slots=True)
@@ -291,12 +299,16 @@ class World:
         m, d = self.model, self.data
         qfrc = d.qfrc_applied
         qfrc[:] = 0.0
+        xfrc = d.xfrc_applied
+        xfrc[:] = 0.0
         h = self.human
         if h is not None:
+            # Cartesian (at the body's COM), so that the F/T sensor sees a hand on the drill:
+            # MuJoCo's force sensors ignore generalized forces.
             b = self.touch_body[h.point]
-            mujoco.mj_applyFT(
-                m, d, h.force, h.torque, d.site_xpos[self.touch_site[h.point]], b, qfrc
-            )
+            lever = d.site_xpos[self.touch_site[h.point]] - d.xipos[b]
+            xfrc[b, :3] = h.force
+            xfrc[b, 3:] = h.torque + np.cross(lever, h.force)
         self.drive.apply(d, qfrc)
         dq = d.qvel[self.vs]
         friction = self.coulomb * np.tanh(dq / 0.02)

@@ -51,6 +51,7 @@ class ScrewRig:
         for _ in range(n):
             mujoco.mj_step1(m, d)
             d.qfrc_applied[:] = 0.0
+            d.xfrc_applied[:] = 0.0
             d.qfrc_applied[self.rig_v] = self.weight - self.axial_force
             self.drive.apply(d, d.qfrc_applied)
             mujoco.mj_step2(m, d)

@@ -121,7 +121,9 @@ class CameraIntrinsics:
     def project(self, points_C: Vec) -> Vec:
         """Pixel coordinates (N, 2) [u, v] of points (N, 3) in X_C (z > 0)."""
         p = np.atleast_2d(points_C)
-        return np.stack([self.fx * p[:, 0] / p[:, 2] + self.cx, self.fy * p[:, 1] / p[:, 2] + self.cy], 1)
+        return np.stack(
+            [self.fx * p[:, 0] / p[:, 2] + self.cx, self.fy * p[:, 1] / p[:, 2] + self.cy], 1
+        )
 
     def deproject(self, depth: Vec) -> Vec:
         """Points in X_C (H, W, 3) from a z-depth image (H, W); invalid pixels (0) give NaN."""

@@ -48,7 +48,7 @@ class ScrewDetectorConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    crop_radius: float = Field(0.04, gt=0.005, le=0.5, description="crop sphere radius [m]")
+    crop_radius: float = Field(0.06, gt=0.005, le=0.5, description="crop sphere radius [m]")
     head_radius: float = Field(0.005, gt=0.0, description="screw head radius [m]")
     head_height: float = Field(0.006, gt=0.0, description="screw head height [m]")
     shank_radius: float = Field(0.003, gt=0.0, description="screw shank radius [m]")
@@ -189,18 +189,14 @@ class ScrewDetector:
         if pts.shape[0] < cfg.min_plane_points:
             raise ScrewNotFoundError(f"only {pts.shape[0]} points within the crop")
         rng = np.random.default_rng(cfg.seed)
-        plane = fit_plane(pts, cfg.ransac_iters, cfg.plane_tol, cfg.refine_sigmas, rng)
-        n = plane.normal if plane.normal @ (fl[0].X_BC.p - plane.point) > 0 else -plane.normal
-        if np.count_nonzero(plane.inliers) < cfg.min_plane_points:
-            raise ScrewNotFoundError("too few points on the table plane")
-        # pass 1: find the blob; pass 2: refit the plane away from it and measure again
-        blob_c = self._blob_centre(fl, clouds, crops, plane.point, n, est)
-        far = np.linalg.norm(np.cross(pts - blob_c, n), axis=1) > 2.0 * cfg.head_radius
-        plane = fit_plane(pts[far], cfg.ransac_iters, cfg.plane_tol, cfg.refine_sigmas, rng)
-        n = plane.normal if plane.normal @ (fl[0].X_BC.p - plane.point) > 0 else -plane.normal
-        top, height, n_top = self._head_top(fl, clouds, crops, plane.point, n, blob_c)
+        # pass 1: plane of the whole crop, find the blob; pass 2: refit the plane without it
+        plane = self._plane(pts, fl[0].X_BC.p, rng)
+        blob_c = self._blob_centre(clouds, crops, plane, est)
+        far = np.linalg.norm(np.cross(pts - blob_c, plane.normal), axis=1) > 2.0 * cfg.head_radius
+        plane = self._plane(pts[far], fl[0].X_BC.p, rng)
+        top, height, n_top = self._head_top(fl, clouds, crops, plane.point, plane.normal, blob_c)
         return ScrewDetection(
-            X_S=screw_frame(top, n, cfg.x_ref),
+            X_S=screw_frame(top, plane.normal, cfg.x_ref),
             n_points=int(pts.shape[0]),
             n_head=n_top,
             residual=plane.rms,
@@ -210,43 +206,56 @@ class ScrewDetector:
         )
 
     # -- steps -------------------------------------------------------------------------------
+    def _plane(self, pts: Vec, camera_p: Vec, rng: np.random.Generator) -> PlaneFit:
+        """Robust table plane with its normal turned toward the camera."""
+        cfg = self.config
+        plane = fit_plane(pts, cfg.ransac_iters, cfg.plane_tol, cfg.refine_sigmas, rng)
+        if np.count_nonzero(plane.inliers) < cfg.min_plane_points:
+            raise ScrewNotFoundError("too few points on the table plane")
+        if plane.normal @ (camera_p - plane.point) < 0.0:
+            plane = PlaneFit(plane.point, -plane.normal, plane.rms, plane.sigma, plane.inliers)
+        return plane
+
     def _heights(self, cloud: Vec, crop: NDArray[np.bool_], p0: Vec, n: Vec) -> tuple[Vec, Vec]:
         """Raw and median-filtered heights above the plane (H, W); NaN outside the crop."""
-        h = (cloud - p0) @ n
-        h = np.where(crop, h, np.nan)
+        h = np.where(crop, (cloud - p0) @ n, np.nan)
         filled = np.where(np.isfinite(h), h, 0.0).astype(np.float32)
         k = self.config.median_ksize
         hf = cv2.medianBlur(filled, k).astype(np.float64) if k > 1 else filled.astype(np.float64)
         return h, np.where(crop, hf, np.nan)
 
     def _blob_centre(
-        self,
-        frames: list[DepthFrame],
-        clouds: list[Vec],
-        crops: list[NDArray[np.bool_]],
-        p0: Vec,
-        n: Vec,
-        est: Vec,
+        self, clouds: list[Vec], crops: list[NDArray[np.bool_]], plane: PlaneFit, est: Vec
     ) -> Vec:
-        """Centre (3,) of the blob above the plane nearest to the estimate (on the plane)."""
+        """Centre (3,), on the plane, of the blob standing above it nearest to the estimate.
+
+        Blob pixels: filtered height above max(min_height, 3 σ̂_f) (σ̂_f: robust spread of the
+        filtered heights of the plane inliers); a blob counts if it rises to 70 % of the head
+        height (noise does not) and lies within ``max_offset`` of the estimate."""
         cfg = self.config
+        p0, n = plane.point, plane.normal
+        e = est - p0
+        est_on_plane = p0 + e - (e @ n) * n
         best: tuple[float, Vec] | None = None
         for cloud, crop in zip(clouds, crops, strict=True):
             _, hf = self._heights(cloud, crop, p0, n)
             with np.errstate(invalid="ignore"):
-                mask = (hf > cfg.min_height) & (hf < cfg.max_height)
+                flat = hf[crop & (np.abs(hf) < cfg.min_height)]
+                sigma_f = 1.4826 * float(np.median(np.abs(flat))) if flat.size else 0.0
+                thr = min(max(cfg.min_height, 3.0 * sigma_f), 0.6 * cfg.head_height)
+                mask = (hf > thr) & (hf < cfg.max_height)
             count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
             for lab in range(1, count):
                 sel = (labels == lab) & crop
                 if np.count_nonzero(sel) < cfg.min_head_pixels:
                     continue
+                if np.percentile(hf[sel], 90) < 0.7 * cfg.head_height:
+                    continue
                 c = np.mean(cloud[sel], axis=0)
-                c = c - ((c - p0) @ n) * n  # on the plane
-                e = est - p0
-                off = float(np.linalg.norm(c - (p0 + e - (e @ n) * n)))
+                c = c - ((c - p0) @ n) * n
+                off = float(np.linalg.norm(c - est_on_plane))
                 if off <= cfg.max_offset and (best is None or off < best[0]):
                     best = (off, c)
-        del frames
         if best is None:
             raise ScrewNotFoundError("nothing stands above the plane near the estimate")
         return best[1]

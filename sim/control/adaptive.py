@@ -1,0 +1,261 @@
+"""The contact-adaptive law of the paper, Eqs. (4)-(9): the commanded pose x_c of the impedance.
+
+All 6-vectors [linear (3); angular (3)] are resolved in X_B and belong to the controlled point
+X_C (bit tip); the wrenches F_H and F_ext^T given to :meth:`AdaptiveLaw.update` must be taken
+about X_C (moment about the bit tip) and resolved in X_B.
+
+    x_c = x_p + x_d + x_q                                                          # Eq. (5)
+    ẋ_c = ẋ_p + ẋ_d + ẋ_q,  ẋ_p given by the caller (None = 0, as the paper does)   # Eq. (6)
+
+Human term, Eq. (7), driven by F_H = F_ext^E − F_ext^T (deadbanded, see below). Reading of
+PAPER_NOTES: K_f1 acts as a damping read per control tick and K_f2 as a stiffness:
+
+    x_d_int ← x_d_int + F_H / K_f1            (each tick; ẋ_d = F_H / (K_f1 dt))
+    x_d     = x_d_int + F_H / K_f2
+
+  K_f1 [N/m per tick] ≙ a damping K_f1·dt (100 N·s/m, 2 N·m·s/rad with the paper's values);
+  K_f2 [N/m, N·m/rad]. x_d_int is kept when the human lets go: the robot stays where it was
+  pushed (the proportional part vanishes with F_H). Deadband: |f_H| ≤ deadband_force and
+  |m_H| ≤ deadband_torque give no motion at all, above it the magnitude is shrunk by the
+  deadband (continuous): estimator noise and model error of the joint-torque observer
+  (≈ 1 N, 0.1 N·m on a Panda) must not make the robot creep, since any constant bias would be
+  integrated into x_d for ever.
+
+Tool term, Eq. (8), driven by F_ext^T (force ON the tool, so the screw pushing the bit back
+moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (the paper: both 1):
+
+    x_q_int ← x_q_int + K_f3 F_ext^T dt       ((m/s)/N for K_f3 with this ·dt reading)
+    x_q     = x_q_int + K_f4 F_ext^T          (m/N)
+    ẋ_q     = K_f3 F_ext^T
+
+  K_f (6, 6) is K_f^B of Eq. (9), compliant only where it is > 0. Relaxation: while
+  |f_T| < contact_force and |m_T| < contact_torque (no contact) x_q_int decays as
+  exp(−t/relax_time). The paper says x_q "become zero" without contact; without the leak the
+  integral of a finished stroke would stay as a permanent offset of the free-space pose. In
+  contact the leak pushes the command back towards x_p only while the force is below the
+  threshold, so the force that is kept on a seated screw settles near contact_force.
+
+Orientation: the angular parts of x_d, x_q are rotation vectors in X_B composed onto the plan:
+R_c = Exp(φ_d + φ_q) R_p, p_c = p_p + x_d,lin + x_q,lin (:func:`compose`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.control.impedance import matrix_from_quat, rotvec_to_quat
+from sim.control.state import Pose
+
+Vec = NDArray[np.float64]
+
+PAPER_KF_S = (0.0, 0.0, 0.003, 0.0, 0.0, 0.0)  # m/N ×3, rad/(N·m) ×3, in X_S
+
+
+class AdaptiveConfig(BaseModel):
+    """Gains of Eqs. (7)-(8) (paper's values as defaults) and the interpretation parameters."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    K_f1_trans: float = Field(1e5, gt=0, description="Eq. (7) per-tick damping [N/m]")
+    K_f1_rot: float = Field(2e3, gt=0, description="Eq. (7) per-tick damping [N·m/rad]")
+    K_f2_trans: float = Field(5e3, gt=0, description="Eq. (7) stiffness [N/m]")
+    K_f2_rot: float = Field(2e2, gt=0, description="Eq. (7) stiffness [N·m/rad]")
+    kf_S: tuple[float, float, float, float, float, float] = Field(
+        PAPER_KF_S, description="default diagonal K_f in X_S, Eq. (9) [m/N ×3, rad/(N·m) ×3]"
+    )
+    kf3_scale: float = Field(1.0, ge=0, description="K_f3 = kf3_scale·K_f [(m/s)/N per m/N]")
+    kf4_scale: float = Field(1.0, ge=0, description="K_f4 = kf4_scale·K_f [-]")
+    deadband_force: float = Field(1.5, ge=0, description="|f_H| deadband [N]")
+    deadband_torque: float = Field(0.15, ge=0, description="|m_H| deadband [N·m]")
+    contact_force: float = Field(1.0, ge=0, description="|f_T| below it: no contact [N]")
+    contact_torque: float = Field(0.1, ge=0, description="|m_T| below it: no contact [N·m]")
+    relax_time: float | None = Field(
+        0.5, gt=0, description="time constant of the x_q_int leak without contact [s]; None: off"
+    )
+    human_enabled: bool = True
+    tool_enabled: bool = True
+    dt: float = Field(0.001, gt=0, description="control period [s]")
+
+    @field_validator("kf_S")
+    @classmethod
+    def _kf_nonneg(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not (x >= 0) for x in v):
+            raise ValueError(f"K_f must be non-negative, got {v}")
+        return v
+
+
+def kf_to_base(kf_S: Vec, R_S_B: Vec) -> Vec:
+    """Eq. (9): K_f^B = R diag(kf_S) Rᵀ, R = blockdiag(R_S^B, R_S^B); (6,) -> (6, 6)."""
+    kf = np.asarray(kf_S, dtype=float)
+    if kf.shape != (6,) or np.any(kf < 0):
+        raise ValueError("kf_S must be 6 non-negative numbers")
+    R6 = np.zeros((6, 6))
+    R6[:3, :3] = R_S_B
+    R6[3:, 3:] = R_S_B
+    return (R6 * kf) @ R6.T
+
+
+def compose(x_p: Pose, offset: Vec) -> Pose:
+    """x_c = x_p ⊕ offset: p_c = p_p + offset[:3], R_c = Exp(offset[3:]) R_p (Eq. (5))."""
+    off = np.asarray(offset, dtype=float)
+    R_c = matrix_from_quat(rotvec_to_quat(off[3:])) @ x_p.R
+    return Pose(p=x_p.p + off[:3], R=R_c)
+
+
+class AdaptiveLaw:
+    """State of Eqs. (7)-(8): the integrals x_d_int and x_q_int, one :meth:`update` per tick."""
+
+    def __init__(self, config: AdaptiveConfig | None = None) -> None:
+        self.config = cfg = config if config is not None else AdaptiveConfig()
+        self._dt = cfg.dt
+        self._inv_k1 = 1.0 / np.array([cfg.K_f1_trans] * 3 + [cfg.K_f1_rot] * 3)
+        self._inv_k2 = 1.0 / np.array([cfg.K_f2_trans] * 3 + [cfg.K_f2_rot] * 3)
+        self._k3dt = cfg.kf3_scale * cfg.dt
+        self._k3 = cfg.kf3_scale
+        self._k4 = cfg.kf4_scale
+        self._db_f, self._db_m = cfg.deadband_force, cfg.deadband_torque
+        self._c_f, self._c_m = cfg.contact_force, cfg.contact_torque
+        self._decay = 1.0 if cfg.relax_time is None else math.exp(-cfg.dt / cfg.relax_time)
+        self._human = cfg.human_enabled
+        self._tool = cfg.tool_enabled
+        # state and outputs
+        self._xd_int = np.zeros(6)
+        self._xq_int = np.zeros(6)
+        self._x_d = np.zeros(6)
+        self._x_q = np.zeros(6)
+        self._xd_dot = np.zeros(6)
+        self._xq_dot = np.zeros(6)
+        self._offset = np.zeros(6)
+        self._v_offset = np.zeros(6)
+        self._F_H_eff = np.zeros(6)
+        self._scale = np.ones(6)
+        self._kF = np.zeros(6)
+        self._tmp = np.zeros(6)
+        self.in_contact = False
+
+    # ---- state access ---------------------------------------------------------------------
+    def reset(self) -> None:
+        self.reset_human()
+        self.reset_tool()
+
+    def reset_human(self) -> None:
+        """Forget the human's integrated offset x_d_int (e.g. after :meth:`fold_human_into`)."""
+        self._xd_int[:] = 0.0
+        self._x_d[:] = 0.0
+        self._xd_dot[:] = 0.0
+        self._F_H_eff[:] = 0.0
+
+    def reset_tool(self) -> None:
+        """Forget the tool term's integral x_q_int."""
+        self._xq_int[:] = 0.0
+        self._x_q[:] = 0.0
+        self._xq_dot[:] = 0.0
+
+    @property
+    def x_d_int(self) -> Vec:
+        return self._xd_int.copy()
+
+    @x_d_int.setter
+    def x_d_int(self, value: Vec) -> None:
+        self._xd_int[:] = value
+
+    @property
+    def x_q_int(self) -> Vec:
+        return self._xq_int.copy()
+
+    @x_q_int.setter
+    def x_q_int(self, value: Vec) -> None:
+        self._xq_int[:] = value
+
+    @property
+    def x_d(self) -> Vec:
+        return self._x_d.copy()
+
+    @property
+    def x_q(self) -> Vec:
+        return self._x_q.copy()
+
+    @property
+    def F_H_effective(self) -> Vec:
+        """F_H after the deadband (what drove x_d on the last tick)."""
+        return self._F_H_eff.copy()
+
+    def fold_human_into(self, x_p: Pose) -> Pose:
+        """Return x_p ⊕ x_d_int and clear x_d_int.
+
+        For a planner that starts the next trajectory from the pose the human left the robot
+        at: plan from the returned pose, so the offset is not applied twice.
+        """
+        folded = compose(x_p, self._xd_int)
+        self.reset_human()
+        return folded
+
+    # ---- per tick --------------------------------------------------------------------------
+    def update(self, F_H: Vec, F_T: Vec, kf_B: Vec | None) -> Vec:
+        """Advance one tick; returns x_d + x_q (6,) (internal buffer; see :attr:`v_offset`).
+
+        F_H, F_T (6,): human and tool wrenches at X_C in X_B; kf_B (6, 6): Eq. (9) (None = 0).
+        """
+        xd, xq = self._x_d, self._x_q
+        if self._human:  # Eq. (7)
+            f0, f1, f2, m0, m1, m2 = F_H.tolist()
+            nf = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+            nm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            if nf <= self._db_f and nm <= self._db_m:
+                self._F_H_eff[:] = 0.0
+                np.copyto(xd, self._xd_int)
+                self._xd_dot[:] = 0.0
+            else:
+                sc = self._scale
+                sf = 1.0 - self._db_f / nf if nf > self._db_f else 0.0
+                sm = 1.0 - self._db_m / nm if nm > self._db_m else 0.0
+                sc[0] = sc[1] = sc[2] = sf
+                sc[3] = sc[4] = sc[5] = sm
+                fh = self._F_H_eff
+                np.multiply(F_H, sc, out=fh)
+                inc = self._xd_dot
+                np.multiply(fh, self._inv_k1, out=inc)  # Δx_d per tick
+                self._xd_int += inc
+                np.multiply(fh, self._inv_k2, out=xd)
+                xd += self._xd_int
+                inc *= 1.0 / self._dt  # ẋ_d
+        if self._tool and kf_B is not None:  # Eq. (8)
+            kF = self._kF
+            np.matmul(kf_B, F_T, out=kF)
+            np.multiply(kF, self._k3dt, out=self._tmp)
+            self._xq_int += self._tmp
+            f0, f1, f2, m0, m1, m2 = F_T.tolist()
+            self.in_contact = (
+                f0 * f0 + f1 * f1 + f2 * f2 >= self._c_f * self._c_f
+                or m0 * m0 + m1 * m1 + m2 * m2 >= self._c_m * self._c_m
+            )
+            if not self.in_contact and self._decay != 1.0:
+                self._xq_int *= self._decay
+            np.multiply(kF, self._k4, out=xq)
+            xq += self._xq_int
+            np.multiply(kF, self._k3, out=self._xq_dot)
+        elif self._tool:  # K_f = 0 everywhere: only the relaxation of what was integrated
+            self._xq_int *= self._decay
+            np.copyto(xq, self._xq_int)
+            self._xq_dot[:] = 0.0
+        np.add(xd, xq, out=self._offset)
+        np.add(self._xd_dot, self._xq_dot, out=self._v_offset)
+        return self._offset
+
+    def offset_parts(self) -> tuple[Vec, Vec]:
+        """Copies of (x_d, x_q) of the last tick."""
+        return self._x_d.copy(), self._x_q.copy()
+
+    @property
+    def offset(self) -> Vec:
+        """x_d + x_q of the last tick (6,) (internal buffer)."""
+        return self._offset
+
+    @property
+    def v_offset(self) -> Vec:
+        """ẋ_d + ẋ_q of the last tick (6,) (internal buffer), Eq. (6) without ẋ_p."""
+        return self._v_offset

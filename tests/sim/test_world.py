@@ -1,0 +1,126 @@
+"""sim.world: the assembled cell's kinematics, statics and sensors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.world import N_ARM, Q_HOME, World, WorldConfig
+
+# Modified DH (Craig) of the Panda, from the Franka documentation: (a, d, alpha) per joint.
+DH = [
+    (0.0, 0.333, 0.0),
+    (0.0, 0.0, -np.pi / 2),
+    (0.0, 0.316, np.pi / 2),
+    (0.0825, 0.0, np.pi / 2),
+    (-0.0825, 0.384, -np.pi / 2),
+    (0.0, 0.0, np.pi / 2),
+    (0.088, 0.0, np.pi / 2),
+]
+D_FLANGE = 0.107
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def _tr(x: float, y: float, z: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def dh_flange(q: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    for (a, d, alpha), qi in zip(DH, q, strict=True):
+        T = T @ _rx(alpha) @ _tr(a, 0, 0) @ _rz(qi) @ _tr(0, 0, d)
+    return T @ _tr(0, 0, D_FLANGE)
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return World()
+
+
+def test_forward_kinematics_matches_dh_table(world: World) -> None:
+    rng = np.random.default_rng(3)
+    lo = world.model.jnt_range[
+        [world.model.dof_jntid[i] for i in range(world.vs.start, world.vs.stop)]
+    ]
+    configs = [Q_HOME, np.zeros(N_ARM)] + [rng.uniform(lo[:, 0], lo[:, 1]) for _ in range(6)]
+    for q in configs:
+        world.reset(q)
+        T = dh_flange(q)
+        X_E = world.pose(world.site_E)
+        assert np.linalg.norm(X_E.p - T[:3, 3]) < 1e-6
+        assert np.abs(X_E.R - T[:3, :3]).max() < 1e-6
+
+
+def test_gravity_compensation_holds_the_arm_still(world: World) -> None:
+    world.reset()
+    q0 = world.robot_state().q
+    for _ in range(2000):
+        st = world.robot_state()
+        world.set_arm_torque(st.bias)
+        world.step()
+    st = world.robot_state()
+    assert np.abs(st.q - q0).max() < 1e-4
+    assert np.abs(st.dq).max() < 1e-3
+    # Link-side torque sensors read the gravity torques at rest.
+    assert np.allclose(st.tau_J, st.gravity, atol=0.05)
+
+
+@pytest.mark.parametrize(
+    "q",
+    [Q_HOME, np.array([0.3, -0.4, 0.2, -2.0, 0.4, 1.2, -0.5])],
+    ids=["tool-down", "tool-tilted"],
+)
+def test_ft_sensor_reads_the_drill_weight_and_moment(world: World, q: np.ndarray) -> None:
+    world.reset(q)
+    for _ in range(300):
+        st = world.robot_state()
+        world.set_arm_torque(st.bias)
+        world.step()
+    st = world.robot_state()
+    R_T = st.X_T.R
+    g_B = np.array([0.0, 0.0, -9.81])
+    weight_T = R_T.T @ (world.tool_mass * g_B)  # force the tool exerts on the sensor, in X_T
+    com_T = world.tool_com_T()
+    assert np.allclose(st.ft_T[:3], weight_T, atol=0.05)
+    assert np.allclose(st.ft_T[3:], np.cross(com_T, weight_T), atol=0.005)
+    assert abs(world.tool_mass - 1.3) < 1e-9  # the paper's drill
+
+
+def test_touch_points_split_the_two_sensors(world: World) -> None:
+    """A push on the drill reaches the F/T sensor; one on the wrist does not."""
+    readings = {}
+
+    def hold(ticks: int) -> None:  # stiff joint PD: quasi-static, so no inertial F/T terms
+        for _ in range(ticks):
+            st = world.robot_state()
+            world.set_arm_torque(st.bias + 2000.0 * (Q_HOME - st.q) - 30.0 * st.dq)
+            world.step()
+
+    for point in ("flange", "tool"):
+        world.reset()
+        hold(50)
+        world.set_human_wrench(point, np.array([0.0, 0.0, 20.0]))
+        hold(800)
+        st = world.robot_state()
+        weight_T = st.X_T.R.T @ np.array([0.0, 0.0, -9.81 * world.tool_mass])
+        readings[point] = np.linalg.norm(st.ft_T[:3] - weight_T)
+        world.clear_human_wrench()
+    assert readings["flange"] < 0.05
+    assert readings["tool"] == pytest.approx(20.0, abs=0.3)
+
+
+def test_plate_tilt_tilts_the_holes() -> None:
+    w = World(WorldConfig.model_validate({"table": {"tilt_deg": 12.0}}))
+    z = w.hole_frame(0).R[:, 2]
+    assert np.degrees(np.arccos(z @ [0, 0, 1.0])) == pytest.approx(12.0, abs=1e-6)
