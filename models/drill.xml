@@ -41,6 +41,8 @@
               rgba="0.15 0.15 0.15 1"/>
         <!-- touch point on the drill: seen by both the F/T sensor and the joint torques -->
         <site name="touch_tool" pos="0 0.04 0.1" size="0.015" rgba="1 0.3 0.3 0.4"/>
+        <!-- X_C: the bit tip, on the (non-rotating) housing so its frame does not spin -->
+        <site name="tcp" pos="0 0 0.23" size="0.004" rgba="1 1 0 0.8"/>
         <body name="spindle" pos="0 0 0.16">
           <joint name="spindle" type="hinge" axis="0 0 1" damping="0.0005" frictionloss="0.01"/>
           <inertial pos="0 0 0.02" mass="0.1" diaginertia="2.0e-4 2.0e-4 2.0e-4"/>
@@ -51,7 +53,6 @@
           <!-- collision of the bit end: the 5 mm hex key seen as its inscribed sphere -->
           <geom name="bit_tip" type="sphere" pos="0 0 0.0675" size="0.0025" rgba="0.7 0.7 0.75 1"
                 solref="0.004 1" solimp="0.99 0.999 0.0005"/>
-          <site name="tcp" pos="0 0 0.07" size="0.004" rgba="1 1 0 0.8"/>
         </body>
       </body>
     </body>

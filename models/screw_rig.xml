@@ -15,12 +15,12 @@
       <joint name="rig_z" type="slide" axis="0 0 1" damping="50"/>
       <inertial pos="0 0 0" mass="1.3" diaginertia="0.01 0.01 0.01"/>
       <body name="drill" quat="0 1 0 0">
+        <site name="tcp" pos="0 0 0.005"/>
         <body name="spindle">
           <joint name="spindle" type="hinge" axis="0 0 1" damping="0.0005" frictionloss="0.01"/>
           <inertial pos="0 0 0" mass="0.1" diaginertia="2.0e-4 2.0e-4 2.0e-4"/>
           <geom name="bit_tip" type="sphere" pos="0 0 0.0025" size="0.0025" contype="2"
                 conaffinity="1" solref="0.004 1" solimp="0.99 0.999 0.0005"/>
-          <site name="tcp" pos="0 0 0.005"/>
         </body>
       </body>
     </body>

@@ -104,6 +104,9 @@ def create_app(
         app.state.bus = CommandBus(runner, store)
         app.state.viewer = None
         app.state.viser_port = None
+        app.state.n_holes = await runner.call(
+            lambda twin: int(getattr(getattr(twin, "world", None), "n_holes", 0))
+        )
         if settings.viewer:
             from server.viewer import ViewerService
 

@@ -33,9 +33,27 @@ CommandTimeout = 10.0
 
 
 class GainChanges(BaseModel):
-    """Free-form gain changes: the Twin's ``set_gains`` validates names and values."""
+    """Free-form gain changes: the Twin's ``set_gains`` validates names and values.
+
+    Keys are the twin's dotted config keys (``impedance.K_trans``, ``controller.…``,
+    ``planner.kf_S``, aliases such as ``kf_z``); nested objects are flattened into dotted keys
+    (``{"impedance": {"K_trans": 800}}`` → ``impedance.K_trans``), lists stay values.
+    """
 
     model_config = {"extra": "allow"}
+
+    def changes(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+
+        def walk(prefix: str, node: Any) -> None:
+            if isinstance(node, dict) and node:
+                for k, v in node.items():
+                    walk(f"{prefix}{k}.", v)
+            else:
+                out[prefix[:-1]] = node
+
+        walk("", self.model_dump())
+        return out
 
 
 @dataclass(frozen=True)
@@ -128,7 +146,9 @@ async def _push(runner: SimRunner, args: HumanForceRequest) -> CommandResult:
 
 
 async def _set_gains(runner: SimRunner, args: GainChanges) -> CommandResult:
-    changes = args.model_dump()
+    changes = args.changes()
+    if not changes:
+        raise errors.ApiError(422, [{"loc": ["body"], "msg": "no gains given", "type": "missing"}])
     out = await _twin_call(runner, lambda twin: twin.set_gains(changes))
     return _result("set_gains", runner, out)
 
@@ -138,13 +158,18 @@ async def _get_gains(runner: SimRunner, _args: EmptyRequest) -> CommandResult:
 
 
 def read_gains(twin: Any) -> Any:
-    """The Twin's current gains (in the sim thread): ``get_gains()`` or ``config.gains``."""
+    """The Twin's current gains (in the sim thread): ``get_gains()`` if it has one, else its
+    config's ``controller`` and ``planner`` sections (the keys ``set_gains`` accepts)."""
     getter = getattr(twin, "get_gains", None)
     if callable(getter):
         return getter()
     config = twin.config
-    gains = getattr(config, "gains", None) or getattr(config, "controller", None) or config
-    return gains.model_dump(mode="json") if isinstance(gains, BaseModel) else gains
+    out: dict[str, Any] = {}
+    for section in ("controller", "planner"):
+        part = getattr(config, section, None)
+        if isinstance(part, BaseModel):
+            out[section] = part.model_dump(mode="json")
+    return out
 
 
 async def _clock(runner: SimRunner, name: str, fut: Any) -> CommandResult:
@@ -212,4 +237,5 @@ async def execute(
     except errors.ApiError:
         raise
     except Exception as exc:
-        raise errors.from_exception(exc, prefix) from exc
+        fields = list(type(args).model_fields) + list(args.model_extra or {})
+        raise errors.from_exception(exc, prefix, fields) from exc

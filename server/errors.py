@@ -10,12 +10,16 @@ validation shape), with the HTTP status saying why:
 * 503: the simulation thread is not running; 504: it did not answer in time.
 
 A twin exception may carry ``field`` (or ``loc``) to name the offending field; otherwise the
-location is the whole body.
+field is the first of the request's own field names that the message names ("hole must be in
+0..5" → ``["body", "hole"]``), else the whole body. A message saying "already" (a hole that
+already has a screw) reads as a conflict (409).
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import re
+from collections.abc import Sequence
 from typing import Any
 
 from pydantic import ValidationError
@@ -39,13 +43,19 @@ def _is_conflict(exc: BaseException) -> bool:
     if getattr(exc, "status_code", None) == 409 or getattr(exc, "conflict", False) is True:
         return True
     name = type(exc).__name__
-    return "Conflict" in name or "State" in name
+    return "Conflict" in name or "State" in name or " already " in f" {exc} "
 
 
-def _loc(exc: BaseException, prefix: tuple[str | int, ...]) -> list[str | int]:
+def _loc(
+    exc: BaseException, prefix: tuple[str | int, ...], fields: Sequence[str] = ()
+) -> list[str | int]:
     field = getattr(exc, "loc", None) or getattr(exc, "field", None)
     if field is None:
-        return list(prefix)
+        text = str(exc)
+        named = [(m.start(), f) for f in fields if (m := re.search(rf"\b{re.escape(f)}\b", text))]
+        if not named:
+            return list(prefix)
+        field = min(named)[1]
     if isinstance(field, list | tuple):
         return [*prefix, *field]
     return [*prefix, str(field)]
@@ -60,8 +70,10 @@ def from_validation(exc: ValidationError, prefix: tuple[str | int, ...]) -> ApiE
     return ApiError(422, items)
 
 
-def from_exception(exc: BaseException, prefix: tuple[str | int, ...] = ("body",)) -> ApiError:
-    """Map what a command raised to an :class:`ApiError`."""
+def from_exception(
+    exc: BaseException, prefix: tuple[str | int, ...] = ("body",), fields: Sequence[str] = ()
+) -> ApiError:
+    """Map what a command raised to an :class:`ApiError` (``fields``: the request's fields)."""
     if isinstance(exc, ApiError):
         return exc
     if isinstance(exc, ValidationError):
@@ -75,6 +87,6 @@ def from_exception(exc: BaseException, prefix: tuple[str | int, ...] = ("body",)
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
         status = 409 if _is_conflict(exc) else 422
         kind = "conflict" if status == 409 else "value_error"
-        return ApiError(status, [{"loc": _loc(exc, prefix), "msg": msg, "type": kind}])
+        return ApiError(status, [{"loc": _loc(exc, prefix, fields), "msg": msg, "type": kind}])
     msg = f"{type(exc).__name__}: {exc}"
     return ApiError(500, [{"loc": [], "msg": msg, "type": "internal"}])

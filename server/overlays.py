@@ -2,8 +2,8 @@
 
 * frames X_B (robot base), X_E (flange), X_T (F/T sensor), X_S (the current screw's frame);
 * arrows: F_ext^T at X_T (orange) and the human's F_H at the flange (blue), 5 mm per N;
-* the planned path (the trajectory's waypoints or, failing those, a line to its goal);
-* detected screws: a green ball on each detected pose, grey while the hand still holds it;
+* the planned path (``planned_path``: points sampled along the active trajectory);
+* detected screws: a ball on each detected head (``vision.detections``), grey once seated;
 * the depth camera's frustum; the hand-guiding spring while the gizmo is dragged.
 
 Poses come from the viewer's own MjData copy; wrenches, screws and the plan from the frame's
@@ -135,65 +135,73 @@ class Overlays:
         handle.points = np.array([[p, p + N_TO_M * f]], dtype=np.float32)
         handle.visible = True
 
-    def _current_screw(self, snap: dict[str, Any]) -> int | None:
+    def _detections(self, snap: dict[str, Any]) -> dict[int, dict[str, Any]]:
+        """The latest detection per hole (``vision.detections``: position, normal, hole)."""
+        vision = snap.get("vision")
+        dets = (vision.get("detections") or []) if isinstance(vision, dict) else []
+        out: dict[int, dict[str, Any]] = {}
+        for det in dets:
+            hole = det.get("hole") if isinstance(det, dict) else None
+            if isinstance(hole, int) and _vec3(det.get("position")) is not None:
+                out[hole] = det
+        return out
+
+    def _current_hole(self, snap: dict[str, Any]) -> int | None:
         cur = snap.get("current_screw")
-        if isinstance(cur, dict):
-            cur = cur.get("hole", cur.get("index", cur.get("id")))
-        return cur if isinstance(cur, int) and not isinstance(cur, bool) else None
+        for s in snap.get("screws") or []:
+            if isinstance(s, dict) and cur is not None and s.get("id") == cur:
+                hole = s.get("hole")
+                return hole if isinstance(hole, int) else None
+        return None
 
     def _update_screw_frame(self, d: mujoco.MjData, snap: dict[str, Any]) -> None:
-        idx = self._current_screw(snap)
+        """X_S of the current screw: on the detected head, z = the detected normal."""
         handle = self.frames["X_S"]
-        if idx is None or not 0 <= idx < len(self.screw_sites):
-            handle.visible = False
+        hole = self._current_hole(snap)
+        det = self._detections(snap).get(hole) if hole is not None else None
+        p = _vec3(det.get("position")) if det else None
+        if p is None:
+            if hole is not None and 0 <= hole < len(self.screw_sites):
+                sid = self.screw_sites[hole]
+                handle.position = d.site_xpos[sid].copy()
+                handle.wxyz = _wxyz(d.site_xmat[sid].reshape(3, 3))
+                handle.visible = True
+            else:
+                handle.visible = False
             return
-        sid = self.screw_sites[idx]
-        handle.position = d.site_xpos[sid].copy()
-        handle.wxyz = _wxyz(d.site_xmat[sid].reshape(3, 3))
+        z = _vec3(det.get("normal")) if det else None
+        z = np.array([0.0, 0.0, 1.0]) if z is None else z / max(np.linalg.norm(z), 1e-9)
+        x = np.array([1.0, 0.0, 0.0]) - z[0] * z  # world x projected on the plane
+        x = x / max(np.linalg.norm(x), 1e-9)
+        handle.position = p
+        handle.wxyz = _wxyz(np.column_stack([x, np.cross(z, x), z]))
         handle.visible = True
 
     def _update_path(self, d: mujoco.MjData, snap: dict[str, Any]) -> None:
-        plan = snap.get("plan") or snap.get("path")
-        pts: list[np.ndarray] = []
-        if isinstance(plan, dict):
-            for p in plan.get("waypoints") or plan.get("points") or []:
-                v = _vec3(p)
-                if v is not None:
-                    pts.append(v)
-            if not pts:
-                start, goal = _vec3(plan.get("start")), _vec3(plan.get("goal"))
-                if goal is not None:
-                    tcp = self.site["tcp"]
-                    start = start if start is not None else d.site_xpos[tcp].copy()
-                    pts = [start, goal]
-        elif isinstance(plan, list):
-            pts = [v for v in (_vec3(p) for p in plan) if v is not None]
+        raw = snap.get("planned_path") or snap.get("path") or []
+        pts = [v for v in (_vec3(p) for p in raw) if v is not None]
         if len(pts) < 2:
-            self.path.visible = False
+            if self.path.visible:
+                self.path.visible = False
             return
         arr = np.asarray(pts, dtype=np.float32)
         self.path.points = np.stack([arr[:-1], arr[1:]], axis=1)
         self.path.visible = True
 
     def _update_screws(self, d: mujoco.MjData, snap: dict[str, Any]) -> None:
-        screws = snap.get("screws") or []
-        shown = set()
-        for s in screws if isinstance(screws, list) else []:
-            if not isinstance(s, dict):
-                continue
-            i = s.get("hole", s.get("index", s.get("id")))
-            if not isinstance(i, int) or not 0 <= i < len(self.screws):
-                continue
-            pose = s.get("detected_pose") or s.get("pose") or s.get("p")
-            p = _vec3(pose)
-            if p is None:
-                continue
-            h = self.screws[i]
-            h.position = p
-            detected = bool(s.get("detected", s.get("status") == "detected"))
-            h.color = (60, 200, 80) if detected else (150, 150, 150)
-            h.visible = True
-            shown.add(i)
+        """A ball on every detected screw: green while queued, grey once seated."""
+        seated = {
+            s.get("hole")
+            for s in snap.get("screws") or []
+            if isinstance(s, dict) and s.get("seated")
+        }
+        dets = self._detections(snap)
         for i, h in enumerate(self.screws):
-            if i not in shown and h.visible:
-                h.visible = False
+            det = dets.get(i)
+            if det is None:
+                if h.visible:
+                    h.visible = False
+                continue
+            h.position = _vec3(det.get("position"))
+            h.color = (150, 150, 150) if i in seated else (60, 200, 80)
+            h.visible = True

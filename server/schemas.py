@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
 
-MAX_PUSH_FORCE_N = 200.0
+MAX_PUSH_FORCE_N = 150.0
 MAX_PUSH_TORQUE_NM = 20.0
 MAX_PUSH_DURATION_S = 10.0
 MAX_STEP_TICKS = 10_000
@@ -33,7 +33,7 @@ class _Strict(BaseModel):
 class ButtonRequest(_Strict):
     """A press on the GUI's GO or REST button (body optional)."""
 
-    source: str = Field("gui", max_length=32, description="who pressed: gui, api, test, ...")
+    source: Literal["gui", "api"] = Field("gui", description="who pressed: the GUI or a script")
 
 
 class PlaceScrewRequest(_Strict):
@@ -86,14 +86,19 @@ class HumanForceRequest(_Strict):
 class SpeedRequest(_Strict):
     """Target real-time factor: a number in [0.1, 100] or ``"max"`` (as fast as possible)."""
 
-    factor: FiniteFloat | Literal["max"]
+    factor: float | Literal["max"]
 
-    @field_validator("factor")
+    @field_validator("factor", mode="before")
     @classmethod
-    def _in_range(cls, v: float | str) -> float | str:
-        if isinstance(v, float | int) and not MIN_SPEED <= v <= MAX_SPEED:
-            raise ValueError(f"factor must be in [{MIN_SPEED}, {MAX_SPEED}] or 'max'")
-        return v
+    def _number_or_max(cls, v: Any) -> float | str:
+        msg = f"factor must be a number in [{MIN_SPEED:g}, {MAX_SPEED:g}] or 'max'"
+        if v == "max":
+            return "max"
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ValueError(msg)
+        if not math.isfinite(v) or not MIN_SPEED <= v <= MAX_SPEED:
+            raise ValueError(msg)
+        return float(v)
 
     def as_float(self) -> float:
         return math.inf if self.factor == "max" else float(self.factor)
@@ -168,6 +173,7 @@ class InfoResponse(BaseModel):
     viser_port: int | None
     telemetry_hz: float
     dt: float
+    n_holes: int = Field(description="threaded holes in the plate (valid `hole` values)")
     commands: list[str]
 
 

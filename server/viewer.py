@@ -66,7 +66,7 @@ class ViewerService:
         self.data = mujoco.MjData(model)
         self._server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         server = self._server
-        server.gui.configure_theme(control_layout="collapsible", show_logo=False)
+        server.gui.configure_theme(show_logo=False)
         self.scene = ViserMujocoScene(server, model, num_envs=1)
         # World coordinates on screen: the overlays are drawn in X_B (= MuJoCo world).
         self.scene.camera_tracking_enabled = False

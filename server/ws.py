@@ -2,7 +2,8 @@
 
 Server → client messages (JSON objects, each with a ``type``):
 
-* ``hello``: once, on connect: ``{type, version, telemetry_hz, viser_port, commands}``;
+* ``hello``: once, on connect: ``{type, version, telemetry_hz, viser_port, n_holes,
+  commands}``;
 * ``telemetry``: about ``telemetry_hz`` a second: ``{type, seq, generation, t_wall_tick,
   t_wall_sent, sim_time_s, paused, speed, rtf, fsm_state, screws, vision, F_ext_T, F_ext_E,
   F_H, E, x, x_c, drill, fault, ...}``: the twin's snapshot (without its event log) plus the
@@ -43,12 +44,21 @@ router = APIRouter()
 _TELEMETRY_DROP = ("events",)
 
 
+def _default(obj: Any) -> Any:
+    """numpy arrays/scalars and other odd values in a snapshot, as JSON."""
+    tolist = getattr(obj, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    return str(obj)
+
+
 def dumps(obj: Any) -> str:
     """JSON text; NaN/inf (a faulted twin) become null rather than invalid JSON."""
     try:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_default)
     except ValueError:
-        return json.dumps(_sanitize(obj), separators=(",", ":"), allow_nan=False)
+        clean = _sanitize(json.loads(json.dumps(obj, default=_default)))
+        return json.dumps(clean, separators=(",", ":"), allow_nan=False)
 
 
 def _sanitize(obj: Any) -> Any:
@@ -207,6 +217,7 @@ async def websocket_endpoint(ws: WebSocket) -> None:
                 "version": ws.app.version,
                 "telemetry_hz": hub.telemetry_hz,
                 "viser_port": ws.app.state.viser_port,
+                "n_holes": ws.app.state.n_holes,
                 "commands": sorted(COMMANDS),
             }
         )

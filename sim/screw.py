@@ -123,6 +123,7 @@ class _Screw:
     torque: float = 0.0
     axial: float = 0.0
     lateral: float = 1.0
+    lost_ticks: int = 0
 
 
 class ScrewDrive:
@@ -260,8 +261,13 @@ class ScrewDrive:
                     s.engaged, s.slipped, s.offset = True, False, rel_angle
                     self.events.append(("engaged", k))
             elif not aligned or s.axial < 0.5 * dc.engage_force_n:
-                s.engaged = False
-                self.events.append(("disengaged", k))
+                # contact chatter must not drop the bit: it leaves the socket only after 20 ms
+                s.lost_ticks += 1
+                if s.lost_ticks >= 20 or not aligned:
+                    s.engaged, s.lost_ticks = False, 0
+                    self.events.append(("disengaged", k))
+            else:
+                s.lost_ticks = 0
             tau = 0.0
             if s.engaged:
                 d_omega = omega - float(data.qvel[s.turn_v])

@@ -61,9 +61,9 @@ export class Charts {
     );
     this.energyPlot = makePlot(
       energyEl,
-      "E",
+      "E z and |F_ext^E|",
       [
-        { label: "E", stroke: "#7bd88f", width: 2 },
+        { label: "E z", stroke: "#7bd88f", width: 2 },
         { label: "|F_ext^E|", stroke: "#c792ea", width: 1 },
       ],
       150,

@@ -38,12 +38,10 @@ function onTelemetry(msg) {
   window.__cotwin = { last: msg, count: (window.__cotwin?.count ?? 0) + 1 };
   panels.render(msg);
   const fT = Array.isArray(msg.F_ext_T) ? msg.F_ext_T[2] : NaN;
-  const E = typeof msg.E === "number" ? msg.E : norm3(msg.E);
+  const E = Array.isArray(msg.E) ? msg.E[2] : NaN;
   charts.add(msg.sim_time_s, fT, norm3(msg.F_H), E, norm3(msg.F_ext_E));
   window.__cotwin.chartPoints = charts.points;
   window.__cotwin.chartRedraws = charts.redraws;
-  const holes = msg.n_holes ?? msg.holes?.length;
-  if (typeof holes === "number") renderHoles(holes);
 }
 
 function setViewer(port) {
@@ -64,7 +62,10 @@ function setViewer(port) {
 const conn = new Connection({
   onTelemetry,
   onEvent: (ev) => panels.logEvent(ev),
-  onHello: (hello) => setViewer(hello.viser_port),
+  onHello: (hello) => {
+    setViewer(hello.viser_port);
+    renderHoles(hello.n_holes ?? 0);
+  },
   onStatus: (s) => {
     const pill = $("[data-testid=connection]");
     pill.dataset.state = s;
@@ -114,5 +115,8 @@ setupPad($("[data-testid=pad]"), conn, showError);
 // The 3D view's port also comes from /api/info (in case the hello was missed).
 fetch("/api/info")
   .then((r) => r.json())
-  .then((info) => setViewer(info.viser_port))
+  .then((info) => {
+    setViewer(info.viser_port);
+    renderHoles(info.n_holes ?? 0);
+  })
   .catch(() => {});

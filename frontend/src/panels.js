@@ -1,5 +1,12 @@
-// Renders the telemetry into the page: FSM state, current screw, screw queue with detection
-// status, drill, wrench read-outs. Pure DOM updates, only when a value changed.
+// Renders the telemetry into the page: FSM state and instruction, current screw, screw queue
+// with detection status, drill, wrench read-outs. Pure DOM updates, only when a value changed.
+//
+// Telemetry fields used (the twin's snapshot): fsm_state ("IDLE" | "S1" | "S2" | "S3"),
+// fsm_phase, instruction, current_screw ("screw-<hole>" | null), queue (ids), screws (placed
+// screws: hole, id, depth_mm, engaged, seated), vision (hold_state "idle" | "holding" |
+// "remove_hand", hold_countdown_s, detections [{hole, position, normal, ...}], last_error,
+// buttons {GO, REST} dwell progress), drill (on, speed_rpm, clutch_slipping), F_ext_T, F_ext_E,
+// F_H, E (6-vectors, N / N·m), x, x_c (p + quat), fault (text | null).
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -27,48 +34,41 @@ function setAttr(el, name, value) {
   if (el && el.getAttribute(name) !== value) el.setAttribute(name, value);
 }
 
-function fsmParts(msg) {
-  const raw = String(msg.fsm_state ?? "–");
-  const [state, phaseFromState] = raw.split("/");
-  const phase = msg.fsm_phase ?? msg.phase ?? phaseFromState ?? "";
-  return { state, phase };
+function mm(v) {
+  return `(${v.slice(0, 3).map((x) => (x * 1000).toFixed(0)).join(", ")}) mm`;
 }
 
-function screwLabel(s) {
-  const id = s.id ?? s.hole ?? "?";
-  const hole = s.hole !== undefined ? ` (hole ${s.hole})` : "";
-  return `screw ${id}${hole}`;
-}
-
-function poseText(p) {
-  const v = Array.isArray(p) ? p : p?.p ?? p?.position;
-  if (!Array.isArray(v) || v.length < 3) return "";
-  return `at (${v.slice(0, 3).map((x) => (x * 1000).toFixed(0)).join(", ")}) mm`;
-}
-
-export function currentScrew(msg) {
-  const c = msg.current_screw;
-  if (c === null || c === undefined) return "none";
-  if (typeof c === "object") return screwLabel(c);
-  return `screw ${c}`;
-}
-
-// Detection status line from the vision block: hold countdown, "remove your hand", detected.
+// Detection status line: hold countdown, "remove your hand", last error.
 export function detectionText(vision) {
   if (!vision || typeof vision !== "object") return { text: "", cls: "" };
-  const hold = vision.hold_remaining_s ?? vision.hold_countdown_s ?? vision.countdown_s;
-  if (vision.message) {
-    const cls = /remove/i.test(vision.message) ? "remove" : hold ? "hold" : "";
-    return { text: vision.message, cls };
-  }
-  if (typeof hold === "number" && hold > 0) {
+  const hold = vision.hold_countdown_s;
+  if (vision.hold_state === "holding" && typeof hold === "number") {
     return { text: `hold the screw still: ${hold.toFixed(1)} s`, cls: "hold" };
   }
-  if (vision.remove_hand || vision.status === "remove_hand") {
+  if (vision.hold_state === "remove_hand") {
     return { text: "screw detected: remove your hand", cls: "remove" };
   }
-  if (vision.status) return { text: String(vision.status).replaceAll("_", " "), cls: "" };
+  const b = vision.buttons ?? {};
+  for (const name of ["GO", "REST"]) {
+    if (b[name] > 0) return { text: `hand on ${name} marker: ${Math.round(b[name] * 100)} %`, cls: "hold" };
+  }
+  if (vision.last_error) return { text: `not detected: ${vision.last_error}`, cls: "bad" };
   return { text: "", cls: "" };
+}
+
+function screwStatus(s, msg, detection) {
+  const queue = msg.queue ?? [];
+  if (s.seated) return "seated ✓";
+  if (msg.current_screw === s.id) {
+    if (msg.fsm_state === "S2") return `driving · ${fmt(s.depth_mm, 1)} mm`;
+    return "current";
+  }
+  const k = queue.indexOf(s.id);
+  if (k >= 0) return `queued #${k + 1}`;
+  if (detection) return "detected";
+  const v = msg.vision ?? {};
+  if (v.hold_state === "holding") return `hold ${fmt(v.hold_countdown_s, 1)} s`;
+  return "waiting for detection";
 }
 
 export class Panels {
@@ -76,6 +76,7 @@ export class Panels {
     this.el = {
       fsm: $("[data-testid=fsm-state]"),
       phase: $("[data-testid=fsm-phase]"),
+      instruction: $("[data-testid=instruction]"),
       current: $("[data-testid=current-screw]"),
       drill: $("[data-testid=drill-state]"),
       queue: $("[data-testid=screw-queue]"),
@@ -86,6 +87,7 @@ export class Panels {
       ftz: $("[data-testid=ft-z]"),
       fh: $("[data-testid=fh]"),
       energy: $("[data-testid=energy]"),
+      track: $("[data-testid=tracking]"),
       log: $("[data-testid=event-log]"),
     };
     this.lastQueue = "";
@@ -93,34 +95,45 @@ export class Panels {
 
   render(msg) {
     const e = this.el;
-    const { state, phase } = fsmParts(msg);
+    const state = String(msg.fsm_state ?? "–");
     setText(e.fsm, state);
     setAttr(e.fsm, "data-state", state);
-    setText(e.phase, [FSM_NAMES[state], phase].filter(Boolean).join(" · "));
-    setText(e.current, currentScrew(msg));
+    setText(e.phase, [FSM_NAMES[state], msg.fsm_phase].filter(Boolean).join(" · "));
+    setText(e.instruction, msg.instruction ?? "");
+    setText(e.current, msg.current_screw ?? "none");
     setText(e.time, fmt(msg.sim_time_s, 2));
     setText(e.rtf, msg.paused ? "paused" : fmt(msg.rtf, 2));
-    const fault = msg.fault ? String(msg.fault.message ?? msg.fault.reason ?? msg.fault) : "";
-    e.fault.hidden = !fault;
-    setText(e.fault, fault ? `FAULT: ${fault}` : "");
+    e.fault.hidden = !msg.fault;
+    setText(e.fault, msg.fault ? `FAULT: ${msg.fault}` : "");
     const d = msg.drill ?? {};
-    const drill =
-      typeof d === "object"
-        ? `${d.on ? "on" : "off"}${d.speed_rad_s !== undefined ? ` · ${fmt(d.speed_rad_s, 0)} rad/s` : ""}${d.clutch_slipping ? " · clutch slips" : ""}`
-        : String(d);
+    const drill = [
+      d.on ? "on" : "off",
+      d.on ? `${fmt(d.speed_rpm, 0)} rpm` : "",
+      d.clutch_slipping ? "clutch slips" : "",
+    ]
+      .filter(Boolean)
+      .join(" · ");
     setText(e.drill, drill);
     const fT = msg.F_ext_T ?? [];
     setText(e.ftz, fmt(fT[2]));
     setText(e.fh, fmt(norm3(msg.F_H)));
-    setText(e.energy, fmt(typeof msg.E === "number" ? msg.E : norm3(msg.E), 3));
+    setText(e.energy, fmt((msg.E ?? [])[2], 2));
+    if (Array.isArray(msg.x) && Array.isArray(msg.x_c)) {
+      const err = Math.hypot(msg.x_c[0] - msg.x[0], msg.x_c[1] - msg.x[1], msg.x_c[2] - msg.x[2]);
+      setText(e.track, `${fmt(err * 1000, 1)} mm`);
+    }
     const det = detectionText(msg.vision);
     setText(e.detection, det.text);
-    e.detection.className = `detection ${det.cls}`;
-    this.renderQueue(msg.screws ?? []);
+    const cls = `detection ${det.cls}`;
+    if (e.detection.className !== cls) e.detection.className = cls;
+    this.renderQueue(msg);
   }
 
-  renderQueue(screws) {
-    const key = JSON.stringify(screws);
+  renderQueue(msg) {
+    const screws = msg.screws ?? [];
+    const dets = {};
+    for (const det of msg.vision?.detections ?? []) dets[det.hole] = det;
+    const key = JSON.stringify([screws, msg.queue, msg.current_screw, msg.fsm_state, msg.vision?.hold_state, msg.vision?.hold_countdown_s?.toFixed?.(1), dets]);
     if (key === this.lastQueue) return;
     this.lastQueue = key;
     const ol = this.el.queue;
@@ -132,32 +145,35 @@ export class Panels {
       ol.append(li);
       return;
     }
-    screws.forEach((s, i) => {
+    const order = (s) => {
+      if (s.id === msg.current_screw) return -1;
+      const k = (msg.queue ?? []).indexOf(s.id);
+      return s.seated ? 1000 + s.hole : k >= 0 ? k : 100 + s.hole;
+    };
+    for (const s of [...screws].sort((a, b) => order(a) - order(b))) {
       const li = document.createElement("li");
       li.dataset.testid = "screw-item";
-      li.dataset.status = s.status ?? "";
-      if (s.head || i === 0) li.classList.add("head");
-      const status = String(s.status ?? (s.detected ? "detected" : "waiting")).replaceAll("_", " ");
-      const hold = s.hold_remaining_s;
-      const extra = typeof hold === "number" && hold > 0 ? ` · hold ${hold.toFixed(1)} s` : "";
-      li.textContent = `${screwLabel(s)}: ${status}${extra}`;
-      const pose = poseText(s.detected_pose ?? s.pose);
-      if (pose) {
+      li.dataset.screw = s.id;
+      const det = dets[s.hole];
+      const status = screwStatus(s, msg, det);
+      li.dataset.status = status;
+      if (s.id === msg.current_screw) li.classList.add("head");
+      li.textContent = `hole ${s.hole}: ${status}`;
+      if (det?.position) {
         const span = document.createElement("span");
         span.className = "pose";
-        span.textContent = `detected ${pose}`;
+        span.textContent = `detected at ${mm(det.position)}, error ${fmt(det.detection_error_mm, 1)} mm`;
         li.append(span);
       }
       ol.append(li);
-    });
+    }
   }
 
   logEvent(ev) {
     const li = document.createElement("li");
-    const t = typeof ev.t === "number" ? ev.t : ev.sim_time_s;
-    const kind = ev.kind ?? ev.type ?? "event";
-    const text = ev.message ?? ev.text ?? ev.detail ?? JSON.stringify(ev);
-    li.textContent = `${fmt(t, 3)} s  ${kind}: ${typeof text === "string" ? text : JSON.stringify(text)}`;
+    const kind = ev.kind ?? "event";
+    li.dataset.kind = kind;
+    li.textContent = `${fmt(ev.t, 3)} s  ${kind}: ${ev.message ?? JSON.stringify(ev)}`;
     this.el.log.prepend(li);
     while (this.el.log.children.length > 200) this.el.log.lastChild.remove();
   }

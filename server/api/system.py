@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Request, Response
 
 from server.api.deps import get_runner
 from server.auth import authorise
@@ -12,7 +12,7 @@ from server.commands import COMMANDS
 from server.errors import ApiError
 from server.runner import SimRunner
 from server.schemas import HealthResponse, InfoResponse
-from server.ws import telemetry_message
+from server.ws import dumps, telemetry_message
 
 router = APIRouter(prefix="/api", tags=["system"], dependencies=[Depends(authorise("viewer"))])
 
@@ -41,12 +41,13 @@ def info(request: Request, runner: SimRunner = Depends(get_runner)) -> dict[str,
         "viser_port": request.app.state.viser_port,
         "telemetry_hz": request.app.state.hub.telemetry_hz,
         "dt": runner.dt,
+        "n_holes": request.app.state.n_holes,
         "commands": sorted(COMMANDS),
     }
 
 
-@router.get("/state")
-def state(runner: SimRunner = Depends(get_runner)) -> dict[str, Any]:
+@router.get("/state", response_class=Response)
+def state(runner: SimRunner = Depends(get_runner)) -> Response:
     """The latest published snapshot (``fsm_state``, ``sim_time_s``, screws, wrenches, ...),
     with the runner's clock and the twin's recent events."""
     frame = runner.latest
@@ -55,4 +56,4 @@ def state(runner: SimRunner = Depends(get_runner)) -> dict[str, Any]:
     msg = telemetry_message(frame)
     msg["type"] = "state"
     msg["events"] = frame.data.get("events", [])
-    return msg
+    return Response(dumps(msg), media_type="application/json")

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -107,34 +108,39 @@ def compose(x_p: Pose, offset: Vec) -> Pose:
 
 
 class AdaptiveLaw:
-    """State of Eqs. (7)-(8): the integrals x_d_int and x_q_int, one :meth:`update` per tick."""
+    """State of Eqs. (7)-(8): the integrals x_d_int and x_q_int, one :meth:`update` per tick.
+
+    :meth:`update` returns *new* arrays (x_d, x_q, x_d + x_q) each tick, so they can be handed
+    out without copying; :attr:`v_offset` (ẋ_d + ẋ_q) is an internal buffer.
+    """
 
     def __init__(self, config: AdaptiveConfig | None = None) -> None:
         self.config = cfg = config if config is not None else AdaptiveConfig()
         self._dt = cfg.dt
-        self._inv_k1 = 1.0 / np.array([cfg.K_f1_trans] * 3 + [cfg.K_f1_rot] * 3)
-        self._inv_k2 = 1.0 / np.array([cfg.K_f2_trans] * 3 + [cfg.K_f2_rot] * 3)
+        self._ik1_t, self._ik1_r = 1.0 / cfg.K_f1_trans, 1.0 / cfg.K_f1_rot
+        self._ik2_t, self._ik2_r = 1.0 / cfg.K_f2_trans, 1.0 / cfg.K_f2_rot
+        self._inv_dt = 1.0 / cfg.dt
         self._k3dt = cfg.kf3_scale * cfg.dt
         self._k3 = cfg.kf3_scale
         self._k4 = cfg.kf4_scale
         self._db_f, self._db_m = cfg.deadband_force, cfg.deadband_torque
-        self._c_f, self._c_m = cfg.contact_force, cfg.contact_torque
+        self._c_f2, self._c_m2 = cfg.contact_force**2, cfg.contact_torque**2
         self._decay = 1.0 if cfg.relax_time is None else math.exp(-cfg.dt / cfg.relax_time)
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
-        # state and outputs
+        # state
         self._xd_int = np.zeros(6)
         self._xq_int = np.zeros(6)
         self._x_d = np.zeros(6)
         self._x_q = np.zeros(6)
-        self._xd_dot = np.zeros(6)
-        self._xq_dot = np.zeros(6)
-        self._offset = np.zeros(6)
         self._v_offset = np.zeros(6)
-        self._F_H_eff = np.zeros(6)
-        self._scale = np.ones(6)
+        # work buffers: S rows = deadband scale / K_f1 and / K_f2; O = F_H ⊙ S
+        self._S = np.zeros((2, 6))
+        self._O = np.zeros((2, 6))
+        self._O_inc = self._O[0]
+        self._O_prop = self._O[1]
+        self._sf = self._sm = 0.0
         self._kF = np.zeros(6)
-        self._tmp = np.zeros(6)
         self.in_contact = False
 
     # ---- state access ---------------------------------------------------------------------
@@ -145,18 +151,18 @@ class AdaptiveLaw:
     def reset_human(self) -> None:
         """Forget the human's integrated offset x_d_int (e.g. after :meth:`fold_human_into`)."""
         self._xd_int[:] = 0.0
-        self._x_d[:] = 0.0
-        self._xd_dot[:] = 0.0
-        self._F_H_eff[:] = 0.0
+        self._x_d = np.zeros(6)
+        self._v_offset[:] = 0.0
 
     def reset_tool(self) -> None:
         """Forget the tool term's integral x_q_int."""
         self._xq_int[:] = 0.0
-        self._x_q[:] = 0.0
-        self._xq_dot[:] = 0.0
+        self._x_q = np.zeros(6)
+        self._v_offset[:] = 0.0
 
     @property
     def x_d_int(self) -> Vec:
+        """Integrated human offset (6,) [m, rad] in X_B: what stays when the human lets go."""
         return self._xd_int.copy()
 
     @x_d_int.setter
@@ -165,6 +171,7 @@ class AdaptiveLaw:
 
     @property
     def x_q_int(self) -> Vec:
+        """Integral part of the tool term (6,) [m, rad] in X_B."""
         return self._xq_int.copy()
 
     @x_q_int.setter
@@ -173,16 +180,23 @@ class AdaptiveLaw:
 
     @property
     def x_d(self) -> Vec:
+        """x_d of the last tick (6,)."""
         return self._x_d.copy()
 
     @property
     def x_q(self) -> Vec:
+        """x_q of the last tick (6,)."""
         return self._x_q.copy()
 
     @property
-    def F_H_effective(self) -> Vec:
-        """F_H after the deadband (what drove x_d on the last tick)."""
-        return self._F_H_eff.copy()
+    def v_offset(self) -> Vec:
+        """ẋ_d + ẋ_q of the last tick (6,) (internal buffer), Eq. (6) without ẋ_p."""
+        return self._v_offset
+
+    @property
+    def deadband_scale(self) -> tuple[float, float]:
+        """(force, torque) factors the deadband applied to F_H on the last tick (0 = inside)."""
+        return self._sf, self._sm
 
     def fold_human_into(self, x_p: Pose) -> Pose:
         """Return x_p ⊕ x_d_int and clear x_d_int.
@@ -195,67 +209,58 @@ class AdaptiveLaw:
         return folded
 
     # ---- per tick --------------------------------------------------------------------------
-    def update(self, F_H: Vec, F_T: Vec, kf_B: Vec | None) -> Vec:
-        """Advance one tick; returns x_d + x_q (6,) (internal buffer; see :attr:`v_offset`).
+    def update(self, F_H: Vec, F_T: Vec, kf_B: Vec | None) -> tuple[Vec, Vec, Vec]:
+        """Advance one tick; returns new arrays (x_d, x_q, x_d + x_q), each (6,) [m, rad].
 
-        F_H, F_T (6,): human and tool wrenches at X_C in X_B; kf_B (6, 6): Eq. (9) (None = 0).
+        F_H, F_T (6,): human and tool wrenches at X_C in X_B; kf_B (6, 6): K_f^B of Eq. (9)
+        (None: K_f = 0 everywhere, the cheaper path).
         """
-        xd, xq = self._x_d, self._x_q
+        v_off = self._v_offset
         if self._human:  # Eq. (7)
             f0, f1, f2, m0, m1, m2 = F_H.tolist()
             nf = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
             nm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-            if nf <= self._db_f and nm <= self._db_m:
-                self._F_H_eff[:] = 0.0
-                np.copyto(xd, self._xd_int)
-                self._xd_dot[:] = 0.0
+            if nf <= self._db_f and nm <= self._db_m:  # inside the deadband: x_d holds
+                self._sf = self._sm = 0.0
+                x_d = self._xd_int.copy()
+                v_off.fill(0.0)
             else:
-                sc = self._scale
-                sf = 1.0 - self._db_f / nf if nf > self._db_f else 0.0
-                sm = 1.0 - self._db_m / nm if nm > self._db_m else 0.0
-                sc[0] = sc[1] = sc[2] = sf
-                sc[3] = sc[4] = sc[5] = sm
-                fh = self._F_H_eff
-                np.multiply(F_H, sc, out=fh)
-                inc = self._xd_dot
-                np.multiply(fh, self._inv_k1, out=inc)  # Δx_d per tick
-                self._xd_int += inc
-                np.multiply(fh, self._inv_k2, out=xd)
-                xd += self._xd_int
-                inc *= 1.0 / self._dt  # ẋ_d
+                self._sf = sf = 1.0 - self._db_f / nf if nf > self._db_f else 0.0
+                self._sm = sm = 1.0 - self._db_m / nm if nm > self._db_m else 0.0
+                S = self._S
+                S[0, 0] = S[0, 1] = S[0, 2] = sf * self._ik1_t
+                S[0, 3] = S[0, 4] = S[0, 5] = sm * self._ik1_r
+                S[1, 0] = S[1, 1] = S[1, 2] = sf * self._ik2_t
+                S[1, 3] = S[1, 4] = S[1, 5] = sm * self._ik2_r
+                np.multiply(F_H, S, out=self._O)  # [F_H / K_f1 ; F_H / K_f2]
+                self._xd_int += self._O_inc  # x_d_int ← x_d_int + F_H / K_f1
+                x_d = self._O_prop + self._xd_int  # x_d = x_d_int + F_H / K_f2
+                np.multiply(self._O_inc, self._inv_dt, out=v_off)  # ẋ_d = F_H / (K_f1 dt)
+        else:
+            x_d = np.zeros(6)
+            v_off.fill(0.0)
+        xq_int = self._xq_int
         if self._tool and kf_B is not None:  # Eq. (8)
             kF = self._kF
             np.matmul(kf_B, F_T, out=kF)
-            np.multiply(kF, self._k3dt, out=self._tmp)
-            self._xq_int += self._tmp
+            mujoco.mju_addToScl(xq_int, kF, self._k3dt)  # x_q_int += K_f3 F dt
             f0, f1, f2, m0, m1, m2 = F_T.tolist()
             self.in_contact = (
-                f0 * f0 + f1 * f1 + f2 * f2 >= self._c_f * self._c_f
-                or m0 * m0 + m1 * m1 + m2 * m2 >= self._c_m * self._c_m
+                f0 * f0 + f1 * f1 + f2 * f2 >= self._c_f2
+                or m0 * m0 + m1 * m1 + m2 * m2 >= self._c_m2
             )
             if not self.in_contact and self._decay != 1.0:
-                self._xq_int *= self._decay
-            np.multiply(kF, self._k4, out=xq)
-            xq += self._xq_int
-            np.multiply(kF, self._k3, out=self._xq_dot)
-        elif self._tool:  # K_f = 0 everywhere: only the relaxation of what was integrated
-            self._xq_int *= self._decay
-            np.copyto(xq, self._xq_int)
-            self._xq_dot[:] = 0.0
-        np.add(xd, xq, out=self._offset)
-        np.add(self._xd_dot, self._xq_dot, out=self._v_offset)
-        return self._offset
-
-    def offset_parts(self) -> tuple[Vec, Vec]:
-        """Copies of (x_d, x_q) of the last tick."""
-        return self._x_d.copy(), self._x_q.copy()
-
-    @property
-    def offset(self) -> Vec:
-        """x_d + x_q of the last tick (6,) (internal buffer)."""
-        return self._offset
-
-    @property
-    def v_offset(self) -> Vec:
-        """ẋ_d + ẋ_q of the last tick (6,) (internal buffer), Eq. (6) without ẋ_p."""
-        return self._v_offset
+                xq_int *= self._decay  # relaxation without contact
+            if self._k4 == 1.0:
+                x_q = np.add(xq_int, kF)  # x_q = x_q_int + K_f4 F
+            else:
+                x_q = kF * self._k4
+                x_q += xq_int
+            mujoco.mju_addToScl(v_off, kF, self._k3)  # ẋ_q = K_f3 F
+        else:  # K_f = 0 everywhere (or tool term off): only the relaxation of the integral
+            self.in_contact = False
+            if self._decay != 1.0:
+                xq_int *= self._decay
+            x_q = xq_int.copy()
+        self._x_d, self._x_q = x_d, x_q
+        return x_d, x_q, np.add(x_d, x_q)

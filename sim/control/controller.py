@@ -18,12 +18,13 @@ wrenches are reported), x_d = x_q = 0 and x_c = x_p; ``kf_B`` is ignored. With F
 adaptive mode gives bit-identical torques to the impedance mode.
 
 ControlOutput (all in X_B): tau (7,) N·m; x_c Pose of X_C; v_c (6,) = ẋ_c; x_d, x_q, E = x_c − x_p
-(6,) [m, rad] (rotation vectors, E = x_d + x_q); F_ext_E, F_ext_T, F_H (6,) wrenches at X_C;
-tau_ext (7,) the observer's estimate.
+(6,) [m, rad] (rotation vectors, E = x_d + x_q); F_ext_E, F_ext_T, F_H (6,) wrenches at X_C.
+Every array in a ControlOutput is a fresh array, never touched again by the controller.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -41,7 +42,7 @@ from sim.control.estimator import (
     ToolParams,
     WrenchMap,
 )
-from sim.control.impedance import CartesianImpedance, ImpedanceConfig, rotvec_to_quat
+from sim.control.impedance import CartesianImpedance, ImpedanceConfig
 from sim.control.state import Pose, RobotState
 
 Vec = NDArray[np.float64]
@@ -85,7 +86,6 @@ class ControlOutput:
     F_ext_E: Vec
     F_ext_T: Vec
     F_H: Vec
-    tau_ext: Vec
 
 
 class ContactAdaptiveController:
@@ -95,7 +95,8 @@ class ContactAdaptiveController:
         self.config = cfg = config if config is not None else ControllerConfig()
         dt = cfg.impedance.dt
         self.observer = MomentumObserver(cfg.observer_gain, dt)
-        self.wrench_map = WrenchMap(cfg.wrench_refresh_every)
+        n_w = cfg.wrench_refresh_every
+        self.wrench_map = WrenchMap(n_w, phase=n_w // 2, scale=cfg.observer_gain)
         self.tool = ToolCompensator(cfg.tool, reading=cfg.ft_reading, dt=dt)
         self.law = AdaptiveLaw(cfg.adaptive)
         self.impedance = CartesianImpedance(cfg.impedance)
@@ -103,16 +104,9 @@ class ContactAdaptiveController:
         self._match = cfg.match_observer_filter
         self._inertial = cfg.tool_inertial
         self._mode: Mode = cfg.mode
-        self._F_E = np.zeros(6)
-        self._F_T = np.zeros(6)
-        self._F_H = np.zeros(6)
-        self._p_c = np.zeros(3)
-        self._q_p = np.zeros(4)
         self._q_phi = np.zeros(4)
-        self._q_c = np.zeros(4)
-        self._R_c = np.zeros(9)
-        self._v_c = np.zeros(6)
-        self._zeros6 = np.zeros(6)
+        self._R_phi = np.zeros((3, 3))
+        self._R_phi_flat = self._R_phi.reshape(9)
         self._ready = False
 
     # ---- mode and reset --------------------------------------------------------------------
@@ -139,6 +133,11 @@ class ContactAdaptiveController:
         self.impedance.reset(state)
         self._ready = True
 
+    @property
+    def tau_ext(self) -> Vec:
+        """The observer's current τ_ext (7,) [N·m]."""
+        return self.observer.tau_ext
+
     # ---- per tick --------------------------------------------------------------------------
     def update(
         self,
@@ -147,59 +146,53 @@ class ContactAdaptiveController:
         v_p: Vec | None = None,
         kf_B: Vec | None = None,
     ) -> ControlOutput:
-        """One tick: planned pose x_p of X_C (and twist v_p, None = 0), K_f^B (6, 6) (None = 0)."""
+        """One tick: planned pose x_p of X_C, its twist v_p (None = 0) and K_f^B (6, 6).
+
+        ``kf_B`` None means K_f = 0 everywhere (same result as zeros, cheaper).
+        """
         if not self._ready:
             self.reset(state)
         X_C = state.X_C
-        # 1. F_ext^E from the joint torques (at X_C, in X_B)
-        tau_ext = self.observer.update(state.tau_J, state.M, state.dq, state.bias)
-        F_E = self.wrench_map.map(state.J_C, tau_ext, self._F_E)
+        # 1. F_ext^E from the joint torques: y = τ_ext/K_O, mapped with J_C (at X_C, in X_B)
+        y = self.observer.step(state.tau_J, state.M, state.dq, state.bias)
+        F_E = self.wrench_map.map(state.J_C, y)
         # 2. F_ext^T from the F/T sensor (at X_C, in X_B)
         a_com = self.tool.com_acceleration(state.X_T, X_C, state.v_C) if self._inertial else None
-        F_T = self.tool.external_at(state.ft_T, state.X_T, X_C.p, a_com, self._F_T)
-        # 3. F_H = F_ext^E − F_ext^T   # Eq. (7)
-        F_H = self._F_H
-        if self._match:
-            np.subtract(F_E, self._ft_filter.update(F_T), out=F_H)
-        else:
-            np.subtract(F_E, F_T, out=F_H)
-        # 4. x_c = x_p + x_d + x_q   # Eqs. (5)-(8)
-        mujoco.mju_mat2Quat(self._q_p, x_p.R.ravel())
+        F_T = self.tool.external_at(state.ft_T, state.X_T, X_C.p, a_com, np.empty(6))
+        # 3. F_H = F_ext^E − F_ext^T                                                   # Eq. (7)
+        F_H = np.subtract(F_E, self._ft_filter.update(F_T) if self._match else F_T)
+        # 4. x_c = x_p + x_d + x_q,  ẋ_c = ẋ_p + ẋ_d + ẋ_q                      # Eqs. (5)-(8)
+        v_c: Vec | None
         if self._mode == "adaptive":
             law = self.law
-            off = law.update(F_H, F_T, kf_B)
-            np.add(x_p.p, off[:3], out=self._p_c)
-            a, b, c = off[3:].tolist()
-            if a == 0.0 and b == 0.0 and c == 0.0:
-                q_c = self._q_p
+            x_d, x_q, E = law.update(F_H, F_T, kf_B)
+            p_c = x_p.p + E[:3]
+            a, b, c = E[3:].tolist()
+            th2 = a * a + b * b + c * c
+            if th2 == 0.0:
                 R_c = x_p.R.copy()
-            else:
-                rotvec_to_quat(off[3:], self._q_phi)
-                mujoco.mju_mulQuat(self._q_c, self._q_phi, self._q_p)  # R_c = Exp(φ) R_p
-                q_c = self._q_c
-                mujoco.mju_quat2Mat(self._R_c, q_c)
-                R_c = self._R_c.reshape(3, 3).copy()
-            p_c = self._p_c
-            v_c: Vec | None = law.v_offset
-            if v_p is not None:
-                v_c = np.add(law.v_offset, v_p, out=self._v_c)
-            x_d, x_q = law.offset_parts()
-            E = off.copy()
+            else:  # R_c = Exp(φ) R_p
+                th = math.sqrt(th2)
+                sh = math.sin(0.5 * th) / th
+                qp = self._q_phi
+                qp[0], qp[1], qp[2], qp[3] = math.cos(0.5 * th), sh * a, sh * b, sh * c
+                mujoco.mju_quat2Mat(self._R_phi_flat, qp)
+                R_c = self._R_phi @ x_p.R
+            v_c = law.v_offset.copy() if v_p is None else np.add(law.v_offset, v_p)
         else:
-            p_c, q_c, R_c = x_p.p, self._q_p, x_p.R.copy()
-            v_c = v_p
+            p_c, R_c = x_p.p.copy(), x_p.R.copy()
+            v_c = None if v_p is None else np.array(v_p, dtype=float)
             x_d, x_q, E = np.zeros(6), np.zeros(6), np.zeros(6)
-        # 5. impedance, Eq. (4)
-        tau = self.impedance.torque(state, p_c, q_c, v_c)
+        # 5. Cartesian impedance towards (x_c, ẋ_c)                                    # Eq. (4)
+        tau = self.impedance.torque(state, p_c, R_c, v_c)
         return ControlOutput(
-            tau=tau.copy(),
-            x_c=Pose(p=p_c.copy(), R=R_c),
-            v_c=self._zeros6.copy() if v_c is None else v_c.copy(),
+            tau=tau,
+            x_c=Pose(p=p_c, R=R_c),
+            v_c=np.zeros(6) if v_c is None else v_c,
             x_d=x_d,
             x_q=x_q,
             E=E,
-            F_ext_E=F_E.copy(),
-            F_ext_T=F_T.copy(),
-            F_H=F_H.copy(),
-            tau_ext=tau_ext.copy(),
+            F_ext_E=F_E,
+            F_ext_T=F_T,
+            F_H=F_H,
         )

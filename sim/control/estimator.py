@@ -42,6 +42,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from scipy.linalg import lapack
 
 from sim.control.state import Pose
 
@@ -99,6 +100,11 @@ class MomentumObserver:
     """Generalized-momentum observer of τ_ext (7,) [N·m] from τ_J, M, q̇ and bias.
 
     ``K_O`` [rad/s] scalar or (7,): bandwidth of the first-order response; K_O·dt must be < 1.
+
+    Implementation: with y = p − p0 − ∫(…) = r / K_O, the discrete recursion above becomes
+    y_k = M_{k−1}(q̇_k − q̇_{k−1}) + (1 − K_O dt) y_{k−1} − dt (τ_J − bias)_k (p_k cancels out
+    algebraically), a handful of small vector operations per tick. :meth:`step` returns y,
+    :meth:`update` τ_ext = K_O y.
     """
 
     def __init__(self, K_O: float | Vec = 100.0, dt: float = 0.001, n: int = 7) -> None:
@@ -107,71 +113,94 @@ class MomentumObserver:
             raise ValueError(f"observer gain K_O must be in (0, 1/dt), got {K_O}")
         self.K_O = K
         self.dt = dt
+        self._scalar = bool(np.all(K == K[0]))
+        self._c0 = float(1.0 - K[0] * dt)
+        self._c = 1.0 - K * dt
         self._M_prev = np.zeros((n, n))
-        self._p = np.zeros(n)
-        self._pm = np.zeros(n)
-        self._s = np.zeros(n)  # p0 + ∫(τ_J + Ṁq̇ − bias + r) dt
-        self._w = np.zeros(n)
-        self._r = np.zeros(n)
+        self._dq_prev = np.zeros(n)
+        self._d = np.zeros(n)
+        self._y = np.zeros(n)
+        self._y_next = np.zeros(n)
         self._ready = False
 
     def reset(self, M: Vec, dq: Vec) -> None:
         """p0 = M q̇ of the first sample; r = 0."""
         np.copyto(self._M_prev, M)
-        np.matmul(M, dq, out=self._s)
-        self._r[:] = 0.0
+        np.copyto(self._dq_prev, dq)
+        self._y[:] = 0.0
         self._ready = True
 
-    def update(self, tau_J: Vec, M: Vec, dq: Vec, bias: Vec) -> Vec:
-        """One tick; returns τ_ext (internal buffer, overwritten next tick)."""
+    def step(self, tau_J: Vec, M: Vec, dq: Vec, bias: Vec) -> Vec:
+        """One tick; returns y = τ_ext / K_O (internal buffer, valid until the next call)."""
         if not self._ready:
             self.reset(M, dq)
-            return self._r
-        np.matmul(self._M_prev, dq, out=self._pm)
-        np.matmul(M, dq, out=self._p)
+            return self._y
+        d, y, t = self._d, self._y, self._y_next
+        np.subtract(dq, self._dq_prev, out=d)
+        np.matmul(self._M_prev, d, out=t)  # M_{k−1} (q̇_k − q̇_{k−1})
+        if self._scalar:
+            mujoco.mju_addToScl(t, y, self._c0)  # + (1 − K_O dt) y_{k−1}
+        else:
+            y *= self._c
+            t += y
+        np.subtract(tau_J, bias, out=d)
+        mujoco.mju_addToScl(t, d, -self.dt)  # − dt (τ_J − bias)
+        self._y, self._y_next = t, y
         np.copyto(self._M_prev, M)
-        w = self._w
-        np.subtract(tau_J, bias, out=w)
-        w += self._r
-        w *= self.dt
-        w += self._p
-        w -= self._pm  # + Ṁ q̇ dt
-        self._s += w
-        np.subtract(self._p, self._s, out=self._r)
-        self._r *= self.K_O
-        return self._r
+        np.copyto(self._dq_prev, dq)
+        return t
+
+    def update(self, tau_J: Vec, M: Vec, dq: Vec, bias: Vec) -> Vec:
+        """One tick; returns τ_ext (7,) [N·m] as a new array."""
+        return self.step(tau_J, M, dq, bias) * self.K_O
 
     @property
     def tau_ext(self) -> Vec:
-        return self._r.copy()
+        """The current estimate τ_ext (7,) [N·m] (a new array)."""
+        return self._y * self.K_O
 
 
 class WrenchMap:
-    """Least-squares map τ_ext (7,) -> F (6,) = (J Jᵀ)⁻¹ J τ_ext, map refreshed every N ticks."""
+    """Least-squares map τ (7,) -> F (6,) = (J Jᵀ)⁻¹ J (scale ⊙ τ), refreshed every N ticks.
 
-    def __init__(self, refresh_every: int = 10, reg: float = 1e-9) -> None:
+    ``scale`` (7,) folds the observer gain in (map y = τ_ext / K_O directly); ``phase`` shifts
+    the refresh ticks so that they do not fall on the impedance's refresh.
+    """
+
+    def __init__(
+        self,
+        refresh_every: int = 10,
+        reg: float = 1e-9,
+        phase: int = 0,
+        scale: float | Vec = 1.0,
+    ) -> None:
         if refresh_every < 1:
             raise ValueError("refresh_every must be >= 1")
         self.refresh_every = refresh_every
         self.reg = reg
+        self.phase = phase % refresh_every
+        self.scale = np.broadcast_to(np.asarray(scale, dtype=float), (7,)).copy()
         self.P = np.zeros((6, 7))
         self._tick = 0
 
     def refresh(self, J: Vec) -> None:
         A = J @ J.T
         A.flat[::7] += self.reg
-        self.P = np.linalg.solve(A, J)
+        _, P, info = lapack.dposv(A, J)
+        if info != 0:
+            P = np.linalg.lstsq(J.T, np.eye(J.shape[1]), rcond=None)[0]
+        self.P = P * self.scale
 
     def reset(self, J: Vec) -> None:
         self.refresh(J)
-        self._tick = 1
+        self._tick = 1 + self.phase
 
-    def map(self, J: Vec, tau_ext: Vec, out: Vec) -> Vec:
+    def map(self, J: Vec, tau: Vec) -> Vec:
+        """F (6,) as a new array (J: the Jacobian of the point the wrench is wanted at)."""
         if self._tick % self.refresh_every == 0:
             self.refresh(J)
         self._tick += 1
-        np.matmul(self.P, tau_ext, out=out)
-        return out
+        return self.P @ tau
 
 
 class FirstOrderFilter:
@@ -182,15 +211,14 @@ class FirstOrderFilter:
         if not 0.0 < self.alpha <= 1.0:
             raise ValueError("bandwidth·dt must be in (0, 1]")
         self.y = np.zeros(n)
-        self._tmp = np.zeros(n)
 
     def reset(self, x: Vec | None = None) -> None:
         self.y[:] = 0.0 if x is None else x
 
     def update(self, x: Vec) -> Vec:
-        np.subtract(x, self.y, out=self._tmp)
-        self._tmp *= self.alpha
-        self.y += self._tmp
+        """Returns the filtered value (internal buffer)."""
+        mujoco.mju_scl(self.y, self.y, 1.0 - self.alpha)
+        mujoco.mju_addToScl(self.y, x, self.alpha)
         return self.y
 
 
@@ -238,13 +266,20 @@ class ToolCompensator:
         self.dt = dt
         c = np.array(p.com_T)
         skew = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
-        # wrench of a force m·a_T acting at the COM, referenced at X_T: A @ a_T, A (6, 3)
+        # wrench at X_T of a force m·a_T acting at the COM: A @ a_T, A (6, 3)
         self._A = p.mass_kg * np.vstack((np.eye(3), skew))
         self._com = c
-        self._acc = FirstOrderFilter(3, accel_bandwidth, dt) if accel_bandwidth * dt <= 1 else None
+        self._acc = FirstOrderFilter(3, accel_bandwidth, dt)
         self._v_prev: Vec | None = None
+        # gravity along z of X_B only (the usual case): W_T = (g_z A) @ R_TB[2, :]
+        self._gz_only = bool(self.gravity[0] == 0.0 and self.gravity[1] == 0.0)
+        self._A_gz = self._A * self.gravity[2]
         self._W = np.zeros(6)
         self._gT = np.zeros(3)
+        self._FT = np.zeros(6)
+        self._FT2 = self._FT.reshape(2, 3)
+        self._r = np.zeros(3)
+        self._m = np.zeros(3)
 
     def weight_wrench_T(self, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
         """Tool-on-sensor wrench of the unloaded tool (6,) in X_T at X_T: A R_TBᵀ (g − a)."""
@@ -260,22 +295,27 @@ class ToolCompensator:
     ) -> Vec:
         """F_ext^T resolved in X_B, moment about ``p_ref`` (e.g. X_E.p or X_C.p) (6,).
 
-        Fast path (used per tick): with ``out`` given no array is allocated except a 3-vector.
+        Per-tick path: no allocation when ``out`` (6,) is given.
         """
-        W = self._W
         R = X_T.R
-        if a_com_B is None:
-            np.matmul(R.T, self.gravity, out=self._gT)
+        W = self._W
+        if a_com_B is None and self._gz_only:
+            np.matmul(self._A_gz, R[2], out=W)
         else:
-            np.matmul(R.T, self.gravity - a_com_B, out=self._gT)
-        np.matmul(self._A, self._gT, out=W)
-        F_T = self.sign * ft_T - W if self.sign != 1.0 else ft_T - W
+            g = self.gravity if a_com_B is None else self.gravity - a_com_B
+            np.matmul(R.T, g, out=self._gT)
+            np.matmul(self._A, self._gT, out=W)
+        FT = self._FT
+        if self.sign == 1.0:
+            np.subtract(ft_T, W, out=FT)
+        else:
+            np.add(ft_T, W, out=FT)
+            np.negative(FT, out=FT)
         F = np.empty(6) if out is None else out
-        np.matmul(F_T.reshape(2, 3), R.T, out=F.reshape(2, 3))  # [R f; R m]
-        r = np.subtract(X_T.p, p_ref)
-        m = np.empty(3)
-        mujoco.mju_cross(m, r, F[:3])
-        F[3:] += m
+        np.matmul(self._FT2, R.T, out=F.reshape(2, 3))  # [R f; R m], resolved in X_B
+        np.subtract(X_T.p, p_ref, out=self._r)
+        mujoco.mju_cross(self._m, self._r, F[:3])  # moment about p_ref
+        F[3:] += self._m
         return F
 
     def com_acceleration(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
@@ -283,7 +323,7 @@ class ToolCompensator:
         w = v_C[3:]
         p_com = X_T.p + X_T.R @ self._com
         v = v_C[:3] + _cross(w, p_com - X_C.p)
-        if self._v_prev is None or self._acc is None:
+        if self._v_prev is None:
             self._v_prev = v
             return np.zeros(3)
         a = (v - self._v_prev) / self.dt
@@ -292,8 +332,7 @@ class ToolCompensator:
 
     def reset(self) -> None:
         self._v_prev = None
-        if self._acc is not None:
-            self._acc.reset()
+        self._acc.reset()
 
 
 def infer_reading(ft_T_at_rest: Vec, R_T_B: Vec, params: ToolParams) -> Reading:

@@ -9,11 +9,11 @@ Control law (all vectors resolved in X_B = world, 6-vectors [linear; angular]):
 
 * ``bias`` = C(q, q̇) q̇ + g(q) is given by the caller (the real Panda compensates g itself; in
   the twin the controller adds the full bias, i.e. gravity *and* Coriolis).
-* Orientation error: quaternion of R R_cᵀ (w ≥ 0 after a sign flip, i.e. the short way round),
-  turned into an exact rotation vector (axis·angle, |angle| ≤ π) in X_B.
+* Orientation error: quaternion of R R_cᵀ, turned into an exact rotation vector (axis·angle)
+  the short way round (|angle| ≤ π, i.e. q and −q give the same error), in X_B.
 * K_d = diag(K_trans·I3, K_rot·I3) [N/m, N·m/rad]. D_d by the *factorisation design*
   (Albu-Schäffer et al. 2003): D_d = ζ (Λ^½ K_d^½ + K_d^½ Λ^½), Λ^½ the symmetric square root
-  (eigh). For Λ diagonal this is D_ii = 2 ζ sqrt(Λ_ii K_ii), i.e. critical damping per axis at
+  (from one eigendecomposition of J M⁻¹ Jᵀ, which also gives Λ). For Λ diagonal this is D_ii = 2 ζ sqrt(Λ_ii K_ii), i.e. critical damping per axis at
   ζ = 1. Λ, Λ^½, D_d and the nullspace projector N are *cached* and refreshed every
   ``refresh_every`` ticks (default 10 ticks = 10 ms at 1 kHz): the arm's inertia changes slowly
   against that, and this keeps the per-tick cost to a few matrix-vector products.
@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from scipy.linalg import lapack
 
 from sim.control.state import Pose, RobotState
 
@@ -152,11 +153,19 @@ class ImpedanceConfig(BaseModel):
 
 def damping_factorisation(Lam: Vec, k_diag: Vec, zeta: float) -> Vec:
     """D_d = ζ (Λ^½ K^½ + K^½ Λ^½) for K = diag(k_diag); symmetric positive definite (6, 6)."""
-    Lam_s = 0.5 * (Lam + Lam.T)
-    w, V = np.linalg.eigh(Lam_s)
+    w, V = np.linalg.eigh(0.5 * (Lam + Lam.T))
     S = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
     sk = np.sqrt(k_diag)
     return zeta * (S * sk[None, :] + sk[:, None] * S)
+
+
+def _inv_and_sqrt_from_inverse(Li: Vec, reg: float) -> tuple[Vec, Vec]:
+    """Λ = Li⁻¹ and Λ^½ from one symmetric eigendecomposition of Li = J M⁻¹ Jᵀ."""
+    w, V, info = lapack.dsyevd(Li)
+    if info != 0:  # pragma: no cover - LAPACK failure on a non-finite input
+        w, V = np.linalg.eigh(Li)
+    w = np.maximum(w, 0.0) + reg
+    return (V / w) @ V.T, (V / np.sqrt(w)) @ V.T
 
 
 # --------------------------------------------------------------------------------------------
@@ -172,35 +181,37 @@ class CartesianImpedance:
         n = N_JOINTS
         self._N_refresh = cfg.refresh_every
         self._k = cfg.stiffness
+        self._sk = np.sqrt(self._k)
         self._zeta = cfg.damping_ratio
         self._tau_max = np.array(cfg.tau_max)
         self._neg_tau_max = -self._tau_max
         self._dtau = cfg.dtau_max * cfg.dt
         self._q_ns = np.zeros(n) if cfg.q_ns is None else np.array(cfg.q_ns)
+        self._I = np.eye(n)
         # cached dynamics (refreshed every N ticks)
         self.Lambda = np.eye(6)
         self.D = np.eye(6)
         self.N = np.eye(n)
-        self._KD = np.zeros((6, 12))  # [K_d | D_d]  so that F = KD @ [e; v − v_c]
-        self._KD[:, :6] = np.diag(self._k)
-        self._N2 = np.zeros((n, 2 * n))  # [N K_ns | −N D_ns]  acting on [q_ns − q; q̇]
+        self._KDn = np.zeros((6, 12))  # −[K_d | D_d]:  F = KDn @ [e; v − v_c]
+        self._KDn[:, :6] = -np.diag(self._k)
+        # u = w @ B, w = [F (6); q_ns − q (7); q̇ (7)], B = [J_C; K_ns Nᵀ; −D_ns Nᵀ] (20, 7)
+        self._B = np.zeros((6 + 2 * n, n))
+        self._B_J = self._B[:6]
+        self._w = np.zeros(6 + 2 * n)
+        self._F = self._w[:6]
+        self._w_q = self._w[6 : 6 + n]
+        self._w_dq = self._w[6 + n :]
         # work buffers (no allocation per tick)
         self._eev = np.zeros(12)
         self._e_lin = self._eev[0:3]
         self._e_rot = self._eev[3:6]
         self._ev = self._eev[6:12]
-        self._F = np.zeros(6)
-        self._z = np.zeros(2 * n)
-        self._z_q = self._z[:n]
-        self._z_dq = self._z[n:]
-        self._tau_task = np.zeros(n)
-        self._tau_ns = np.zeros(n)
-        self._u = np.zeros(n)
-        self._u_last = np.zeros(n)
-        self._tau = np.zeros(n)
-        self._quat = np.zeros(4)
-        self._qci = np.zeros(4)
+        self._RRc = np.zeros((3, 3))
+        self._RRc_flat = self._RRc.reshape(9)
         self._qerr = np.zeros(4)
+        self._u = np.zeros(n)
+        self._bg = np.zeros(n)
+        self._u_last = np.zeros(n)
         self._tick = 0
 
     # ---- state -----------------------------------------------------------------------------
@@ -230,78 +241,70 @@ class CartesianImpedance:
     def refresh(self, M: Vec, J: Vec) -> None:
         """Recompute Λ, D_d (factorisation design) and the dynamically consistent projector N."""
         cfg = self.config
-        n = N_JOINTS
-        Minv = np.linalg.inv(M)
-        JMi = J @ Minv
-        Li = JMi @ J.T
-        if cfg.lambda_reg > 0.0:
-            Li.flat[::7] += cfg.lambda_reg
-        Lam = np.linalg.inv(Li)
-        Lam = 0.5 * (Lam + Lam.T)
+        _, X, info = lapack.dposv(M, J.T)  # X = M⁻¹ J_Cᵀ (7, 6)
+        if info != 0:
+            X = np.linalg.solve(M, J.T)
+        Li = J @ X
+        Lam, S = _inv_and_sqrt_from_inverse(0.5 * (Li + Li.T), cfg.lambda_reg)
         self.Lambda = Lam
-        self.D = damping_factorisation(Lam, self._k, self._zeta)
-        self._KD[:, 6:] = self.D
-        JbarT = Lam @ JMi  # J̄ᵀ = Λ J M⁻¹  (6, 7)
-        self.N = np.eye(n) - J.T @ JbarT
-        self._N2[:, :n] = self.N * cfg.K_ns
-        self._N2[:, n:] = self.N * (-cfg.D_ns)
+        sk = self._sk
+        self.D = D = self._zeta * (S * sk[None, :] + sk[:, None] * S)
+        self._KDn[:, 6:] = -D
+        JbarT = Lam @ X.T  # J̄ᵀ = Λ J M⁻¹  (6, 7)
+        self.N = N = self._I - J.T @ JbarT
+        n = N_JOINTS
+        self._B[6 : 6 + n] = N.T * cfg.K_ns
+        self._B[6 + n :] = N.T * (-cfg.D_ns)
 
     # ---- per tick --------------------------------------------------------------------------
-    def torque(self, state: RobotState, p_c: Vec, quat_c: Vec, v_c: Vec | None) -> Vec:
-        """Joint torque (7,) [N·m] pulling X_C to the command (p_c (3,), quat_c (4,), v_c (6,)).
+    def torque(self, state: RobotState, p_c: Vec, R_c: Vec, v_c: Vec | None) -> Vec:
+        """Joint torque (7,) [N·m] pulling X_C to the command (p_c (3,), R_c (3, 3), v_c (6,)).
 
-        Returns an internal buffer, overwritten on the next call (copy it to keep it).
+        ``v_c`` None means a zero commanded twist. Returns a new array.
         """
         if self._tick % self._N_refresh == 0:
             self.refresh(state.M, state.J_C)
         self._tick += 1
         X = state.X_C
         # pose error [p − p_c ; Log(R R_cᵀ)]
-        mujoco.mju_mat2Quat(self._quat, X.R.ravel())
-        mujoco.mju_negQuat(self._qci, quat_c)
-        mujoco.mju_mulQuat(self._qerr, self._quat, self._qci)
-        mujoco.mju_quat2Vel(self._e_rot, self._qerr, 1.0)
+        np.matmul(X.R, R_c.T, out=self._RRc)
+        mujoco.mju_mat2Quat(self._qerr, self._RRc_flat)
+        mujoco.mju_quat2Vel(self._e_rot, self._qerr, 1.0)  # short way round, |angle| ≤ π
         np.subtract(X.p, p_c, out=self._e_lin)
         if v_c is None:
-            self._ev[:] = state.v_C
+            np.copyto(self._ev, state.v_C)
         else:
             np.subtract(state.v_C, v_c, out=self._ev)
-        # F = −(K e + D (v − v_c));  τ_task = J_Cᵀ F   (sign folded below)
-        np.matmul(self._KD, self._eev, out=self._F)
-        np.matmul(self._F, state.J_C, out=self._tau_task)
-        # nullspace: N (K_ns (q_ns − q) − D_ns q̇)
-        np.subtract(self._q_ns, state.q, out=self._z_q)
-        np.copyto(self._z_dq, state.dq)
-        np.matmul(self._N2, self._z, out=self._tau_ns)
-        return self._saturate(state)
-
-    def _saturate(self, state: RobotState) -> Vec:
-        g = state.gravity
+        # F = −K e − D (v − v_c)                                                    # Eq. (4)
+        np.matmul(self._KDn, self._eev, out=self._F)
+        # nullspace input K_ns (q_ns − q) − D_ns q̇ (gains are in B)
+        np.subtract(self._q_ns, state.q, out=self._w_q)
+        np.copyto(self._w_dq, state.dq)
+        np.copyto(self._B_J, state.J_C)
         u = self._u
-        # user torque u = τ − g = (bias − g) + τ_ns − J_Cᵀ(K e + D ė)
-        np.subtract(state.bias, g, out=u)
-        u += self._tau_ns
-        u -= self._tau_task
-        # rate limit against last tick's user torque
+        np.matmul(self._w, self._B, out=u)  # J_Cᵀ F + N (K_ns (q_ns − q) − D_ns q̇)
+        g = state.gravity
+        np.subtract(state.bias, g, out=self._bg)
+        u += self._bg  # user torque u = τ − g: Coriolis is the user's job on a Panda
+        # rate limit against the last tick's user torque, then the torque limits
         u -= self._u_last
         np.minimum(u, self._dtau, out=u)
         np.maximum(u, -self._dtau, out=u)
         u += self._u_last
-        tau = self._tau
-        np.add(u, g, out=tau)
+        tau = np.add(u, g)
         np.minimum(tau, self._tau_max, out=tau)
         np.maximum(tau, self._neg_tau_max, out=tau)
         np.subtract(tau, g, out=self._u_last)
         return tau
 
     def torque_pose(self, state: RobotState, x_c: Pose, v_c: Vec | None = None) -> Vec:
-        """Convenience: :meth:`torque` with the command as a :class:`Pose` (a copy is returned)."""
-        return self.torque(state, x_c.p, quat_from_matrix(x_c.R), v_c).copy()
+        """:meth:`torque` with the command as a :class:`Pose`."""
+        return self.torque(state, x_c.p, x_c.R, v_c)
 
     @property
     def last_wrench(self) -> Vec:
         """The task wrench F = −K_d e − D_d (v − v_c) of the last tick (6,) at X_C, in X_B."""
-        return -self._F
+        return self._F.copy()
 
     @property
     def last_error(self) -> Vec:

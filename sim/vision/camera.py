@@ -28,6 +28,7 @@ randomness comes from one seeded ``numpy.random.Generator``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -170,6 +171,24 @@ def point_cloud(frame: DepthFrame) -> Vec:
     return pts[frame.depth.reshape(-1) > 0.0]
 
 
+def temporal_mean(frames: Sequence[DepthFrame]) -> DepthFrame:
+    """Per-pixel mean of the valid depths of frames of one static view (a temporal filter).
+
+    The frames must share intrinsics and pose; a pixel valid in none stays 0. Colour and geom ids
+    come from the last frame. Noise falls as 1/√(number of valid samples).
+    """
+    if not frames:
+        raise ValueError("no frames")
+    last = frames[-1]
+    for f in frames:
+        if f.intrinsics != last.intrinsics or not np.allclose(f.X_BC.p, last.X_BC.p):
+            raise ValueError("temporal_mean needs frames of one view (same window and pose)")
+    stack = np.stack([f.depth for f in frames])
+    count = np.sum(stack > 0.0, axis=0)
+    depth = np.where(count > 0, stack.sum(axis=0) / np.maximum(count, 1), 0.0)
+    return DepthFrame(depth, last.geom_id, last.rgb, last.intrinsics, last.X_BC, last.t)
+
+
 class DepthCamera:
     """Ray-cast depth camera at the MuJoCo camera ``camera_name``.
 
@@ -205,7 +224,7 @@ class DepthCamera:
         self._groups[list(self.config.geom_groups)] = 1
         self._rng = np.random.default_rng(self.config.seed)
         self._next_t: float | None = None
-        self._colours = _geom_colours(model)  # (ngeom, 3) float in [0, 1]
+        self._colours = _geom_colours(model).astype(np.float32)  # (ngeom, 3) in [0, 1]
 
     @property
     def period(self) -> float:
@@ -281,7 +300,7 @@ class DepthCamera:
         depth = np.where(hit, dist, 0.0).reshape(h, w)
         geom_id = np.where(geom_id >= 0, geom_id, -1).astype(np.int32)
         if normal is not None:
-            cos = np.abs(np.einsum("ij,ij->i", normal, vec)) / norms
+            cos = (np.abs(np.einsum("ij,ij->i", normal, vec)) / norms).astype(np.float32)
             rgb = self._shade(geom_id, cos).reshape(h, w, 3)
         else:
             rgb = np.zeros((h, w, 3), dtype=np.uint8)
@@ -292,10 +311,11 @@ class DepthCamera:
 
     def _shade(self, geom_id: NDArray[np.int32], cos: Vec) -> NDArray[np.uint8]:
         """Lambert shading with the light at the camera: I = a + (1 − a)·|n·d̂|, (N,) → (N, 3)."""
-        shade = self.config.ambient + (1.0 - self.config.ambient) * cos
+        a = np.float32(self.config.ambient)
+        shade = (a + (1 - a) * cos) * np.float32(255.0)
         col = self._colours[np.maximum(geom_id, 0)] * shade[:, None]
         col[geom_id < 0] = 0.0
-        return np.clip(np.rint(col * 255.0), 0, 255).astype(np.uint8)
+        return np.clip(col + 0.5, 0, 255).astype(np.uint8)
 
     def _noisy(self, depth: Vec) -> Vec:
         cfg = self.config

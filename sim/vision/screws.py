@@ -1,29 +1,33 @@
 """Screw pose X_S from depth data: table plane → normal z, screw head top → origin.
 
-The skeleton hold (:mod:`sim.vision.skeleton`) gives a rough screw position (a few mm to cm off);
-this module refines it from the depth camera and adds the axis the paper takes from the point
-cloud (Sec. III.B: "a camera detects the normal axis (z) of the screw through the 3D point cloud
+The skeleton hold (:mod:`sim.vision.skeleton`) gives a rough screw position (mm to cm off); this
+module refines it from the depth camera and adds the axis the paper takes from the point cloud
+(Sec. III.B: "a camera detects the normal axis (z) of the screw through the 3D point cloud
 method ... the new frame X_S is defined on top of the screw assigning the other axes (y and x)
 arbitrarily").
 
-Algorithm (per call, on one or more :class:`~sim.vision.camera.DepthFrame` of the same scene):
+Algorithm, on one view (several frames of a static view are averaged first: a temporal filter):
 
-1. Crop the organized clouds (in X_B) to a sphere of ``crop_radius`` around the estimate.
-2. Fit the table plane: RANSAC on 3 points, then iterative SVD refits on the inliers with a
-   tolerance from the residuals' MAD (robust σ̂); the normal n is oriented toward the camera.
-3. Height above the plane per pixel, median-filtered in the image (edge-preserving, noise ÷ ~2.4),
-   threshold ``min_height`` → connected components (OpenCV); the blob nearest the estimate is the
-   screw (head + visible shank). The plane is refitted without the blob's surroundings.
-4. Head top = blob pixels whose filtered height is within a band of the top height H. Their
-   *rays* are intersected with the plane at height H (the depth noise then moves nothing
-   sideways) and the centroid of these points is the head top centre.
+1. Crop the organized cloud (X_B) to a sphere of ``crop_radius`` around the estimate.
+2. Table plane in *disparity space* (:func:`fit_plane_disparity`): a plane is affine in inverse
+   depth, 1/z = a·x' + b·y' + c (x', y' normalized image coordinates), and stereo noise
+   σ_z = c_n·z² is constant in 1/z, so least squares there is the maximum-likelihood fit (a 3D
+   total-least-squares fit is biased by the noise along the rays: ~0.3° here). RANSAC, then three
+   refits on inliers within ``refine_sigmas`` robust σ̂ (MAD). n is turned toward the camera.
+3. Heights above the plane, median-filtered in the image (edge-preserving), threshold → connected
+   components (OpenCV); the biggest blob near the estimate that rises to the head height is the
+   screw. The plane is refitted without anything standing on it.
+4. Head model fit: an ideal screw (head disk of ``head_radius`` at height H, head wall, shank)
+   is ray-cast analytically through the pixels around the blob and its centre c and H are
+   found by a coarse-to-fine grid search of the truncated squared depth residuals. Table pixels
+   fix the silhouette, head pixels fix H; no pixel's depth noise moves the result sideways.
 
 X_S: origin at the head top centre, z = n (out of the surface), x = ``x_ref`` projected on the
 plane (world x by default), y = z × x. Units: m. Shapes: points (N, 3), images (H, W).
 
-The head must cover a few tens of pixels for millimetre accuracy: at 0.8 m a 10 mm head is ~3 px
-wide in the 424×240 default stream, ~8 px at 1280×720. Use a 1280×720 camera and capture only a
-window around the estimate (:meth:`DepthCamera.window_around`), as :func:`locate_screw` does.
+Resolution: a 10 mm head at 0.8 m is ~3 px wide in the 424×240 default stream, too few; use a
+camera at 1280×720 (8 px) and ray-cast only a window around the estimate
+(:meth:`DepthCamera.window_around`), as :func:`locate_screw` does (5 frames by default).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sim.control.state import Pose
-from sim.vision.camera import DepthCamera, DepthFrame, organized_cloud
+from sim.vision.camera import DepthCamera, DepthFrame, organized_cloud, temporal_mean
 
 Vec = NDArray[np.float64]
 
@@ -61,9 +65,9 @@ class ScrewDetectorConfig(BaseModel):
     refine_sigmas: float = Field(2.5, gt=0.5, description="refit tolerance in units of σ̂")
     top_band_sigmas: float = Field(2.5, gt=0.5, description="head-top band in units of σ̂_f")
     min_top_band: float = Field(0.001, gt=0.0, description="narrowest head-top band [m]")
-    median_ksize: int = Field(3, description="median filter aperture (3 or 5) [px]")
+    median_ksize: int = Field(3, description="median filter aperture (1 = off, 3 or 5) [px]")
     min_plane_points: int = Field(60, ge=3, description="fewest plane points")
-    min_head_pixels: int = Field(5, ge=1, description="fewest head-top pixels")
+    min_head_pixels: int = Field(5, ge=1, description="fewest head pixels")
     x_ref: tuple[float, float, float] = Field((1.0, 0.0, 0.0), description="x axis hint in X_B")
     seed: int = Field(0, description="RANSAC seed")
 
@@ -73,6 +77,8 @@ class ScrewDetectorConfig(BaseModel):
             raise ValueError("median_ksize must be 1, 3 or 5")
         if self.max_height <= self.min_height:
             raise ValueError("max_height must exceed min_height")
+        if self.shank_radius >= self.head_radius:
+            raise ValueError("the shank must be thinner than the head")
         if np.linalg.norm(self.x_ref) < 1e-9:
             raise ValueError("x_ref must be non-zero")
         return self
@@ -88,7 +94,8 @@ class ScrewNotFoundError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class PlaneFit:
-    """Plane n·(x − point) = 0 with unit normal n; rms [m] of the inliers; inlier mask (N,)."""
+    """Plane n·(x − point) = 0, unit normal n; rms and robust σ̂ of the inlier residuals [m]
+    (along the normal for :func:`fit_plane`, in depth for :func:`fit_plane_disparity`)."""
 
     point: Vec
     normal: Vec
@@ -101,8 +108,8 @@ class PlaneFit:
 class ScrewDetection:
     """X_S in X_B (origin = head top centre, z = surface normal) and fit diagnostics.
 
-    n_points: cloud points in the crop; n_head: head-top pixels used; residual: plane rms [m];
-    height: head top above the plane [m]; sigma: robust depth noise σ̂ across the plane [m].
+    n_points: cloud points in the crop; n_head: pixels that see the head top; residual: plane
+    rms [m]; height: head top above the plane [m]; sigma: robust depth noise σ̂ of the plane [m].
     """
 
     X_S: Pose
@@ -129,7 +136,9 @@ def fit_plane(
     refine_sigmas: float = 2.5,
     rng: np.random.Generator | None = None,
 ) -> PlaneFit:
-    """Robust plane of points (N, 3): RANSAC (``iters``, ``tol`` [m]) then 3 SVD refits."""
+    """Robust plane of a point cloud (N, 3): RANSAC (``iters``, ``tol`` [m]), then 3 SVD refits
+    on the points within ``refine_sigmas``·σ̂ (isotropic noise; for depth images prefer
+    :func:`fit_plane_disparity`)."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.shape[0] < 3:
         raise ScrewNotFoundError("fewer than 3 points for a plane")
@@ -142,23 +151,66 @@ def fit_plane(
     if not np.any(ok):
         raise ScrewNotFoundError("degenerate point set (collinear)")
     normals, a = normals[ok] / norm[ok, None], a[ok]
-    dist = np.abs((pts[None, :, :] - a[:, None, :]) @ normals[..., None])[..., 0]  # (K, N)
-    best = int(np.argmax(np.sum(dist < tol, axis=1)))
-    inl = dist[best] < tol
+    dist = np.abs(np.einsum("knj,kj->kn", pts[None, :, :] - a[:, None, :], normals))
+    inl = dist[int(np.argmax(np.sum(dist < tol, axis=1)))] < tol
     for _ in range(3):
         if np.count_nonzero(inl) < 3:
             raise ScrewNotFoundError("too few plane inliers")
         centre = pts[inl].mean(axis=0)
         n = np.linalg.svd(pts[inl] - centre, full_matrices=False)[2][2]
         r = (pts - centre) @ n
-        sigma = 1.4826 * float(np.median(np.abs(r[inl] - np.median(r[inl]))))
+        sigma = _mad(r[inl], 0.0)
         inl = np.abs(r) < max(refine_sigmas * sigma, 5e-4)
-    rms = float(np.sqrt(np.mean(r[inl] ** 2)))
-    return PlaneFit(centre, n, rms, sigma, inl)
+    return PlaneFit(centre, n, float(np.sqrt(np.mean(r[inl] ** 2))), sigma, inl)
+
+
+def fit_plane_disparity(
+    rays_C: Vec,
+    depth: Vec,
+    X_BC: Pose,
+    iters: int = 200,
+    tol: float = 0.005,
+    refine_sigmas: float = 2.5,
+    rng: np.random.Generator | None = None,
+) -> PlaneFit:
+    """Robust plane from pixels of one view: rays (N, 3) in X_C with z = 1, z-depths (N,) [m].
+
+    Fits 1/z = a·x' + b·y' + c (RANSAC with ``tol`` [m] at the median depth, then 3 least-squares
+    refits within ``refine_sigmas``·σ̂); (a, b, c)·X_C = 1 is the plane. Returned in X_B.
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    if z.shape[0] < 3 or np.any(z <= 0.0):
+        raise ScrewNotFoundError("need at least 3 valid depths for a plane")
+    rng = rng or np.random.default_rng(0)
+    A = np.column_stack([rays_C[:, 0], rays_C[:, 1], np.ones_like(z)])
+    w = 1.0 / z
+    z2 = float(np.median(z)) ** 2
+    idx = rng.integers(0, z.shape[0], size=(iters, 3))
+    As, ws = A[idx], w[idx]
+    good = np.abs(np.linalg.det(As)) > 1e-12
+    if not np.any(good):
+        raise ScrewNotFoundError("degenerate pixel set (collinear)")
+    coef = np.linalg.solve(As[good], ws[good][..., None])[..., 0]  # (K, 3)
+    res = np.abs(w[None, :] - coef @ A.T)
+    inl = res[int(np.argmax(np.sum(res < tol / z2, axis=1)))] < tol / z2
+    for _ in range(3):
+        if np.count_nonzero(inl) < 3:
+            raise ScrewNotFoundError("too few plane inliers")
+        k = np.linalg.lstsq(A[inl], w[inl], rcond=None)[0]
+        r = w - A @ k
+        sigma_w = _mad(r[inl], 0.0)
+        inl = np.abs(r) < max(refine_sigmas * sigma_w, 5e-4 / z2)
+    norm = float(np.linalg.norm(k))
+    n_C = k / norm
+    pts_C = rays_C[inl] * z[inl, None]
+    centre_C = pts_C.mean(axis=0)
+    centre_C -= (centre_C @ n_C - 1.0 / norm) * n_C  # onto the plane
+    rms = float(np.sqrt(np.mean((r[inl] * z[inl] ** 2) ** 2)))
+    return PlaneFit(X_BC.R @ centre_C + X_BC.p, X_BC.R @ n_C, rms, sigma_w * z2, inl)
 
 
 def screw_frame(origin: Vec, normal: Vec, x_ref: Vec | Sequence[float] = (1.0, 0.0, 0.0)) -> Pose:
-    """X_S: z = normal, x = x_ref projected on the plane (fallbacks if parallel), y = z × x."""
+    """X_S: z = normal, x = x_ref projected on the plane (world y if parallel), y = z × x."""
     z = np.asarray(normal, dtype=np.float64)
     z = z / np.linalg.norm(z)
     for ref in (np.asarray(x_ref, dtype=np.float64), np.array([0.0, 1.0, 0.0])):
@@ -177,133 +229,159 @@ class ScrewDetector:
         self.config = config or ScrewDetectorConfig()
 
     def detect(self, frames: DepthFrame | Sequence[DepthFrame], estimate: Vec) -> ScrewDetection:
-        """X_S of the screw nearest ``estimate`` (3,) [m, X_B]; raises :class:`ScrewNotFoundError`."""
+        """X_S of the screw near ``estimate`` (3,) [m, X_B] from frames of one view (averaged);
+        raises :class:`ScrewNotFoundError` with a reason."""
         cfg = self.config
         fl = [frames] if isinstance(frames, DepthFrame) else list(frames)
         if not fl:
             raise ScrewNotFoundError("no frames")
+        try:
+            frame = fl[0] if len(fl) == 1 else temporal_mean(fl)
+        except ValueError as e:
+            raise ScrewNotFoundError(str(e)) from e
         est = np.asarray(estimate, dtype=np.float64)
-        clouds = [organized_cloud(f) for f in fl]
-        crops = [np.linalg.norm(c - est, axis=-1) < cfg.crop_radius for c in clouds]  # NaN→False
-        pts = np.concatenate([c[m] for c, m in zip(clouds, crops, strict=True)])
-        if pts.shape[0] < cfg.min_plane_points:
-            raise ScrewNotFoundError(f"only {pts.shape[0]} points within the crop")
+        cloud = organized_cloud(frame)
+        rays_C = frame.intrinsics.rays()
+        with np.errstate(invalid="ignore"):
+            crop = np.linalg.norm(cloud - est, axis=-1) < cfg.crop_radius
+        n_points = int(np.count_nonzero(crop))
+        if n_points < cfg.min_plane_points:
+            raise ScrewNotFoundError(f"only {n_points} points within the crop")
         rng = np.random.default_rng(cfg.seed)
-        # pass 1: plane of the whole crop, find the blob; pass 2: refit the plane without it
-        plane = self._plane(pts, fl[0].X_BC.p, rng)
-        blob_c = self._blob_centre(clouds, crops, plane, est)
-        far = np.linalg.norm(np.cross(pts - blob_c, plane.normal), axis=1) > 2.0 * cfg.head_radius
-        plane = self._plane(pts[far], fl[0].X_BC.p, rng)
-        top, height, n_top = self._head_top(fl, clouds, crops, plane.point, plane.normal, blob_c)
+        # pass 1: plane of the whole crop, find the blob; pass 2: refit without what stands on it
+        plane = self._plane(frame, rays_C, crop, rng)
+        blob_c, standing = self._blob_centre(cloud, crop, plane, est)
+        with np.errstate(invalid="ignore"):
+            lateral = np.linalg.norm(np.cross(cloud - blob_c, plane.normal), axis=-1)
+        plane = self._plane(frame, rays_C, crop & ~standing & (lateral > 3 * cfg.head_radius), rng)
+        top, height, n_top = self._head_top(frame, cloud, rays_C, crop, plane, blob_c)
         return ScrewDetection(
             X_S=screw_frame(top, plane.normal, cfg.x_ref),
-            n_points=int(pts.shape[0]),
+            n_points=n_points,
             n_head=n_top,
             residual=plane.rms,
             height=height,
             sigma=plane.sigma,
-            t=fl[-1].t,
+            t=frame.t,
         )
 
     # -- steps -------------------------------------------------------------------------------
-    def _plane(self, pts: Vec, camera_p: Vec, rng: np.random.Generator) -> PlaneFit:
-        """Robust table plane with its normal turned toward the camera."""
+    def _plane(
+        self, frame: DepthFrame, rays_C: Vec, mask: NDArray[np.bool_], rng: np.random.Generator
+    ) -> PlaneFit:
+        """Robust table plane of the masked pixels, normal turned toward the camera."""
         cfg = self.config
-        plane = fit_plane(pts, cfg.ransac_iters, cfg.plane_tol, cfg.refine_sigmas, rng)
+        if np.count_nonzero(mask) < cfg.min_plane_points:
+            raise ScrewNotFoundError("too few table pixels around the screw")
+        plane = fit_plane_disparity(
+            rays_C[mask], frame.depth[mask], frame.X_BC,
+            cfg.ransac_iters, cfg.plane_tol, cfg.refine_sigmas, rng,
+        )  # fmt: skip
         if np.count_nonzero(plane.inliers) < cfg.min_plane_points:
             raise ScrewNotFoundError("too few points on the table plane")
-        if plane.normal @ (camera_p - plane.point) < 0.0:
+        if plane.normal @ (frame.X_BC.p - plane.point) < 0.0:
             plane = PlaneFit(plane.point, -plane.normal, plane.rms, plane.sigma, plane.inliers)
         return plane
 
-    def _heights(self, cloud: Vec, crop: NDArray[np.bool_], p0: Vec, n: Vec) -> tuple[Vec, Vec]:
-        """Raw and median-filtered heights above the plane (H, W); NaN outside the crop."""
-        h = np.where(crop, (cloud - p0) @ n, np.nan)
-        filled = np.where(np.isfinite(h), h, 0.0).astype(np.float32)
+    def _heights(self, cloud: Vec, crop: NDArray[np.bool_], plane: PlaneFit) -> Vec:
+        """Median-filtered heights above the plane (H, W) [m]; NaN outside the crop."""
+        with np.errstate(invalid="ignore"):
+            h = np.where(crop, (cloud - plane.point) @ plane.normal, 0.0)
+        h = np.nan_to_num(h).astype(np.float32)  # dropouts count as table
         k = self.config.median_ksize
-        hf = cv2.medianBlur(filled, k).astype(np.float64) if k > 1 else filled.astype(np.float64)
-        return h, np.where(crop, hf, np.nan)
+        hf = cv2.medianBlur(h, k) if k > 1 else h
+        return np.where(crop, hf.astype(np.float64), np.nan)
 
     def _blob_centre(
-        self, clouds: list[Vec], crops: list[NDArray[np.bool_]], plane: PlaneFit, est: Vec
-    ) -> Vec:
-        """Centre (3,), on the plane, of the blob standing above it nearest to the estimate.
+        self, cloud: Vec, crop: NDArray[np.bool_], plane: PlaneFit, est: Vec
+    ) -> tuple[Vec, NDArray[np.bool_]]:
+        """Centre (3,), on the plane, of the screw's blob, and the (dilated) mask of everything
+        standing on the plane.
 
         Blob pixels: filtered height above max(min_height, 3 σ̂_f) (σ̂_f: robust spread of the
-        filtered heights of the plane inliers); a blob counts if it rises to 70 % of the head
-        height (noise does not) and lies within ``max_offset`` of the estimate."""
+        filtered heights of the table). Among the blobs within ``max_offset`` of the estimate the
+        one with the most pixels above 70 % of the head height wins (noise has none), then the
+        nearest."""
         cfg = self.config
         p0, n = plane.point, plane.normal
         e = est - p0
         est_on_plane = p0 + e - (e @ n) * n
-        best: tuple[float, Vec] | None = None
-        for cloud, crop in zip(clouds, crops, strict=True):
-            _, hf = self._heights(cloud, crop, p0, n)
-            with np.errstate(invalid="ignore"):
-                flat = hf[crop & (np.abs(hf) < cfg.min_height)]
-                sigma_f = 1.4826 * float(np.median(np.abs(flat))) if flat.size else 0.0
-                thr = min(max(cfg.min_height, 3.0 * sigma_f), 0.6 * cfg.head_height)
-                mask = (hf > thr) & (hf < cfg.max_height)
-            count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-            for lab in range(1, count):
-                sel = (labels == lab) & crop
-                if np.count_nonzero(sel) < cfg.min_head_pixels:
-                    continue
-                if np.percentile(hf[sel], 90) < 0.7 * cfg.head_height:
-                    continue
-                c = np.mean(cloud[sel], axis=0)
-                c = c - ((c - p0) @ n) * n
-                off = float(np.linalg.norm(c - est_on_plane))
-                if off <= cfg.max_offset and (best is None or off < best[0]):
-                    best = (off, c)
+        hf = self._heights(cloud, crop, plane)
+        with np.errstate(invalid="ignore"):
+            sigma_f = _mad(hf[crop & (np.abs(hf) < cfg.min_height)], 0.0)
+            thr = min(max(cfg.min_height, 3.0 * sigma_f), 0.6 * cfg.head_height)
+            mask = (hf > thr) & (hf < cfg.max_height)
+        count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        standing = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        best: tuple[int, float, Vec] | None = None
+        for lab in range(1, count):
+            sel = labels == lab
+            tall = int(np.count_nonzero(hf[sel] > 0.7 * cfg.head_height))
+            if tall < cfg.min_head_pixels:
+                continue
+            c = np.mean(cloud[sel], axis=0)
+            c = c - ((c - p0) @ n) * n
+            off = float(np.linalg.norm(c - est_on_plane))
+            if off <= cfg.max_offset and (best is None or (tall, -off) > best[:2]):
+                best = (tall, -off, c)
         if best is None:
             raise ScrewNotFoundError("nothing stands above the plane near the estimate")
-        return best[1]
+        return best[2], standing
 
     def _head_top(
         self,
-        frames: list[DepthFrame],
-        clouds: list[Vec],
-        crops: list[NDArray[np.bool_]],
-        p0: Vec,
-        n: Vec,
+        frame: DepthFrame,
+        cloud: Vec,
+        rays_C: Vec,
+        crop: NDArray[np.bool_],
+        plane: PlaneFit,
         blob_c: Vec,
     ) -> tuple[Vec, float, int]:
         """Head top centre (3,) in X_B, its height above the plane [m], pixels on the head top."""
         cfg = self.config
-        E = _plane_basis(n)  # columns e1, e2, n
-        reach = cfg.head_radius + cfg.search_radius + 0.002  # farther pixels see only table
+        p0 = plane.point
+        E = _plane_basis(plane.normal)  # columns e1, e2, n: plane coordinates
         c_blob = E[:, :2].T @ (blob_c - p0)
-        o_l, d_l, z_l, hf_l = [], [], [], []
-        for f, cloud, crop in zip(frames, clouds, crops, strict=True):
-            _, hf = self._heights(cloud, crop, p0, n)
-            o = E.T @ (f.X_BC.p - p0)
-            d = (f.intrinsics.rays()[crop] @ f.X_BC.R.T) @ E  # (P, 3) rays in plane coordinates
-            z = f.depth[crop]
-            # keep the pixels whose ray crosses the slab [0, 3 cm] within reach of the blob
-            near = _segment_distance(o, d, c_blob, 0.03) < reach
-            o_l.append(np.broadcast_to(o, (int(np.count_nonzero(near)), 3)))
-            d_l.append(d[near])
-            z_l.append(z[near])
-            hf_l.append(hf[crop][near])
-        o_a, d_a, z_a, hf_a = (np.concatenate(x) for x in (o_l, d_l, z_l, hf_l))
-        s_plane = -o_a[:, 2] / d_a[:, 2]  # z-depth of the bare plane
-        with np.errstate(invalid="ignore"):
-            head = (hf_a > cfg.min_height) & (hf_a < cfg.max_height)
-        table = ~head & (np.abs(hf_a) < cfg.min_height)
+        o = E.T @ (frame.X_BC.p - p0)
+        d = rays_C[crop] @ frame.X_BC.R.T @ E  # (P, 3) rays in plane coordinates
+        z = frame.depth[crop]
+        hf = self._heights(cloud, crop, plane)[crop]
+        near = _segment_distance(o, d, c_blob, cfg.max_height) < 3.0 * cfg.head_radius
+        d, z, hf = d[near], z[near], hf[near]
+        head = (hf > cfg.min_height) & (hf < cfg.max_height)
+        table = ~head & (np.abs(hf) < cfg.min_height)
         if np.count_nonzero(head) < cfg.min_head_pixels:
             raise ScrewNotFoundError("the screw head was lost after the plane refit")
-        # depth noise at this range from the table pixels around the head (robust)
-        res_t = z_a[table] - s_plane[table]
-        sigma = 1.4826 * float(np.median(np.abs(res_t))) if res_t.size > 10 else 0.002
-        # initial H: upper cluster of the filtered heights; then fit the head model to depths
-        H0 = float(np.percentile(hf_a[head], 90))
-        c, H = _fit_head_model(o_a, d_a, z_a, c_blob, H0, cfg, max(3.0 * sigma, 0.0015))
-        on_top = _hits_top(o_a, d_a, c[None, :], np.array([H]), cfg.head_radius)[0]
-        n_top = int(np.count_nonzero(on_top & (z_a > 0)))
+        # robust noise: depth residuals and filtered heights of the table pixels
+        tz = table & (z > 0)
+        sigma = _mad(z[tz] - (-o[2] / d[tz, 2]), 0.002)
+        sigma_f = _mad(hf[table], 0.001)
+        # initial guess: head-top band of the filtered heights, rays cut at that height
+        H0 = float(np.percentile(hf[head], 90))
+        band = max(cfg.top_band_sigmas * sigma_f, cfg.min_top_band)
+        for _ in range(2):
+            sel = head & (np.abs(hf - H0) < band)
+            H0 = float(np.median(hf[sel]))
+        s0 = (H0 - o[2]) / d[sel, 2]
+        c0 = np.mean(o[:2] + s0[:, None] * d[sel, :2], axis=0)
+        # fit the head model to the depths of the pixels that can see it
+        reach = cfg.head_radius + cfg.search_radius + 0.002
+        fit = (_segment_distance(o, d, c0, H0 + 0.003) < reach) & (z > 0)
+        oo = np.broadcast_to(o, d[fit].shape)
+        c, H = _fit_head_model(oo, d[fit], z[fit], c0, H0, cfg, max(3.0 * sigma, 0.0015))
+        ov = np.broadcast_to(o, d.shape)
+        on_top = _hits_top(ov, d, c[None, :], np.array([H]), cfg.head_radius)[0] & (z > 0)
+        n_top = int(np.count_nonzero(on_top))
         if n_top < cfg.min_head_pixels:
             raise ScrewNotFoundError(f"only {n_top} pixels on the head top")
         return p0 + E @ np.array([c[0], c[1], H]), H, n_top
+
+
+def _mad(x: Vec, default: float) -> float:
+    """Robust standard deviation 1.4826·median(|x − median x|) (``default`` if too few)."""
+    if x.size < 10:
+        return default
+    return 1.4826 * float(np.median(np.abs(x - np.median(x))))
 
 
 def _plane_basis(n: Vec) -> Vec:
@@ -389,9 +467,10 @@ def locate_screw(
     data: mujoco.MjData,
     estimate: Vec,
     detector: ScrewDetector | None = None,
-    n_frames: int = 1,
+    n_frames: int = 5,
 ) -> ScrewDetection:
-    """Capture ``n_frames`` windows around ``estimate`` with ``camera`` and detect the screw."""
+    """Capture ``n_frames`` windows around ``estimate`` with ``camera`` (the data must be
+    forwarded; the frames are averaged: the scene is static) and detect the screw."""
     det = detector or ScrewDetector()
     window = camera.window_around(data, estimate, det.config.crop_radius)
     if window is None:

@@ -5,6 +5,7 @@ runner rather than the physics."""
 
 from __future__ import annotations
 
+import math
 import socket
 import threading
 import time
@@ -145,6 +146,8 @@ class FakeTwin:
                 while time.perf_counter() < end:
                     pass
             self.ticks += 1
+        # Move the ball so that the 3D view has something to stream.
+        self.world.data.qpos[0] = 0.1 * math.sin(self.ticks * self.dt)
         return self.snapshot()
 
     def snapshot(self) -> Snap:
@@ -158,6 +161,10 @@ class FakeTwin:
                 "F_ext_E": [0.0] * 6,
                 "F_H": [0.0] * 6,
                 "E": 0.0,
+                "x": [0.5, 0.0, 0.3],
+                "x_c": [0.5, 0.0, 0.3],
+                "drill": {"on": False},
+                "vision": {},
                 "fault": None,
             }
         )
@@ -169,7 +176,9 @@ class FakeTwin:
         self.events.clear()
 
     def _event(self, kind: str, **data: Any) -> None:
-        self.events.append({"seq": len(self.events), "t": self.ticks * self.dt, "kind": kind, **data})
+        self.events.append(
+            {"seq": len(self.events), "t": self.ticks * self.dt, "kind": kind, **data}
+        )
 
     def press(self, button: str, source: str = "api") -> str:
         if button not in {"GO", "REST"}:
@@ -226,3 +235,10 @@ def live_server() -> Callable[..., LiveServer]:
 def twin_factory() -> Callable[[], Any]:
     """A factory of the real Twin (seed 0)."""
     return real_twin_factory()
+
+
+@pytest.fixture(scope="module")
+def live_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """One real uvicorn server on the real Twin for the whole module (viewer off)."""
+    with LiveServer(make_settings(tmp_path_factory.mktemp("live")), real_twin_factory()) as srv:
+        yield srv

@@ -1,0 +1,123 @@
+"""One typed, validated configuration for the whole cell (the paper's values as defaults).
+
+``CellConfig`` gathers each module's own frozen pydantic config. Overrides come as dotted keys
+(``--set table.tilt_deg=10``, REST ``PATCH``), validated at load: a bad key or value raises
+``ValueError``/``pydantic.ValidationError`` naming the field. Short aliases for the keys an
+engineer tunes most: ``kf_z`` (K_f along the screw axis, m/N), ``table.*``, ``drill.*``,
+``screw.*`` (→ ``world.*``), ``K_d`` / ``K_rot`` (impedance stiffness).
+Environment: ``COTWIN_SET="key=value;key=value"`` applies on top of the defaults.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim.control.controller import ControllerConfig
+from sim.fsm import FsmConfig
+from sim.operator import OperatorConfig
+from sim.perception import VisionConfig
+from sim.planner import PlannerConfig
+from sim.world import WorldConfig
+
+
+class CellConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    world: WorldConfig = WorldConfig()
+    controller: ControllerConfig = ControllerConfig()
+    planner: PlannerConfig = PlannerConfig()
+    fsm: FsmConfig = FsmConfig()
+    operator: OperatorConfig = OperatorConfig()
+    vision: VisionConfig = VisionConfig()
+    damage_limit_n: float = Field(
+        100.0, gt=0, description="axial force above which the thread may be damaged [N]"
+    )
+
+
+ALIASES: dict[str, str] = {
+    "kf_z": "planner.kf_S.2",
+    "K_d": "controller.impedance.K_trans",
+    "K_rot": "controller.impedance.K_rot",
+    "table.": "world.table.",
+    "drill.": "world.drill.",
+    "screw.": "world.screw.",
+}
+
+
+def _resolve(key: str) -> str:
+    if key in ALIASES:
+        return ALIASES[key]
+    for prefix, target in ALIASES.items():
+        if prefix.endswith(".") and key.startswith(prefix):
+            return target + key[len(prefix) :]
+    return key
+
+
+def _parse(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except (json.JSONDecodeError, TypeError):
+        return value
+
+
+def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:
+    """A new config with ``overrides`` (dotted keys, str or typed values) applied and validated."""
+    data = cfg.model_dump()
+    for raw_key, raw in overrides.items():
+        key = _resolve(raw_key)
+        value = _parse(raw) if isinstance(raw, str) else raw
+        node: Any = data
+        parts = key.split(".")
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(node, dict):
+                if part not in node:
+                    raise ValueError(f"unknown config key {raw_key!r} (no {part!r} in {key!r})")
+                if last:
+                    node[part] = value
+                else:
+                    node = node[part]
+            elif isinstance(node, list | tuple) and part.isdigit() and int(part) < len(node):
+                if not last:
+                    node = node[int(part)]
+                    continue
+                as_list = list(node)
+                as_list[int(part)] = value
+                parent: Any = data
+                for p in parts[:-2]:
+                    parent = parent[p] if isinstance(parent, dict) else parent[int(p)]
+                parent[parts[-2]] = as_list
+            else:
+                raise ValueError(f"unknown config key {raw_key!r}")
+    return CellConfig.model_validate(data)
+
+
+def override_keys(cfg: CellConfig | None = None) -> list[str]:
+    """Every dotted key ``apply_overrides`` accepts, with its current value."""
+    out: list[str] = [f"{a} -> {t}" for a, t in ALIASES.items()]
+
+    def walk(prefix: str, node: Any) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(f"{prefix}{k}.", v)
+        else:
+            out.append(f"{prefix[:-1]} = {json.dumps(node)}")
+
+    walk("", (cfg or CellConfig()).model_dump(mode="json"))
+    return out
+
+
+def load_config(overrides: dict[str, Any] | None = None) -> CellConfig:
+    """Defaults, then ``COTWIN_SET`` from the environment, then ``overrides``."""
+    cfg = CellConfig()
+    env = os.environ.get("COTWIN_SET", "").strip()
+    if env:
+        pairs = dict(p.split("=", 1) for p in env.split(";") if "=" in p)
+        cfg = apply_overrides(cfg, pairs)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    return cfg

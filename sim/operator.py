@@ -1,0 +1,282 @@
+"""The simulated operator: a human a test, a scenario or the GUI can script.
+
+The operator owns the hand (the mocap body ``operator_hand``, which the skeleton tracker
+watches) and the wrench a hand applies to the robot (``World.set_human_wrench``). Actions are
+queued and run one after the other, each a small state machine advanced every tick:
+
+- ``PlaceScrew(hole)``: reach over the hole, put the screw in and do the initial thread mating
+  (the screw is placed ``mated_depth_m`` deep), hold the hand still on it until vision says the
+  hand can be removed (or ``hold_timeout_s``), withdraw.
+- ``PressButton(name)``: move the hand onto the coloured marker, rest it there ``dwell_s``, leave.
+- ``Couple(hole)``: push the robot at the touch point on the robot side of the F/T sensor (so
+  the joint torques see it and the F/T sensor does not: F_H ≠ 0 and the controller's human term
+  moves the robot) toward the screw the human *sees* (true position), with a bounded, human-like
+  force (spring + minimum effort, capped at ``max_force_n``), until the bit sits in the socket
+  and presses the head; then let go. Records the correction it had to make.
+- ``Push(point, force, torque, duration)``: a plain wrench for a while (API, GUI pad, tests).
+
+Units SI, vectors in X_B. The hand's rest pose is beside the table on the operator's side.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim.world import World
+
+HAND_HOME = np.array([0.95, -0.3, 0.25])
+
+
+class OperatorConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    hand_speed_m_s: float = Field(0.5, gt=0, le=3.0)
+    hold_timeout_s: float = Field(6.0, gt=0, le=60)
+    hold_tremor_m: float = Field(0.0015, ge=0, le=0.02, description="hand tremor std [m]")
+    dwell_s: float = Field(1.5, gt=0, le=10, description="time resting on a button marker")
+    couple_stiffness_n_m: float = Field(500.0, gt=0, le=5000)
+    couple_min_force_n: float = Field(3.0, ge=0, le=20)
+    max_force_n: float = Field(20.0, gt=0, le=60, description="bounded human push [N]")
+    couple_press_n: float = Field(4.0, ge=0, le=30, description="axial press to seat the bit")
+    couple_tolerance_m: float = Field(0.0004, gt=0, le=0.005)
+    couple_timeout_s: float = Field(8.0, gt=0, le=60)
+
+
+@dataclass
+class PlaceScrew:
+    hole: int
+    phase: str = "reach"
+    t0: float = 0.0
+
+
+@dataclass
+class PressButton:
+    button: Literal["GO", "REST"]
+    phase: str = "reach"
+    t0: float = 0.0
+
+
+@dataclass
+class Couple:
+    hole: int
+    phase: str = "push"
+    t0: float = -1.0
+    start_tip: np.ndarray | None = None
+
+
+@dataclass
+class Push:
+    point: Literal["flange", "tool"]
+    force: np.ndarray
+    torque: np.ndarray
+    duration_s: float
+    t0: float = -1.0
+
+
+Action = PlaceScrew | PressButton | Couple | Push
+
+
+@dataclass
+class OperatorLog:
+    """What the operator did, for summaries: per hole, the correction applied by coupling [m]."""
+
+    corrections: dict[int, float] = field(default_factory=dict)
+    couple_failures: list[int] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+class Operator:
+    """Drives the hand and the human wrench; call :meth:`update` once a tick before World.step."""
+
+    def __init__(self, world: World, config: OperatorConfig | None = None, seed: int = 0) -> None:
+        self.world = world
+        self.cfg = config or OperatorConfig()
+        self.rng = np.random.default_rng(seed + 7919)
+        self.queue: deque[Action] = deque()
+        self.hand = HAND_HOME.copy()
+        self.hand_target = HAND_HOME.copy()
+        self.log = OperatorLog()
+        self.detection_ack = False  # set by the twin when vision says "remove your hand"
+        self.markers: dict[str, np.ndarray] = {
+            "GO": world.data.geom("button_go").xpos.copy(),
+            "REST": world.data.geom("button_rest").xpos.copy(),
+        }
+        self._set_hand(self.hand)
+
+    # ------------------------------------------------------------------ scripting
+    def place_screw(self, hole: int) -> None:
+        if not 0 <= hole < self.world.n_holes:
+            raise ValueError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}")
+        self.queue.append(PlaceScrew(hole))
+
+    def press(self, button: Literal["GO", "REST"]) -> None:
+        if button not in ("GO", "REST"):
+            raise ValueError(f"button must be GO or REST, got {button!r}")
+        self.queue.append(PressButton(button))
+
+    def couple(self, hole: int) -> None:
+        self.queue.append(Couple(hole))
+
+    def push(
+        self,
+        point: Literal["flange", "tool"],
+        force: np.ndarray,
+        torque: np.ndarray | None,
+        duration_s: float,
+        now: bool = False,
+    ) -> None:
+        """Apply a wrench (X_B) at a touch point for ``duration_s``; ``now`` skips the queue."""
+        if point not in ("flange", "tool"):
+            raise ValueError(f"point must be 'flange' or 'tool', got {point!r}")
+        act = Push(
+            point,
+            np.asarray(force, float),
+            np.zeros(3) if torque is None else np.asarray(torque, float),
+            float(duration_s),
+        )
+        if now:
+            self.queue.appendleft(act)
+        else:
+            self.queue.append(act)
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.queue)
+
+    @property
+    def current(self) -> Action | None:
+        return self.queue[0] if self.queue else None
+
+    # ------------------------------------------------------------------ per tick
+    def update(self, t: float, dt: float) -> None:
+        act = self.queue[0] if self.queue else None
+        done = False
+        if isinstance(act, PlaceScrew):
+            done = self._place(act, t)
+        elif isinstance(act, PressButton):
+            done = self._press(act, t)
+        elif isinstance(act, Couple):
+            done = self._couple(act, t)
+        elif isinstance(act, Push):
+            if act.t0 < 0:
+                act.t0 = t
+                self.world.set_human_wrench(act.point, act.force, act.torque)
+            if t - act.t0 >= act.duration_s:
+                self.world.clear_human_wrench()
+                done = True
+        else:
+            self.hand_target = HAND_HOME
+        if done:
+            self.queue.popleft()
+        self._move_hand(dt)
+
+    def _move_hand(self, dt: float) -> None:
+        d = self.hand_target - self.hand
+        n = float(np.linalg.norm(d))
+        step = self.cfg.hand_speed_m_s * dt
+        self.hand = self.hand_target.copy() if n <= step else self.hand + d * (step / n)
+        self._set_hand(self.hand)
+
+    def _set_hand(self, p: np.ndarray) -> None:
+        self.world.data.mocap_pos[self.world.hand_mocap] = p
+
+    def hand_at_target(self) -> bool:
+        return bool(np.linalg.norm(self.hand_target - self.hand) < 1e-4)
+
+    # ------------------------------------------------------------------ actions
+    def _place(self, a: PlaceScrew, t: float) -> bool:
+        hole = self.world.hole_frame(a.hole)
+        over = hole.p + hole.R[:, 2] * 0.04
+        if a.phase == "reach":
+            self.hand_target = over
+            if self.hand_at_target():
+                self.world.place_screw(a.hole)
+                self.log.events.append((t, f"placed screw in hole {a.hole}"))
+                a.phase, a.t0 = "hold", t
+                self.detection_ack = False
+        elif a.phase == "hold":
+            head = self.world.screw_frame(a.hole).p
+            # fingertips on the head; a little tremor, like a real hand held still
+            tremor = self.rng.normal(0.0, self.cfg.hold_tremor_m / 4.0, 3)
+            self.hand_target = head + hole.R[:, 2] * 0.012 + tremor
+            self.hand = self.hand_target.copy()
+            if self.detection_ack or t - a.t0 > self.cfg.hold_timeout_s:
+                a.phase = "withdraw"
+        elif a.phase == "withdraw":
+            self.hand_target = HAND_HOME
+            if self.hand_at_target():
+                return True
+        return False
+
+    def _press(self, a: PressButton, t: float) -> bool:
+        marker = self.markers[a.button]
+        if a.phase == "reach":
+            self.hand_target = marker + np.array([0.0, 0.0, 0.015])
+            if self.hand_at_target():
+                a.phase, a.t0 = "dwell", t
+        elif a.phase == "dwell":
+            if t - a.t0 >= self.cfg.dwell_s:
+                a.phase = "leave"
+        elif a.phase == "leave":
+            self.hand_target = HAND_HOME
+            if self.hand_at_target():
+                return True
+        return False
+
+    def _couple(self, a: Couple, t: float) -> bool:
+        """Push at the flange touch point toward the true screw until the bit is in the socket."""
+        c, w = self.cfg, self.world
+        if a.t0 < 0:
+            a.t0 = t
+            a.start_tip = w.pose(w.site_C).p.copy()
+        X_S = w.screw_frame(a.hole)
+        tip = w.pose(w.site_C).p
+        z = X_S.R[:, 2]
+        rel = tip - X_S.p
+        along = float(rel @ z)
+        lateral = rel - along * z
+        lat_err = float(np.linalg.norm(lateral))
+        state = w.drive.screw_state(w.data, a.hole)
+        self.hand_target = w.pose(w.touch_site["flange"]).p + np.array([0.1, 0.0, 0.0])
+        in_socket = lat_err < c.couple_tolerance_m and state.engaged
+        if in_socket or t - a.t0 > c.couple_timeout_s:
+            w.clear_human_wrench()
+            if not in_socket:
+                self.log.couple_failures.append(a.hole)
+            assert a.start_tip is not None
+            self.log.corrections[a.hole] = float(np.linalg.norm(tip - a.start_tip))
+            self.log.events.append((t, f"coupled hole {a.hole}: {in_socket}"))
+            return True
+        # Lateral: spring toward the axis with a minimum effort; axial: down to the head, then
+        # a gentle press so the bit seats in the socket.
+        f_lat = -c.couple_stiffness_n_m * lateral
+        n = float(np.linalg.norm(f_lat))
+        if lat_err > c.couple_tolerance_m / 2 and n < c.couple_min_force_n:
+            f_lat *= c.couple_min_force_n / max(n, 1e-9)
+        if lat_err > 0.002:
+            f_ax = -c.couple_stiffness_n_m * (along - 0.004)  # hover 4 mm above while aligning
+        else:
+            f_ax = -c.couple_stiffness_n_m * along - c.couple_press_n
+        f_ax = float(np.clip(f_ax, -c.max_force_n, c.max_force_n))
+        force = f_lat + f_ax * z
+        n = float(np.linalg.norm(force))
+        if n > c.max_force_n:
+            force *= c.max_force_n / n
+        w.set_human_wrench("flange", force)
+        return False
+
+
+def hand_keypoint_truth(op: Operator) -> tuple[np.ndarray, np.ndarray]:
+    """Ground truth for the skeleton tracker: wrist position and palm normal (X_B)."""
+    return op.hand.copy(), np.array([0.0, 0.0, -1.0])
+
+
+def angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))

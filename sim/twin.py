@@ -1,0 +1,476 @@
+"""The twin: world + estimator/controller + planner + FSM + vision + operator, one 1 ms tick.
+
+``Twin.step(n)`` advances n control ticks and returns an immutable :class:`Snapshot`. No
+threads, no I/O, no web: the server paces it, scenarios run it as fast as the CPU allows.
+
+Per tick (order matters, documented once here):
+1. measure: ``World.robot_state()`` (after mj_step1 of the previous tick);
+2. plan: sample the active trajectory → x_p, ẋ_p; K_f^B only while the FSM drives (S2);
+3. control: ``ContactAdaptiveController.update`` → τ (impedance at X_C, Eqs. 4-9);
+4. operator and perception: the simulated human acts, vision turns what the camera and the
+   skeleton tracker see into FSM events (screw detected, virtual button pressed);
+5. FSM bookkeeping: trajectory ends, screw seated (drill clutch slipping on an engaged screw,
+   from the drill and screw state), button presses from GUI/API queued by ``press``;
+6. physics: ``World.step()``; then the safety check (non-finite state or torque → safe stop).
+
+New plans start from the current command x_c = x_p ⊕ x_d ⊕ x_q (the adaptive integrals are
+folded into the new plan's start, so nothing jumps and nothing is counted twice). The S2 stroke
+and retract go along the screw axis *from where the bit is* (after the human's coupling), not from
+the detected screw origin, which carries the vision error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from sim.config import CellConfig, apply_overrides
+from sim.control.adaptive import compose
+from sim.control.controller import ContactAdaptiveController, ControllerConfig, ControlOutput
+from sim.control.estimator import ToolParams
+from sim.control.state import Pose
+from sim.fsm import (
+    Button,
+    ButtonPressed,
+    Event,
+    Fault,
+    FsmState,
+    Phase,
+    ScrewDetected,
+    ScrewingFsm,
+    ScrewSeated,
+    TrajectoryDone,
+)
+from sim.operator import Operator
+from sim.perception import Perception
+from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
+from sim.world import World
+
+
+class CommandError(ValueError):
+    """A command the twin cannot take (bad argument or wrong moment); says why."""
+
+
+@dataclass(frozen=True)
+class TwinEvent:
+    t: float
+    kind: str
+    message: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "kind": self.kind, "message": self.message, **self.data}
+
+
+def _vec(x: np.ndarray) -> list[float]:
+    return [float(v) for v in x]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything a client shows, at one instant. Frames: X_B; wrenches at X_C (bit tip)."""
+
+    sim_time_s: float
+    fsm_state: str
+    fsm_phase: str
+    instruction: str
+    current_screw: str | None
+    queue: tuple[str, ...]
+    q: tuple[float, ...]
+    x: tuple[float, ...]  # measured X_C: p (3) + quat wxyz (4)
+    x_c: tuple[float, ...]
+    x_p: tuple[float, ...]
+    E: tuple[float, ...]
+    x_d: tuple[float, ...]
+    x_q: tuple[float, ...]
+    F_ext_T: tuple[float, ...]
+    F_ext_E: tuple[float, ...]
+    F_H: tuple[float, ...]
+    tau: tuple[float, ...]
+    drill: dict[str, Any]
+    screws: tuple[dict[str, Any], ...]
+    vision: dict[str, Any]
+    events: tuple[dict[str, Any], ...]
+    fault: str | None
+    controller_mode: str
+    planned_path: tuple[tuple[float, ...], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _pose7(p: Pose) -> tuple[float, ...]:
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(p.R).ravel())
+    return (*_vec(p.p), *_vec(q))
+
+
+class Twin:
+    """The whole cell, stepped by the caller. See the module docstring for the tick."""
+
+    MAX_EVENTS = 200
+
+    def __init__(self, config: CellConfig | None = None, seed: int = 0) -> None:
+        self.config = config or CellConfig()
+        self.seed = seed
+        self._build(seed)
+
+    # ------------------------------------------------------------------ construction
+    def _build(self, seed: int) -> None:
+        cfg = self.config
+        self.world = World(cfg.world, seed)
+        self.dt = self.world.dt
+        tool = ToolParams(mass_kg=self.world.tool_mass, com_T=tuple(self.world.tool_com_T()))
+        ccfg = cfg.controller.model_copy(update={"tool": tool})
+        self.controller = ContactAdaptiveController(
+            ControllerConfig.model_validate(ccfg.model_dump())
+        )
+        state = self.world.robot_state()
+        home = state.X_C
+        pcfg = cfg.planner
+        rest_q = np.zeros(4)
+        import mujoco
+
+        mujoco.mju_mat2Quat(rest_q, np.ascontiguousarray(home.R).ravel())
+        pcfg = PlannerConfig.model_validate(
+            {**pcfg.model_dump(), "rest_position": tuple(home.p), "rest_quat_wxyz": tuple(rest_q)}
+        )
+        self.planner = InteractionPlanner(pcfg)
+        self.fsm = ScrewingFsm(cfg.fsm, at_rest=True)
+        self.operator = Operator(self.world, cfg.operator, seed)
+        self.perception = Perception(self.world, self.operator, cfg.vision, seed)
+        self.controller.reset(state)
+        self.x_p = Pose(home.p.copy(), home.R.copy())
+        self.v_p = np.zeros(6)
+        self.plan: Plan | None = None
+        self.plan_t0 = 0.0
+        self._plan_done_sent = True
+        self.events: list[TwinEvent] = []
+        self._event_seq = 0
+        self.fault: str | None = None
+        self._pending: list[Event] = []
+        self._last: ControlOutput | None = None
+        self._seat_ticks = 0
+        self._hole_of: dict[str, int] = {}
+        self._last_good = (self.world.data.qpos.copy(), self.world.data.qvel.copy())
+        self._tick = 0
+        self._snapshot: Snapshot | None = None
+        self.force_log: list[tuple[float, float, float]] = []  # t, F_T along axis, E along axis
+        self.log_forces = False
+
+    def reset(self, seed: int | None = None) -> None:
+        self.seed = self.seed if seed is None else seed
+        self._build(self.seed)
+
+    # ------------------------------------------------------------------ commands
+    def press(self, button: str, source: str = "api") -> None:
+        b = button.upper()
+        if b not in ("GO", "REST"):
+            raise CommandError(f"button must be GO or REST, got {button!r}")
+        if source not in ("vision", "gui", "api"):
+            raise CommandError(f"source must be vision, gui or api, got {source!r}")
+        self._pending.append(ButtonPressed(Button(b), source))
+
+    def place_screw(self, hole: int | None = None, xy: tuple[float, float] | None = None) -> int:
+        """The simulated operator places (and mates, and holds) a screw; returns the hole."""
+        if (hole is None) == (xy is None):
+            raise CommandError("give exactly one of hole or xy")
+        if hole is None:
+            assert xy is not None
+            d = [
+                np.hypot(*(self.world.hole_frame(i).p[:2] - np.asarray(xy)))
+                for i in range(self.world.n_holes)
+            ]
+            hole = int(np.argmin(d))
+            if d[hole] > 0.01:
+                raise CommandError(f"no threaded hole within 10 mm of {tuple(xy)}")
+        if not 0 <= hole < self.world.n_holes:
+            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}")
+        if self.world.drive.screws[hole].placed or any(
+            getattr(a, "hole", None) == hole for a in self.operator.queue
+        ):
+            raise CommandError(f"hole {hole} already has a screw")
+        self.operator.place_screw(hole)
+        return hole
+
+    def push(
+        self,
+        point: str,
+        force: Any,
+        torque: Any = None,
+        duration_s: float = 1.0,
+    ) -> None:
+        if point not in ("flange", "tool"):
+            raise CommandError(f"point must be 'flange' or 'tool', got {point!r}")
+        f = np.asarray(force, float)
+        tq = np.zeros(3) if torque is None else np.asarray(torque, float)
+        if (
+            f.shape != (3,)
+            or tq.shape != (3,)
+            or not (np.isfinite(f).all() and np.isfinite(tq).all())
+        ):
+            raise CommandError("force and torque must be 3 finite numbers each")
+        if np.linalg.norm(f) > 150 or np.linalg.norm(tq) > 20:
+            raise CommandError("a human pushes with at most 150 N and 20 N·m")
+        if not 0 < duration_s <= 30:
+            raise CommandError("duration_s must be in (0, 30]")
+        pt: Literal["flange", "tool"] = "flange" if point == "flange" else "tool"
+        self.operator.push(pt, f, tq, duration_s, now=True)
+
+    def couple(self, hole: int) -> None:
+        """The operator couples the bit with the screw in ``hole`` by pushing the robot."""
+        self.operator.couple(hole)
+
+    def set_gains(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """Change controller gains live (dotted keys under ``controller.``, validated)."""
+        new = apply_overrides(
+            self.config,
+            {
+                f"controller.{k}" if not k.startswith(("controller.", "planner.")) else k: v
+                for k, v in changes.items()
+            },
+        )
+        self.config = new
+        state = self.world.robot_state()
+        tool = self.controller.config.tool
+        ccfg = new.controller.model_copy(update={"tool": tool})
+        self.controller = ContactAdaptiveController(
+            ControllerConfig.model_validate(ccfg.model_dump())
+        )
+        self.controller.reset(state)
+        self.x_p = self._x_c_now()
+        self.planner = InteractionPlanner(
+            PlannerConfig.model_validate(
+                {
+                    **new.planner.model_dump(),
+                    "rest_position": self.planner.config.rest_position,
+                    "rest_quat_wxyz": self.planner.config.rest_quat_wxyz,
+                }
+            )
+        )
+        self._event("config", "controller gains changed", {"changes": changes})
+        return new.controller.model_dump(mode="json")
+
+    def set_mode(self, mode: str) -> None:
+        if mode not in ("adaptive", "impedance"):
+            raise CommandError(f"controller mode must be adaptive or impedance, got {mode!r}")
+        self.controller.mode = mode  # type: ignore[assignment]
+
+    # ------------------------------------------------------------------ helpers
+    def _event(self, kind: str, message: str, data: dict[str, Any] | None = None) -> None:
+        self.events.append(TwinEvent(self.world.t, kind, message, data or {}))
+        self._event_seq += 1
+        if len(self.events) > self.MAX_EVENTS:
+            del self.events[: -self.MAX_EVENTS]
+
+    def _x_c_now(self) -> Pose:
+        out = self._last
+        return Pose(out.x_c.p.copy(), out.x_c.R.copy()) if out is not None else self.x_p
+
+    def _fsm(self, ev: Event) -> None:
+        rec = self.fsm.handle(ev, self.world.t)
+        if rec.changed:
+            self._event(
+                "fsm",
+                f"{rec.from_state}/{rec.from_phase} → {rec.to_state}/{rec.to_phase}: {rec.cause}",
+                {"state": str(rec.to_state), "screw": rec.screw_id},
+            )
+        elif not rec.accepted:
+            self._event("ignored", f"{type(ev).__name__} ignored: {rec.cause}")
+        if rec.request is not None:
+            self._start_plan(rec.request)
+        out = self.fsm.outputs
+        self.world.set_drill(out.drill_on)
+
+    def _start_plan(self, req: PlanRequest) -> None:
+        start = self._x_c_now()
+        self.controller.law.reset()
+        X_S = req.X_S
+        if X_S is not None and req.target in (Target.SCREW_BOTTOM, Target.RETRACT):
+            # along the screw axis from where the bit is now (after the human's coupling)
+            z = X_S.R[:, 2]
+            along = float((start.p - X_S.p) @ z)
+            X_S = Pose(start.p - along * z, X_S.R)
+            req = PlanRequest(req.target, req.seq, req.label, req.screw_id, X_S)
+        self.plan = self.planner.plan(req, start)
+        self.plan_t0 = self.world.t
+        self._plan_done_sent = False
+        self.x_p = start
+        self._event(
+            "plan",
+            f"{req.label}: {self.plan.trajectory.duration:.2f} s",
+            {"target": str(req.target), "seq": req.seq},
+        )
+
+    def register_detection(self, hole: int, X_S: Pose, info: dict[str, Any]) -> None:
+        sid = f"screw-{hole}"
+        self._hole_of[sid] = hole
+        self._event("vision", f"screw detected at hole {hole}", {"screw": sid, **info})
+        self._fsm(ScrewDetected(sid, X_S))
+
+    # ------------------------------------------------------------------ the tick
+    def step(self, n: int = 1) -> Snapshot:
+        for _ in range(n):
+            self._tick_once()
+        self._snapshot = None
+        return self.snapshot()
+
+    def _tick_once(self) -> None:
+        w = self.world
+        t = w.t
+        state = w.robot_state()
+        plan = self.plan
+        kf_B = None
+        if plan is not None:
+            s = plan.trajectory.sample(t - self.plan_t0)
+            self.x_p, self.v_p = s.pose, s.v
+            if self.fsm.outputs.compliant_axis:
+                kf_B = plan.kf_B
+            if not self._plan_done_sent and plan.trajectory.done(t - self.plan_t0):
+                self._plan_done_sent = True
+                self._pending.append(TrajectoryDone(plan.seq))
+        out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
+        self._last = out
+        if not np.isfinite(out.tau).all():
+            self._safe_stop("controller produced a non-finite torque")
+            return
+        w.set_arm_torque(out.tau)
+        self.operator.update(t, self.dt)
+        for ev in self.perception.update(t):
+            self._pending.append(ev) if not isinstance(ev, tuple) else self.register_detection(*ev)
+        self._check_seated()
+        if self._pending:
+            pending, self._pending = self._pending, []
+            for ev in pending:
+                self._fsm(ev)
+        if self.log_forces and plan is not None and plan.X_S is not None:
+            z = plan.X_S.R[:, 2]
+            self.force_log.append((t, float(out.F_ext_T[:3] @ z), float(out.E[:3] @ z)))
+        w.step()
+        self._tick += 1
+        if self._tick % 100 == 0:
+            if w.is_finite():
+                self._last_good = (w.data.qpos.copy(), w.data.qvel.copy())
+            else:
+                self._safe_stop("physics diverged (non-finite state)")
+
+    def _check_seated(self) -> None:
+        out = self.fsm.outputs
+        if out.state is not FsmState.S2 or out.phase is not Phase.DRIVING or out.screw_id is None:
+            self._seat_ticks = 0
+            return
+        hole = self._hole_of.get(out.screw_id)
+        drive = self.world.drive
+        engaged = hole is not None and drive.screws[hole].engaged
+        # The drill tells: clutch slipping on an engaged screw that no longer advances.
+        self._seat_ticks = self._seat_ticks + 1 if (drive.clutch_slipping and engaged) else 0
+        if self._seat_ticks >= 50:
+            self._seat_ticks = 0
+            self._pending.append(ScrewSeated(out.screw_id))
+
+    def _safe_stop(self, reason: str) -> None:
+        """Restore the last finite state, stop the drill and the human, hold still, report."""
+        import mujoco
+
+        w = self.world
+        qpos, qvel = self._last_good
+        w.data.qpos[:] = qpos
+        w.data.qvel[:] = 0.0
+        del qvel
+        w.set_drill(False)
+        w.clear_human_wrench()
+        self.operator.queue.clear()
+        mujoco.mj_forward(w.model, w.data)
+        mujoco.mj_step1(w.model, w.data)
+        state = w.robot_state()
+        self.controller.reset(state)
+        self.x_p = Pose(state.X_C.p.copy(), state.X_C.R.copy())
+        self.plan = None
+        self._last = None
+        self.fault = reason
+        self._event("fault", reason)
+        self._fsm(Fault(reason))
+
+    # ------------------------------------------------------------------ read-out
+    def snapshot(self) -> Snapshot:
+        if self._snapshot is not None:
+            return self._snapshot
+        w = self.world
+        st = w.robot_state()
+        out = self._last
+        fo = self.fsm.outputs
+        zeros = (0.0,) * 6
+        dr = w.drill_state()
+        screws = tuple(
+            {
+                "hole": s.index,
+                "id": f"screw-{s.index}",
+                "placed": s.placed,
+                "depth_mm": s.depth_m * 1e3,
+                "angle_rad": s.angle_rad,
+                "engaged": s.engaged,
+                "seated": s.seated,
+                "torque_nm": s.torque_nm,
+                "axial_force_n": s.axial_force_n,
+            }
+            for s in w.screw_states()
+            if s.placed
+        )
+        path: tuple[tuple[float, ...], ...] = ()
+        if self.plan is not None:
+            tr = self.plan.trajectory
+            path = tuple(tuple(_vec(tr.sample(tr.duration * k / 20).pose.p)) for k in range(21))
+        snap = Snapshot(
+            sim_time_s=w.t,
+            fsm_state=str(fo.state),
+            fsm_phase=str(fo.phase),
+            instruction=fo.instruction,
+            current_screw=fo.screw_id,
+            queue=fo.queue,
+            q=tuple(_vec(st.q)),
+            x=_pose7(st.X_C),
+            x_c=_pose7(out.x_c) if out else _pose7(st.X_C),
+            x_p=_pose7(self.x_p),
+            E=tuple(_vec(out.E)) if out else zeros,
+            x_d=tuple(_vec(out.x_d)) if out else zeros,
+            x_q=tuple(_vec(out.x_q)) if out else zeros,
+            F_ext_T=tuple(_vec(out.F_ext_T)) if out else zeros,
+            F_ext_E=tuple(_vec(out.F_ext_E)) if out else zeros,
+            F_H=tuple(_vec(out.F_H)) if out else zeros,
+            tau=tuple(_vec(out.tau)) if out else (0.0,) * 7,
+            drill={
+                "on": dr.on,
+                "speed_rpm": dr.speed_rpm,
+                "motor_torque_nm": dr.motor_torque_nm,
+                "clutch_slipping": dr.clutch_slipping,
+                "engaged_screw": dr.engaged_screw,
+                "cam_out_count": dr.cam_out_count,
+            },
+            screws=screws,
+            vision=self.perception.status(),
+            events=tuple(e.to_dict() for e in self.events[-20:]),
+            fault=self.fault,
+            controller_mode=self.controller.mode,
+            planned_path=path,
+        )
+        self._snapshot = snap
+        return snap
+
+    def tcp_error_to_screw(self, hole: int) -> float:
+        """Lateral distance of the bit tip from the true screw axis [m]."""
+        X_S = self.world.screw_frame(hole)
+        rel = self.world.pose(self.world.site_C).p - X_S.p
+        z = X_S.R[:, 2]
+        return float(np.linalg.norm(rel - (rel @ z) * z))
+
+
+def x_c_of(x_p: Pose, offset: np.ndarray) -> Pose:
+    return compose(x_p, offset)
+
+
+__all__ = ["CommandError", "Snapshot", "Twin", "TwinEvent", "math"]

@@ -1,0 +1,402 @@
+"""3D human skeleton tracking (OpenPose BODY_25 + hands) and the 3-second screw-hold detector.
+
+Paper, Sec. III.B: "the operator is asked to wait three seconds while holding the screw. During
+this interval, the position of the screw is identified from the estimated 3D human skeleton points
+using the online OpenPose algorithm. Next, the GUI gives visual feedback stating that the hand of
+the user can be removed from the screw."
+
+Frames and units: every keypoint is a point in X_B [m]; times in s. Shapes: body (25, 3), hand
+(21, 3), confidences (25,) / (21,) in [0, 1]; a keypoint that was not detected is NaN.
+
+* :data:`BODY_25`, :data:`HAND_21`: OpenPose keypoint names in output order.
+* :class:`SimulatedTracker`: ground truth (from the simulated operator) → keypoints with Gaussian
+  noise σ (default 8 mm, a 3D OpenPose + depth setup), a fixed latency (ring buffer), a frame
+  rate and missed detections; seeded.
+* :class:`HoldDetector`: pure state machine fed with (t, hand keypoints): idle → holding
+  (countdown) → detected (position) → remove_hand → idle.
+
+Hand model (:func:`hand_keypoints`): hand frame x = from the wrist toward the fingers, z = palm
+normal (out of the palm), y = z × x; the thumb is on −y for the right hand, +y for the left.
+``open`` = 1 is a flat hand, 0 a pinch whose thumb and index tips meet (1 cm apart, a screw head)
+at :data:`PINCH_IN_HAND` — :func:`pinch_point` / :func:`wrist_for_pinch` convert.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec = NDArray[np.float64]
+
+BODY_25: tuple[str, ...] = (
+    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
+    "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
+    "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
+)  # fmt: skip
+_FINGERS = ("Index", "Middle", "Ring", "Pinky")
+HAND_21: tuple[str, ...] = (
+    "Wrist", "Thumb1CMC", "Thumb2Knuckles", "Thumb3IP", "Thumb4FingerTip",
+    *(f"{f}{j}" for f in _FINGERS for j in ("1Knuckles", "2PIP", "3DIP", "4FingerTip")),
+)  # fmt: skip
+BODY = {name: i for i, name in enumerate(BODY_25)}
+HAND = {name: i for i, name in enumerate(HAND_21)}
+THUMB_TIP, INDEX_TIP = HAND["Thumb4FingerTip"], HAND["Index4FingerTip"]
+PALM = (0, 5, 9, 13, 17)  # wrist and the four finger knuckles (MCP)
+
+# Right hand, hand frame [m]: flat (open = 1) and pinching (open = 0).
+_HAND_OPEN = np.array([
+    [0.0, 0.0, 0.0],
+    [0.025, -0.022, 0.010], [0.045, -0.042, 0.014], [0.065, -0.058, 0.016], [0.085, -0.068, 0.017],
+    [0.085, -0.025, 0.0], [0.125, -0.028, 0.0], [0.150, -0.030, 0.0], [0.170, -0.031, 0.0],
+    [0.088, -0.005, 0.0], [0.133, -0.005, 0.0], [0.161, -0.005, 0.0], [0.183, -0.005, 0.0],
+    [0.083, 0.014, 0.0], [0.125, 0.016, 0.0], [0.151, 0.017, 0.0], [0.172, 0.018, 0.0],
+    [0.076, 0.031, 0.0], [0.109, 0.035, 0.0], [0.129, 0.037, 0.0], [0.147, 0.039, 0.0],
+])  # fmt: skip
+PINCH_IN_HAND: Vec = np.array([0.105, -0.045, 0.045])
+"""Pinch point (between thumb and index tips at open = 0) in the right-hand frame [m]."""
+_HAND_PINCH = np.array([
+    [0.0, 0.0, 0.0],
+    [0.025, -0.022, 0.015], [0.050, -0.045, 0.030], [0.080, -0.055, 0.040], [0.105, -0.050, 0.045],
+    [0.085, -0.025, 0.005], [0.120, -0.030, 0.025], [0.120, -0.038, 0.045], [0.105, -0.040, 0.045],
+    [0.088, -0.005, 0.005], [0.115, -0.005, 0.040], [0.095, -0.005, 0.055], [0.075, -0.005, 0.050],
+    [0.083, 0.014, 0.005], [0.108, 0.015, 0.038], [0.090, 0.016, 0.050], [0.072, 0.017, 0.045],
+    [0.076, 0.031, 0.005], [0.098, 0.033, 0.032], [0.083, 0.034, 0.042], [0.068, 0.035, 0.038],
+])  # fmt: skip
+_BODY_REST = np.array([  # (forward, left, up) from MidHip [m], arms hanging
+    [0.09, 0.0, 0.66], [0.0, 0.0, 0.50], [0.0, -0.18, 0.48], [0.0, -0.20, 0.18],
+    [0.05, -0.20, -0.08], [0.0, 0.18, 0.48], [0.0, 0.20, 0.18], [0.05, 0.20, -0.08],
+    [0.0, 0.0, 0.0], [0.0, -0.10, 0.0], [0.02, -0.10, -0.45], [0.0, -0.10, -0.88],
+    [0.0, 0.10, 0.0], [0.02, 0.10, -0.45], [0.0, 0.10, -0.88], [0.08, -0.035, 0.70],
+    [0.08, 0.035, 0.70], [0.0, -0.075, 0.68], [0.0, 0.075, 0.68], [0.18, 0.12, -0.93],
+    [0.16, 0.16, -0.93], [-0.04, 0.10, -0.92], [0.18, -0.12, -0.93], [0.16, -0.16, -0.93],
+    [-0.04, -0.10, -0.92],
+])  # fmt: skip
+_UPPER_ARM, _FOREARM = 0.30, 0.28
+
+Side = Literal["right", "left"]
+
+
+@dataclass(frozen=True, slots=True)
+class HandTruth:
+    """Ground-truth hand: wrist (3,) [m, X_B], palm normal (3,) out of the palm, openness in
+    [0, 1] (0 = pinch, 1 = flat), fingers (3,) wrist→fingers direction (None: the body's
+    facing direction made orthogonal to the palm normal)."""
+
+    wrist: Vec
+    palm_normal: Vec
+    open: float = 1.0
+    fingers: Vec | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorTruth:
+    """Ground-truth operator: root = MidHip (3,) [m, X_B], facing (3,) (horizontal), hands."""
+
+    root: Vec
+    facing: Vec
+    right: HandTruth | None = None
+    left: HandTruth | None = None
+
+
+TruthProvider = Callable[[float], OperatorTruth | None]
+"""Returns the operator's ground truth at simulation time t (None: nobody in view)."""
+
+
+def hand_frame(hand: HandTruth, facing: Vec | None = None) -> Vec:
+    """Rotation (3, 3) of the hand frame in X_B: columns x (fingers), y = z × x, z (palm normal)."""
+    z = np.asarray(hand.palm_normal, dtype=np.float64)
+    z = z / np.linalg.norm(z)
+    for ref in (hand.fingers, facing, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+        if ref is None:
+            continue
+        x = np.asarray(ref, dtype=np.float64) - (np.asarray(ref) @ z) * z
+        if np.linalg.norm(x) > 1e-6:
+            break
+    x = x / np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _mirror(side: Side) -> Vec:
+    return np.array([1.0, 1.0 if side == "right" else -1.0, 1.0])
+
+
+def hand_keypoints(hand: HandTruth, side: Side = "right", facing: Vec | None = None) -> Vec:
+    """True 21 hand keypoints (21, 3) in X_B (OpenPose order)."""
+    a = float(np.clip(hand.open, 0.0, 1.0))
+    local = (a * _HAND_OPEN + (1.0 - a) * _HAND_PINCH) * _mirror(side)
+    return np.asarray(hand.wrist, dtype=np.float64) + local @ hand_frame(hand, facing).T
+
+
+def pinch_point(hand: HandTruth, side: Side = "right", facing: Vec | None = None) -> Vec:
+    """Midpoint (3,) of the true thumb and index fingertips (the held screw at open = 0)."""
+    kp = hand_keypoints(hand, side, facing)
+    return 0.5 * (kp[THUMB_TIP] + kp[INDEX_TIP])
+
+
+def wrist_for_pinch(pinch: Vec, palm_normal: Vec, fingers: Vec, side: Side = "right") -> Vec:
+    """Wrist position (3,) that puts a closed hand's (open = 0) pinch point at ``pinch``."""
+    R = hand_frame(HandTruth(np.zeros(3), np.asarray(palm_normal), 0.0, np.asarray(fingers)))
+    return np.asarray(pinch, dtype=np.float64) - R @ (PINCH_IN_HAND * _mirror(side))
+
+
+def body_keypoints(op: OperatorTruth) -> Vec:
+    """True BODY_25 keypoints (25, 3) in X_B; arms reach the hands given (2-link IK)."""
+    up = np.array([0.0, 0.0, 1.0])
+    f = np.asarray(op.facing, dtype=np.float64) - (np.asarray(op.facing) @ up) * up
+    f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    left = np.cross(up, f)
+    kp = np.asarray(op.root, dtype=np.float64) + _BODY_REST @ np.stack([f, left, up])
+    for hand, (s, e, w), out in (
+        (op.right, (2, 3, 4), -left),
+        (op.left, (5, 6, 7), left),
+    ):
+        if hand is None:
+            continue
+        S, W = kp[s], np.asarray(hand.wrist, dtype=np.float64)
+        kp[w], kp[e] = W, _elbow(S, W, hint=-up + 0.5 * out)
+    return kp
+
+
+def _elbow(S: Vec, W: Vec, hint: Vec) -> Vec:
+    """Elbow of a 2-link arm (upper arm, forearm) from shoulder S to wrist W, bent toward hint."""
+    D = float(np.linalg.norm(W - S))
+    u = (W - S) / max(D, 1e-9)
+    Dc = float(np.clip(D, abs(_UPPER_ARM - _FOREARM) + 1e-3, _UPPER_ARM + _FOREARM - 1e-6))
+    cos_a = (_UPPER_ARM**2 + Dc**2 - _FOREARM**2) / (2.0 * _UPPER_ARM * Dc)
+    v = hint - (hint @ u) * u
+    v = v / np.linalg.norm(v) if np.linalg.norm(v) > 1e-9 else np.zeros(3)
+    return S + _UPPER_ARM * (cos_a * u + np.sqrt(max(0.0, 1.0 - cos_a**2)) * v)
+
+
+@dataclass(frozen=True, slots=True)
+class SkeletonFrame:
+    """One tracker output. t: when it is available; t_capture: the instant it shows [s].
+
+    body (25, 3), body_conf (25,); right/left (21, 3) or None when that hand was not detected;
+    right_conf/left_conf (21,) or None. Points in X_B [m].
+    """
+
+    t: float
+    t_capture: float
+    body: Vec
+    body_conf: Vec
+    right: Vec | None
+    right_conf: Vec | None
+    left: Vec | None
+    left_conf: Vec | None
+
+    def hand(self, side: Side) -> Vec | None:
+        return self.right if side == "right" else self.left
+
+    def hands(self) -> list[Vec]:
+        """The detected hands (each (21, 3))."""
+        return [h for h in (self.right, self.left) if h is not None]
+
+
+class PoseTracker(Protocol):
+    """A 3D skeleton tracker polled by the simulation loop."""
+
+    def observe(self, t: float) -> SkeletonFrame | None:
+        """The frame that became available at time t, or None (none new)."""
+        ...
+
+
+class TrackerConfig(BaseModel):
+    """Simulated OpenPose + depth: rate, latency, noise and misses."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    fps: float = Field(15.0, gt=0.0, le=120.0, description="frame rate [Hz]")
+    latency: float = Field(0.066, ge=0.0, le=2.0, description="capture → output delay [s]")
+    sigma: float = Field(0.008, ge=0.0, description="hand keypoint noise σ per axis [m]")
+    sigma_body: float = Field(0.015, ge=0.0, description="body keypoint noise σ per axis [m]")
+    miss_rate: float = Field(0.03, ge=0.0, le=1.0, description="P(a hand is not detected)")
+    confidence: float = Field(0.8, gt=0.0, le=1.0, description="mean keypoint confidence")
+    seed: int | None = Field(0, description="noise seed")
+
+
+class SimulatedTracker:
+    """:class:`PoseTracker` on ground truth: frames captured at k/fps, output latency later.
+
+    Call :meth:`observe` at every simulation step (at least at the frame rate): each call stores
+    the current truth in a ring buffer; a frame uses the latest truth at or before its capture
+    instant (zero-order hold at the call rate).
+    """
+
+    def __init__(self, provider: TruthProvider, config: TrackerConfig | None = None) -> None:
+        self.provider = provider
+        self.config = config or TrackerConfig()
+        self._rng = np.random.default_rng(self.config.seed)
+        self._buffer: deque[tuple[float, OperatorTruth | None]] = deque()
+        self._last_k = -1
+
+    def observe(self, t: float) -> SkeletonFrame | None:
+        cfg = self.config
+        self._buffer.append((t, self.provider(t)))
+        k = int(np.floor((t - cfg.latency) * cfg.fps + 1e-9))
+        if k < 0 or k <= self._last_k:
+            return None
+        self._last_k = k
+        t_cap = k / cfg.fps
+        while len(self._buffer) > 1 and self._buffer[1][0] <= t_cap + 1e-9:
+            self._buffer.popleft()  # keep the latest sample at or before t_cap
+        truth = self._buffer[0][1]
+        if truth is None:
+            return None
+        return self._frame(t, t_cap, truth)
+
+    def _frame(self, t: float, t_cap: float, op: OperatorTruth) -> SkeletonFrame:
+        cfg, rng = self.config, self._rng
+        body = body_keypoints(op) + cfg.sigma_body * rng.standard_normal((25, 3))
+        hands: dict[str, tuple[Vec | None, Vec | None]] = {}
+        for side, hand in (("right", op.right), ("left", op.left)):
+            if hand is None or rng.random() < cfg.miss_rate:
+                hands[side] = (None, None)
+                continue
+            kp = hand_keypoints(hand, side, op.facing)  # type: ignore[arg-type]
+            hands[side] = (kp + cfg.sigma * rng.standard_normal(kp.shape), self._conf(21))
+        return SkeletonFrame(t, t_cap, body, self._conf(25), *hands["right"], *hands["left"])
+
+    def _conf(self, n: int) -> Vec:
+        return np.clip(self.config.confidence + 0.08 * self._rng.standard_normal(n), 0.05, 1.0)
+
+
+# -- hold detector -----------------------------------------------------------------------------
+
+HoldState = Literal["idle", "holding", "detected", "remove_hand"]
+Reference = Literal["pinch", "index_tip", "hand_mean", "wrist"]
+
+
+class HoldConfig(BaseModel):
+    """A hand held still for ``hold_time`` gives the screw position (the reference point's mean)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    hold_time: float = Field(3.0, gt=0.0, description="still time to detect [s]")
+    radius: float = Field(0.015, gt=0.0, description="hand centroid stays within [m]")
+    max_gap: float = Field(0.5, ge=0.0, description="longest tolerated tracking gap [s]")
+    min_samples: int = Field(10, ge=1, description="fewest frames in a hold")
+    leave_radius: float = Field(0.05, gt=0.0, description="hand away from the hold [m]")
+    leave_time: float = Field(0.5, ge=0.0, description="away this long re-arms [s]")
+    reference: Reference = Field("pinch", description="point that gives the screw position")
+    workspace_lo: tuple[float, float, float] | None = Field(None, description="box min [m]")
+    workspace_hi: tuple[float, float, float] | None = Field(None, description="box max [m]")
+
+    @model_validator(mode="after")
+    def _check(self) -> HoldConfig:
+        if (self.workspace_lo is None) != (self.workspace_hi is None):
+            raise ValueError("give both workspace_lo and workspace_hi, or neither")
+        if self.workspace_lo is not None and self.workspace_hi is not None:
+            if any(lo >= hi for lo, hi in zip(self.workspace_lo, self.workspace_hi, strict=True)):
+                raise ValueError("workspace_lo must be below workspace_hi")
+        if self.leave_radius <= self.radius:
+            raise ValueError("leave_radius must exceed radius")
+        return self
+
+
+@dataclass(frozen=True, slots=True)
+class HoldEvent:
+    """Detector output at time t. countdown_s: left while holding; position (3,) [m, X_B] when
+    detected; n_samples / spread [m]: frames averaged and their reference points' RMS spread."""
+
+    state: HoldState
+    t: float
+    countdown_s: float | None = None
+    position: Vec | None = None
+    n_samples: int = 0
+    spread: float = 0.0
+
+    @property
+    def progress(self) -> float:
+        """0..1 while holding (for a GUI progress ring)."""
+        return 0.0 if self.countdown_s is None else float(np.clip(1.0 - self.countdown_s / 3, 0, 1))
+
+
+def reference_point(hand: Vec, reference: Reference = "pinch") -> Vec:
+    """Point (3,) of a hand (21, 3) that stands for the held object (NaN-tolerant)."""
+    if reference == "pinch":
+        return np.nanmean(hand[[THUMB_TIP, INDEX_TIP]], axis=0)
+    if reference == "index_tip":
+        return hand[INDEX_TIP].copy()
+    if reference == "wrist":
+        return hand[0].copy()
+    return np.nanmean(hand, axis=0)
+
+
+class HoldDetector:
+    """Pure state machine: feed :meth:`update` with (t, hand keypoints (21, 3) or None).
+
+    idle → holding when a hand is seen (in the workspace); the hand centroid (mean of its 21
+    keypoints, ~σ/√21 noise) must stay within ``radius`` of the hold's running mean or the
+    countdown restarts; a gap longer than ``max_gap`` returns to idle. After ``hold_time`` the
+    one ``detected`` event carries the mean reference point; then ``remove_hand`` until the
+    hand has been away (missing or beyond ``leave_radius``) for ``leave_time``; then idle.
+    """
+
+    def __init__(self, config: HoldConfig | None = None) -> None:
+        self.config = config or HoldConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.state: HoldState = "idle"
+        self._t0 = 0.0
+        self._last_seen = -np.inf
+        self._centroids: list[Vec] = []
+        self._refs: list[Vec] = []
+        self._hold_at: Vec | None = None
+        self._away_since: float | None = None
+
+    def _in_workspace(self, p: Vec) -> bool:
+        lo, hi = self.config.workspace_lo, self.config.workspace_hi
+        return lo is None or hi is None or bool(np.all(p >= lo) and np.all(p <= hi))
+
+    def _start(self, t: float, c: Vec, r: Vec) -> HoldEvent:
+        self.state, self._t0, self._last_seen = "holding", t, t
+        self._centroids, self._refs = [c], [r]
+        return HoldEvent("holding", t, self.config.hold_time, n_samples=1)
+
+    def update(self, t: float, hand: Vec | None) -> HoldEvent:
+        cfg = self.config
+        seen = hand is not None and bool(np.any(np.isfinite(hand)))
+        c = np.nanmean(hand, axis=0) if seen and hand is not None else None
+        if self.state == "remove_hand":
+            assert self._hold_at is not None
+            away = c is None or float(np.linalg.norm(c - self._hold_at)) > cfg.leave_radius
+            if not away:
+                self._away_since = None
+            elif self._away_since is None:
+                self._away_since = t
+            if away and t - self._away_since >= cfg.leave_time:  # type: ignore[operator]
+                self.reset()
+                return HoldEvent("idle", t)
+            return HoldEvent("remove_hand", t, position=self._hold_at)
+        if c is None or hand is None or not self._in_workspace(c):
+            if self.state == "holding" and t - self._last_seen <= cfg.max_gap:
+                return HoldEvent("holding", t, self._countdown(t), n_samples=len(self._refs))
+            self.reset()
+            return HoldEvent("idle", t)
+        r = reference_point(hand, cfg.reference)
+        if self.state == "idle":
+            return self._start(t, c, r)
+        mean_c = np.mean(self._centroids, axis=0)
+        if float(np.linalg.norm(c - mean_c)) > cfg.radius:
+            return self._start(t, c, r)  # the hand moved: the countdown restarts
+        self._last_seen = t
+        self._centroids.append(c)
+        self._refs.append(r)
+        if t - self._t0 >= cfg.hold_time - 1e-9 and len(self._refs) >= cfg.min_samples:
+            refs = np.array(self._refs)
+            pos = np.nanmean(refs, axis=0)
+            spread = float(np.sqrt(np.nanmean(np.sum((refs - pos) ** 2, axis=1))))
+            self.state, self._hold_at, self._away_since = "remove_hand", mean_c, None
+            return HoldEvent("detected", t, 0.0, pos, len(refs), spread)
+        return HoldEvent("holding", t, self._countdown(t), n_samples=len(self._refs))
+
+    def _countdown(self, t: float) -> float:
+        return max(0.0, self.config.hold_time - (t - self._t0))

@@ -1,0 +1,120 @@
+"""End-to-end fixtures: a real ``cotwin serve`` subprocess on free loopback ports and a real
+headless Debian Chromium driven by Playwright (never a downloaded browser)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+REPO = Path(__file__).resolve().parents[2]
+ARTIFACTS = REPO / "artifacts"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class ServerProcess:
+    def __init__(self, port: int, viser_port: int, proc: subprocess.Popen[bytes]) -> None:
+        self.port = port
+        self.viser_port = viser_port
+        self.proc = proc
+        self.url = f"http://127.0.0.1:{port}"
+        self.api = httpx.Client(base_url=self.url, timeout=10)
+
+    def state(self) -> dict[str, Any]:
+        r = self.api.get("/api/state")
+        r.raise_for_status()
+        out: dict[str, Any] = r.json()
+        return out
+
+
+@pytest.fixture(scope="session")
+def chromium_path() -> str:
+    if not os.access(CHROMIUM, os.X_OK):
+        pytest.skip(f"{CHROMIUM} is missing: apt-get install chromium (or make system-deps)")
+    return CHROMIUM
+
+
+@pytest.fixture(scope="module")
+def cotwin_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    tmp = tmp_path_factory.mktemp("e2e")
+    port, viser_port = _free_port(), _free_port()
+    env = {**os.environ, "COTWIN_DB": str(tmp / "runs.db"), "PYTHONUNBUFFERED": "1"}
+    log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed below
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1"]
+    cmd += ["--port", str(port), "--viser-port", str(viser_port)]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    srv = ServerProcess(port, viser_port, proc)
+    deadline = time.monotonic() + 90
+    try:
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"server exited: {(tmp / 'server.log').read_text()[-2000:]}")
+            try:
+                if srv.api.get("/api/health").status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("server did not come up in 90 s")
+            time.sleep(0.2)
+        info = srv.api.get("/api/info").json()
+        srv.viser_port = info["viser_port"] or viser_port
+        yield srv
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def browser_context(chromium_path: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            str(profile),
+            executable_path=chromium_path,
+            headless=True,
+            args=CHROMIUM_ARGS,
+            viewport={"width": 1440, "height": 1000},
+        )
+        try:
+            yield ctx
+        finally:
+            ctx.close()
+
+
+@pytest.fixture(scope="session")
+def artifacts() -> Path:
+    ARTIFACTS.mkdir(exist_ok=True)
+    return ARTIFACTS

@@ -1,0 +1,128 @@
+"""The operator page in a real browser against a real server: live state, GO → S1, REST → S3,
+the force chart, the hand-guiding pad and the embedded 3D view (screenshots in artifacts/)."""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(170)]
+
+
+def _until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.1) -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        out = cond()
+        if out:
+            return out
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def page(cotwin_server: Any, browser_context: Any) -> Any:
+    pg = browser_context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    pg.goto(cotwin_server.url + "/")
+    pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=20_000)
+    pg.errors = errors
+    return pg
+
+
+def _text(page: Any, testid: str) -> str:
+    return str(page.locator(f"[data-testid={testid}]").inner_text()).strip()
+
+
+def test_page_shows_live_state(page: Any) -> None:
+    assert _text(page, "fsm-state") in {"IDLE", "S1", "S2", "S3"}
+    t0 = float(_text(page, "sim-time"))
+    _until(lambda: float(_text(page, "sim-time")) > t0 + 0.3, 5, "the sim clock to advance")
+    rate = page.evaluate("window.__cotwinConn.rate")
+    assert rate >= 40, f"{rate} telemetry messages/s in the page"
+    assert page.locator("[data-testid=place-hole-0]").count() == 1
+    assert not page.errors, page.errors
+
+
+def test_force_chart_updates(page: Any) -> None:
+    n0 = page.evaluate("window.__cotwin.chartPoints")
+    r0 = page.evaluate("window.__cotwin.chartRedraws")
+    time.sleep(0.5)
+    assert page.evaluate("window.__cotwin.chartPoints") > n0 + 15
+    assert page.evaluate("window.__cotwin.chartRedraws") > r0
+    assert page.locator("[data-testid=chart-force] canvas").count() >= 1
+
+
+def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) -> None:
+    page.locator("[data-testid=place-hole-1]").click()
+    _until(lambda: cotwin_server.state()["screws"], 5, "the screw to be placed")
+    _until(lambda: cotwin_server.state()["queue"], 30, "the vision to detect the screw", 0.25)
+    _until(lambda: "queued" in _text(page, "screw-queue"), 5, "the queue to show it")
+    page.locator("[data-testid=btn-go]").click()
+    _until(lambda: _text(page, "fsm-state") == "S1", 5, "GO → S1")
+    assert "BUTTON_GO" in _text(page, "button-confirm")
+    assert "go to screw" in _text(page, "fsm-phase")
+    page.locator("[data-testid=btn-rest]").click()
+    _until(lambda: _text(page, "fsm-state") == "S3", 5, "REST → S3")
+    assert "BUTTON_REST" in _text(page, "button-confirm")
+    _until(lambda: _text(page, "fsm-state") == "IDLE", 20, "the robot to reach rest")
+
+
+def test_hand_guiding_pad_moves_the_robot(page: Any, cotwin_server: Any) -> None:
+    z0 = cotwin_server.state()["x"][2]
+    btn = page.locator("[data-testid='pad-+z']")
+    btn.scroll_into_view_if_needed()
+    box = btn.bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    try:
+        _until(lambda: cotwin_server.state()["F_H"][2] > 3.0, 3, "F_H to rise while held")
+        time.sleep(1.0)
+    finally:
+        page.mouse.up()
+    z1 = cotwin_server.state()["x"][2]
+    assert z1 > z0 + 0.005, f"the flange rose {1e3 * (z1 - z0):.1f} mm"
+    time.sleep(1.0)  # the pushes stop by themselves; the robot keeps its new pose
+    st = cotwin_server.state()
+    assert abs(st["F_H"][2]) < 3.0
+    assert st["x"][2] > z0 + 0.004
+
+
+def _canvas_is_drawn(png: bytes) -> bool:
+    from PIL import Image, ImageStat
+
+    img = Image.open(io.BytesIO(png)).convert("L")
+    return max(ImageStat.Stat(img).stddev) > 8.0
+
+
+def test_the_3d_view_renders(
+    page: Any, cotwin_server: Any, browser_context: Any, artifacts: Path
+) -> None:
+    frame_el = page.locator("[data-testid=viewer]")
+    src = frame_el.get_attribute("src")
+    assert src == f"http://127.0.0.1:{cotwin_server.viser_port}/"
+    frame = page.frame_locator("[data-testid=viewer]")
+    frame.locator("canvas").first.wait_for(timeout=30_000)
+    time.sleep(3.0)  # the scene streams in
+    page.screenshot(path=str(artifacts / "e2e_gui.png"), full_page=True)
+    viser_page = browser_context.new_page()
+    viser_page.set_viewport_size({"width": 1000, "height": 750})
+    viser_page.goto(src)
+    viser_page.locator("canvas").first.wait_for(timeout=30_000)
+    shot = b""
+
+    def drawn() -> bool:
+        nonlocal shot
+        shot = viser_page.locator("canvas").first.screenshot()
+        return _canvas_is_drawn(shot)
+
+    _until(drawn, 30, "the 3D view to draw the cell", 1.0)
+    (artifacts / "e2e_viser.png").write_bytes(shot)
+    health = cotwin_server.api.get("/api/health").json()
+    assert health["viewer"] is True
+    viser_page.close()

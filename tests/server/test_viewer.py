@@ -1,0 +1,96 @@
+"""The viser 3D view: serves its client, follows the sim from a copy, and hand-guides."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from types import SimpleNamespace
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+import viser
+from websockets.asyncio.client import connect
+
+from server.runner import SimRunner
+from server.viewer import ViewerService
+
+
+@pytest.fixture
+def viewer_and_twin(twin_factory: Any) -> Any:
+    twins: list[Any] = []
+
+    def make() -> Any:
+        twins.append(twin_factory())
+        return twins[-1]
+
+    runner = SimRunner(make)
+    runner.start()
+    viewer = ViewerService(runner, "127.0.0.1", 0, hz=30)
+    viewer.start()
+    try:
+        yield viewer, twins[0], runner
+    finally:
+        viewer.stop()
+        runner.stop()
+
+
+def _wait(cond: Any, timeout: float = 5.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_viewer_serves_and_streams(viewer_and_twin: Any) -> None:
+    viewer, twin, _runner = viewer_and_twin
+    assert viewer.port > 0
+    r = httpx.get(f"http://127.0.0.1:{viewer.port}/", timeout=10)
+    assert r.status_code == 200 and "<html" in r.text.lower()
+    n0 = viewer.frames_rendered
+    assert _wait(lambda: viewer.frames_rendered >= n0 + 10)
+    # Its MjData is its own (a copy of the published state), never the live one.
+    assert viewer.data is not twin.world.data and viewer.model is not twin.world.model
+
+    async def client() -> int:
+        proto = f"viser-v{viser.__version__}"
+        async with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[proto]) as ws:  # type: ignore[list-item]
+            got = 0
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                try:
+                    await asyncio.wait_for(ws.recv(), 0.5)
+                    got += 1
+                except TimeoutError:
+                    break
+            return got
+
+    assert asyncio.run(client()) > 5
+    assert viewer.clients() == 0 or viewer.clients() == 1
+
+
+def test_drag_handle_pulls_the_flange_with_a_spring(viewer_and_twin: Any) -> None:
+    viewer, twin, runner = viewer_and_twin
+    pushes: list[tuple[Any, ...]] = []
+    original = twin.push
+
+    def spy(point: str, force: Any, torque: Any, duration_s: float) -> Any:
+        pushes.append((point, np.asarray(force, float), duration_s))
+        return original(point, force, torque, duration_s)
+
+    runner.call_sync(lambda t: setattr(t, "push", spy))
+    p = viewer.overlays.flange_position(viewer.data)
+    target = SimpleNamespace(position=p + np.array([0.0, 0.0, 0.05]))
+    viewer._on_drag(SimpleNamespace(phase="start", target=target))
+    assert _wait(lambda: len(pushes) >= 3)
+    point, force, duration = pushes[-1]
+    assert point == "flange" and duration > 0
+    assert force[2] > 5.0 and abs(force[0]) < force[2] and np.linalg.norm(force) <= 60.0 + 1e-9
+    viewer._on_drag(SimpleNamespace(phase="end", target=target))
+    time.sleep(0.2)
+    n = len(pushes)
+    time.sleep(0.3)
+    assert len(pushes) == n
