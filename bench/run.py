@@ -22,9 +22,9 @@ from sim.twin import Twin
 def headless(ticks: int = 5000) -> dict[str, float]:
     cfg = apply_overrides(load_config(), {"vision.enabled": False})
     tw = Twin(cfg)
-    tw.step(200)  # warm-up
+    tw.advance(200)  # warm-up
     t0 = time.perf_counter()
-    tw.step(ticks)
+    tw.advance(ticks)
     full = (time.perf_counter() - t0) / ticks
     m, d = tw.world.model, tw.world.data
     t0 = time.perf_counter()

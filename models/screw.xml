@@ -14,7 +14,7 @@
            the slide carries 1 kg of armature so that the constraint's effective mass is not that of
            a 5 g screw (a light screw sags through a soft equality); solref/solimp set below keep
            the coupling error < 0.05 mm under 150 N (tests/sim/test_screw.py).
-  Head: 10 mm diameter, 6 mm high; collision on its top as a thin box the bit tip rests on.
+  Head: 10 mm diameter, 6 mm high, with a 3 mm deep hex socket (collision: floor + square rim).
 -->
 <mujoco model="screw">
   <compiler angle="radian" autolimits="true"/>
@@ -31,9 +31,23 @@
             conaffinity="0" rgba="0.2 0.2 0.22 1" group="2"/>
       <geom name="socket" type="cylinder" pos="0 0 0.02605" size="0.0029 0.0001" contype="0"
             conaffinity="0" rgba="0.05 0.05 0.05 1" group="2"/>
-      <geom name="head_top" type="box" pos="0 0 0.0245" size="0.0048 0.0048 0.0015" contype="1"
-            conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0.2 0.2 0.22 0"
-            solref="0.004 1" solimp="0.99 0.999 0.0005" group="3"/>
+      <!-- collision: the hex socket (3 mm deep, 5.8 mm across) as its floor and a square rim of
+           four boxes; the bit tip drops into it when aligned, the walls hold it laterally -->
+      <geom name="socket_floor" type="box" pos="0 0 0.0225" size="0.0029 0.0029 0.0005"
+            contype="1" conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
+            solref="0.01 1" solimp="0.99 0.999 0.0005" group="3"/>
+      <geom name="rim_xp" type="box" pos="0.00395 0 0.0245" size="0.00105 0.005 0.0015"
+            contype="1" conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
+            solref="0.01 1" solimp="0.99 0.999 0.0005" group="3"/>
+      <geom name="rim_xn" type="box" pos="-0.00395 0 0.0245" size="0.00105 0.005 0.0015"
+            contype="1" conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
+            solref="0.01 1" solimp="0.99 0.999 0.0005" group="3"/>
+      <geom name="rim_yp" type="box" pos="0 0.00395 0.0245" size="0.0029 0.00105 0.0015"
+            contype="1" conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
+            solref="0.01 1" solimp="0.99 0.999 0.0005" group="3"/>
+      <geom name="rim_yn" type="box" pos="0 -0.00395 0.0245" size="0.0029 0.00105 0.0015"
+            contype="1" conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
+            solref="0.01 1" solimp="0.99 0.999 0.0005" group="3"/>
       <site name="head_site" pos="0 0 0.026" size="0.002" rgba="1 1 1 0"/>
     </body>
   </worldbody>

@@ -20,7 +20,7 @@
           <joint name="spindle" type="hinge" axis="0 0 1" damping="0.0005" frictionloss="0.01"/>
           <inertial pos="0 0 0" mass="0.1" diaginertia="2.0e-4 2.0e-4 2.0e-4"/>
           <geom name="bit_tip" type="sphere" pos="0 0 0.0025" size="0.0025" contype="2"
-                conaffinity="1" solref="0.004 1" solimp="0.99 0.999 0.0005"/>
+                conaffinity="1" solref="0.01 1" solimp="0.99 0.999 0.0005"/>
         </body>
       </body>
     </body>

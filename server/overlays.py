@@ -94,7 +94,7 @@ class Overlays:
         if self.camera >= 0:
             fovy = float(np.radians(model.cam_fovy[self.camera]))
             self.frustum = sc.add_camera_frustum(
-                "/overlays/camera", fov=fovy, aspect=1280 / 720, scale=0.12, color=(90, 90, 90)
+                "/overlays/camera", fov=fovy, aspect=1280 / 720, scale=0.07, color=(90, 90, 90)
             )
 
     def flange_position(self, d: mujoco.MjData) -> np.ndarray:

@@ -85,7 +85,7 @@ class SimRunner:
         speed: float = 1.0,
         publish_hz: float = 60.0,
         max_catchup_s: float = 0.05,
-        max_lag_s: float = 0.25,
+        max_lag_s: float = 0.5,
         start_paused: bool = False,
     ) -> None:
         if not speed > 0:
@@ -262,7 +262,10 @@ class SimRunner:
                 continue
             now = time.perf_counter()
             if now >= next_pub:
-                self._publish(twin, snap)
+                try:
+                    self._publish(twin, snap)
+                except Exception as exc:  # a snapshot that cannot be published: stop, serve
+                    self._error = f"publish: {type(exc).__name__}: {exc}"
                 next_pub += self._publish_period
                 if next_pub < now:
                     next_pub = now + self._publish_period
@@ -273,7 +276,8 @@ class SimRunner:
             snap = twin.step(n)
         except Exception as exc:  # the twin broke: stop stepping, keep serving
             self._error = f"{type(exc).__name__}: {exc}"
-            self._publish(twin, twin.snapshot())
+            with contextlib.suppress(Exception):  # the last good frame stays if this fails too
+                self._publish(twin, twin.snapshot())
             return None
         cost = (time.perf_counter() - t0) / n
         ema = self._step_cost_s

@@ -67,14 +67,15 @@ class ViewerService:
         self._server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         server = self._server
         server.gui.configure_theme(show_logo=False)
+        server.gui.main_panel.minimize()  # embedded in the GUI: the scene gets the room
         self.scene = ViserMujocoScene(server, model, num_envs=1)
         # World coordinates on screen: the overlays are drawn in X_B (= MuJoCo world).
         self.scene.camera_tracking_enabled = False
 
         @server.on_client_connect
         def _(client: Any) -> None:
-            client.camera.position = (1.6, -1.2, 1.1)
-            client.camera.look_at = (0.45, 0.0, 0.15)
+            client.camera.position = (0.8, -1.1, 0.75)
+            client.camera.look_at = (0.5, 0.0, 0.12)
 
         self.overlays = Overlays(server, model, names)
         self._gizmo = server.scene.add_transform_controls(

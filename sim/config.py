@@ -28,7 +28,9 @@ class CellConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     world: WorldConfig = WorldConfig()
-    controller: ControllerConfig = ControllerConfig()
+    # the twin removes the drill's m·a from F_ext^T (tool_inertial): without it the F/T sees
+    # the tool's inertia when x_q moves the robot and F_H leaks into x_d (Fig. 5, phase B2)
+    controller: ControllerConfig = ControllerConfig(tool_inertial=True)
     planner: PlannerConfig = PlannerConfig()
     fsm: FsmConfig = FsmConfig()
     operator: OperatorConfig = OperatorConfig()

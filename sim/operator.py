@@ -13,7 +13,9 @@ queued and run one after the other, each a small state machine advanced every ti
   moves the robot) toward the screw the human *sees* (true position), with a bounded, human-like
   force (spring + minimum effort, capped at ``max_force_n``), until the bit sits in the socket
   and presses the head; then let go. Records the correction it had to make.
-- ``Push(point, force, torque, duration)``: a plain wrench for a while (API, GUI pad, tests).
+- ``Push(point, force, torque, duration)``: a plain wrench for a while (API, GUI pad, tests),
+  ramped up and down over ``push_ramp_s`` (a hand's force never steps); it is held at its full
+  value for ``duration``.
 
 Units SI, vectors in X_B. The hand's rest pose is beside the table on the operator's side.
 """
@@ -46,6 +48,7 @@ class OperatorConfig(BaseModel):
     couple_press_n: float = Field(4.0, ge=0, le=30, description="axial press to seat the bit")
     couple_tolerance_m: float = Field(0.0004, gt=0, le=0.005)
     couple_timeout_s: float = Field(8.0, gt=0, le=60)
+    push_ramp_s: float = Field(0.1, ge=0, le=1.0, description="rise/fall of a hand's push")
 
 
 @dataclass
@@ -166,8 +169,12 @@ class Operator:
         elif isinstance(act, Push):
             if act.t0 < 0:
                 act.t0 = t
-                self.world.set_human_wrench(act.point, act.force, act.torque)
-            if t - act.t0 >= act.duration_s:
+            # a hand's force rises and falls over ~0.1 s (never a step)
+            ramp = self.cfg.push_ramp_s
+            el = t - act.t0
+            k = min(1.0, el / ramp, max(0.0, (act.duration_s + ramp - el) / ramp)) if ramp else 1.0
+            self.world.set_human_wrench(act.point, act.force * k, act.torque * k)
+            if el >= act.duration_s + ramp:
                 self.world.clear_human_wrench()
                 done = True
         else:

@@ -14,11 +14,14 @@ What this module adds each tick (all in SI units, frames named in each function)
   ``tau_clutch``. It is a MuJoCo actuator (gain + affine velocity bias, forcerange = clutch), so
   the speed term is integrated implicitly: with an explicit speed term the light spindle
   (2e-4 kg m^2) would ring at the step rate.
-- **Engagement (bit in the socket).** Engaged when the bit tip is on the screw axis within
-  ``lateral_tol_m``, the axes are parallel within ``angle_tol_deg`` and the bit presses the head
-  with at least ``engage_force_n``. While engaged, bit and screw are coupled by a stiff torsional
-  spring-damper (the hex flanks) acting as a Cartesian torque pair on the spindle and the screw
-  bodies, so the reaction reaches the drill housing, the F/T sensor and the arm.
+- **Engagement (bit in the socket).** The socket is real geometry (floor + rim, models/screw.xml):
+  an aligned bit drops into it and its walls hold it laterally. Engaged when the bit tip is inside
+  the socket (at least ``insert_engage_m`` below the head top), on the axis within
+  ``lateral_tol_m``, parallel within ``angle_tol_deg``, and pressed with at least
+  ``engage_force_n`` to seat the key; it stays engaged while it stays inserted and aligned.
+  While engaged, bit and screw are coupled by a stiff torsional spring-damper (the hex flanks)
+  acting as a Cartesian torque pair on the spindle and the screw bodies, so the reaction reaches
+  the drill housing, the F/T sensor and the arm.
 - **Cam-out.** The torque the hex can hold before the bit rides out of the socket grows with the
   axial force: ``tau_cam = cam_base_nm + cam_gain_m * F_axial``. Above it the bit slips (event
   ``cam_out``); it can re-engage only after 60 deg of relative rotation (hex symmetry).
@@ -70,11 +73,13 @@ class DrillConfig(BaseModel):
     stall_torque_nm: float = Field(5.0, gt=0, le=10.0)
     clutch_torque_nm: float = Field(1.2, gt=0, le=10.0, description="clutch setting [N m]")
     lateral_tol_m: float = Field(1.0e-3, gt=0, le=5e-3, description="bit-in-socket offset")
-    angle_tol_deg: float = Field(3.0, gt=0, le=20)
+    angle_tol_deg: float = Field(5.0, gt=0, le=20, description="bit axis vs screw axis")
     engage_force_n: float = Field(1.0, ge=0, le=50)
     coupling_stiffness: float = Field(30.0, gt=0, le=200, description="hex flanks [N m/rad]")
     coupling_damping: float = Field(0.05, ge=0, le=0.2, description="[N m s/rad]")
-    cam_base_nm: float = Field(0.25, ge=0, le=10)
+    insert_engage_m: float = Field(1.0e-3, gt=0, le=3e-3, description="bit depth in socket")
+    trigger_ramp_s: float = Field(0.3, ge=0, le=3, description="soft start of the trigger")
+    cam_base_nm: float = Field(0.8, ge=0, le=10, description="torque held at zero axial force")
     cam_gain_m: float = Field(0.2, ge=0, le=1.0, description="cam-out torque per newton [m]")
 
 
@@ -110,7 +115,7 @@ class _Screw:
 
     body: int
     head_site: int
-    head_geom: int
+    geoms: tuple[int, ...]  # collision geoms: socket floor and rim
     depth_q: int
     turn_q: int
     depth_v: int
@@ -123,7 +128,6 @@ class _Screw:
     torque: float = 0.0
     axial: float = 0.0
     lateral: float = 1.0
-    lost_ticks: int = 0
 
 
 class ScrewDrive:
@@ -164,14 +168,17 @@ class ScrewDrive:
                 _Screw(
                     body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"s{i}_body"),
                     head_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"s{i}_head_site"),
-                    head_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"s{i}_head_top"),
+                    geoms=tuple(
+                        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"s{i}_{g}")
+                        for g in ("socket_floor", "rim_xp", "rim_xn", "rim_yp", "rim_yn")
+                    ),
                     depth_q=int(model.jnt_qposadr[dj]),
                     turn_q=int(model.jnt_qposadr[tj]),
                     depth_v=int(model.jnt_dofadr[dj]),
                     turn_v=int(model.jnt_dofadr[tj]),
                 )
             )
-        self._geom_screw = {s.head_geom: k for k, s in enumerate(self.screws)}
+        self._geom_screw = {g: k for k, s in enumerate(self.screws) for g in s.geoms}
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights,
         # ignoring the polynomial coefficient; the light hinge (1/5e-4 = 2000) then makes the
         # thread soft (0.6 mm under 150 N). Its true share in this constraint is
@@ -179,13 +186,16 @@ class ScrewDrive:
         # coupling error drops to micrometres and the friction row (self-locking) stiffens too.
         for s in self.screws:
             model.dof_invweight0[s.turn_v] = model.dof_invweight0[s.depth_v]
-        self.on = False
+        self.on = False  # the trigger
+        self._was_on = False
+        self.on_since = 0.0
         self.motor_torque = 0.0
         self.clutch_slipping = False
         self.cam_out_count = 0
         self.peak_torque = 0.0
         self.events: list[tuple[str, int]] = []  # (kind, screw index), drained by the caller
         self._f6 = np.zeros(6)
+        self._axial: dict[int, float] = {}
 
     # ------------------------------------------------------------------ set-up
     def place(self, data: mujoco.MjData, index: int, depth_m: float | None = None) -> None:
@@ -210,10 +220,11 @@ class ScrewDrive:
         s = self.screws[index]
         m = self.m
         for g in range(m.ngeom):
-            if m.geom_bodyid[g] == s.body:
-                m.geom_rgba[g, 3] = (1.0 if on else 0.0) if g != s.head_geom else 0.0
-        m.geom_contype[s.head_geom] = 1 if on else 0
-        m.geom_conaffinity[s.head_geom] = 2 if on else 0
+            if m.geom_bodyid[g] == s.body and g not in s.geoms:
+                m.geom_rgba[g, 3] = 1.0 if on else 0.0
+        for g in s.geoms:
+            m.geom_contype[g] = 1 if on else 0
+            m.geom_conaffinity[g] = 2 if on else 0
 
     def seated(self, data: mujoco.MjData, index: int) -> bool:
         s = self.screws[index]
@@ -232,13 +243,20 @@ class ScrewDrive:
         omega = float(data.qvel[self.spindle_v])
         # Drill motor along its speed-torque line, clutch-limited (the actuator does the maths;
         # here only the trigger and the read-out).
-        u = 1.0 if self.on else 0.0
+        if self.on and not self._was_on:
+            self.on_since = float(data.time)
+        self._was_on = self.on
+        if self.on:
+            ramp = dc.trigger_ramp_s
+            u = 1.0 if ramp <= 0 else min(1.0, (float(data.time) - self.on_since) / ramp)
+        else:
+            u = 0.0
         data.ctrl[self.motor] = u
         demand = dc.stall_torque_nm * (u - omega / self.omega0)
         self.clutch_slipping = self.on and demand > dc.clutch_torque_nm
         self.motor_torque = min(max(demand, -dc.clutch_torque_nm), dc.clutch_torque_nm)
 
-        axial = self._axial_forces(data)
+        axial = self._axial
         tip = data.site_xpos[self.tcp]
         bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
         cos_tol = math.cos(math.radians(dc.angle_tol_deg))
@@ -251,23 +269,25 @@ class ScrewDrive:
             along = float(rel @ z_out)
             s.lateral = float(np.linalg.norm(rel - along * z_out))
             s.axial = axial.get(k, 0.0)
-            # Thread friction grows with axial load (Coulomb on the flanks).
-            m.dof_frictionloss[s.turn_v] = sc.rundown_torque_nm + sc.rundown_load_m * s.axial
+            # Thread friction grows with axial load (Coulomb on the flanks); once seated the clamp
+            # preload adds head and thread friction of ~90 % of the tightening torque, so a
+            # tightened screw holds (it does not unwind when the drill lets go).
+            over = float(data.qpos[s.turn_q]) - sc.length_m / self.c
+            preload = 0.9 * sc.seat_stiffness_nm_per_rad * over if over > 0.0 else 0.0
+            m.dof_frictionloss[s.turn_v] = (
+                sc.rundown_torque_nm + sc.rundown_load_m * s.axial + preload
+            )
             aligned = s.lateral <= dc.lateral_tol_m and float(-bit_axis @ z_out) >= cos_tol
+            inserted = along <= -dc.insert_engage_m
             rel_angle = float(data.qpos[self.spindle_q] - data.qpos[s.turn_q])
             if not s.engaged:
                 rearm = not s.slipped or abs(rel_angle - s.slip_ref) >= math.pi / 3.0
-                if aligned and s.axial >= dc.engage_force_n and rearm:
+                if aligned and inserted and s.axial >= dc.engage_force_n and rearm:
                     s.engaged, s.slipped, s.offset = True, False, rel_angle
                     self.events.append(("engaged", k))
-            elif not aligned or s.axial < 0.5 * dc.engage_force_n:
-                # contact chatter must not drop the bit: it leaves the socket only after 20 ms
-                s.lost_ticks += 1
-                if s.lost_ticks >= 20 or not aligned:
-                    s.engaged, s.lost_ticks = False, 0
-                    self.events.append(("disengaged", k))
-            else:
-                s.lost_ticks = 0
+            elif not aligned or along > -0.5 * dc.insert_engage_m:
+                s.engaged = False
+                self.events.append(("disengaged", k))
             tau = 0.0
             if s.engaged:
                 d_omega = omega - float(data.qvel[s.turn_v])
@@ -286,15 +306,20 @@ class ScrewDrive:
                 data.xfrc_applied[self.spindle_body, 3:] -= torque
                 self.peak_torque = max(self.peak_torque, abs(tau))
             # Seated: the clamped joint resists further turning steeply.
-            over = float(data.qpos[s.turn_q]) - sc.length_m / self.c
             if over > 0.0:
                 qfrc[s.turn_v] -= sc.seat_stiffness_nm_per_rad * over + sc.seat_damping * float(
                     data.qvel[s.turn_v]
                 )
 
+    def measure(self, data: mujoco.MjData) -> None:
+        """Read the bit-screw contact forces; call right after mj_step2, while ``efc_force``
+        still belongs to this step's contacts (after mj_step1 the rows are rebuilt)."""
+        self._axial = self._axial_forces(data)
+
     def _axial_forces(self, data: mujoco.MjData) -> dict[int, float]:
-        """Normal force of the bit tip on each screw head [N], from MuJoCo's contacts."""
+        """Force of the bit tip on each screw along the screw axis [N], from MuJoCo's contacts."""
         out: dict[int, float] = {}
+        f6 = self._f6
         bit = self.bit_geom
         for i in range(data.ncon):
             con = data.contact[i]
@@ -305,8 +330,11 @@ class ScrewDrive:
             k = self._geom_screw.get(other)
             if k is None:
                 continue
-            mujoco.mj_contactForce(self.m, data, i, self._f6)
-            out[k] = out.get(k, 0.0) + abs(float(self._f6[0]))
+            mujoco.mj_contactForce(self.m, data, i, f6)
+            frame = con.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
+            z_out = data.site_xmat[self.screws[k].head_site].reshape(3, 3)[:, 2]
+            f_world = frame[0] * f6[0] + frame[1] * f6[1] + frame[2] * f6[2]
+            out[k] = out.get(k, 0.0) + abs(float(f_world @ z_out))
         return out
 
     # ------------------------------------------------------------------ read-out
@@ -337,3 +365,45 @@ class ScrewDrive:
             engaged_screw=eng,
             cam_out_count=self.cam_out_count,
         )
+
+
+class SeatDetector:
+    """Tells that the screw has seated from what the cell can sense, not from a timer.
+
+    Either the drill's clutch slips while the bit is engaged for ``slip_s``, or the screw has
+    stalled (advanced less than ``stall_m`` over ``window_s``) with the drill running, after the
+    bit has engaged it at least once (a seated screw that makes the bit ratchet out of the socket
+    stalls too). Feed it once a tick with the screw's depth.
+    """
+
+    def __init__(
+        self, dt: float, slip_s: float = 0.05, window_s: float = 0.2, stall_m: float = 1e-4
+    ) -> None:
+        self.dt = dt
+        self.slip_ticks = max(1, round(slip_s / dt))
+        self.window = max(2, round(window_s / dt))
+        self.stall_m = stall_m
+        self.reset()
+
+    def reset(self) -> None:
+        self._slip = 0
+        self._engaged_once = False
+        self._along: list[float] = []
+
+    def update(self, depth_m: float, drill_on: bool, engaged: bool, clutch_slipping: bool) -> bool:
+        """``depth_m``: the screw's depth in its hole [m]."""
+        if not drill_on:
+            self._slip = 0
+            self._along.clear()
+            return False
+        self._engaged_once |= engaged
+        self._slip = self._slip + 1 if (clutch_slipping and engaged) else 0
+        self._along.append(depth_m)
+        if len(self._along) > self.window:
+            del self._along[0]
+        stalled = (
+            self._engaged_once
+            and len(self._along) == self.window
+            and abs(self._along[0] - self._along[-1]) < self.stall_m
+        )
+        return self._slip >= self.slip_ticks or stalled

@@ -160,8 +160,9 @@ class Twin:
         self._last_good = (self.world.data.qpos.copy(), self.world.data.qvel.copy())
         self._tick = 0
         self._snapshot: Snapshot | None = None
-        self.force_log: list[tuple[float, float, float]] = []  # t, F_T along axis, E along axis
-        self.log_forces = False
+        self.manual = False  # scenarios: the plan is theirs, K_f^B applies without the FSM
+        self._manual_compliant = False
+        self.last_output: ControlOutput | None = None
 
     def reset(self, seed: int | None = None) -> None:
         self.seed = self.seed if seed is None else seed
@@ -256,6 +257,20 @@ class Twin:
         self._event("config", "controller gains changed", {"changes": changes})
         return new.controller.model_dump(mode="json")
 
+    def run_plan(self, plan: Plan, compliant: bool = False) -> None:
+        """Scripted motion (scenarios, tests): follow ``plan`` from now, outside the FSM;
+        ``compliant`` applies the plan's K_f^B (Eq. 9). The adaptive integrals are folded in."""
+        self.controller.law.reset()
+        self.plan = plan
+        self.plan_t0 = self.world.t
+        self._plan_done_sent = True  # the FSM does not own this trajectory
+        self.manual = True
+        self._manual_compliant = compliant
+
+    def command_pose(self) -> Pose:
+        """The pose the controller commands now (x_c = x_p ⊕ x_d ⊕ x_q), where plans start."""
+        return self._x_c_now()
+
     def set_mode(self, mode: str) -> None:
         if mode not in ("adaptive", "impedance"):
             raise CommandError(f"controller mode must be adaptive or impedance, got {mode!r}")
@@ -297,6 +312,7 @@ class Twin:
             along = float((start.p - X_S.p) @ z)
             X_S = Pose(start.p - along * z, X_S.R)
             req = PlanRequest(req.target, req.seq, req.label, req.screw_id, X_S)
+        self.manual = False
         self.plan = self.planner.plan(req, start)
         self.plan_t0 = self.world.t
         self._plan_done_sent = False
@@ -315,10 +331,15 @@ class Twin:
 
     # ------------------------------------------------------------------ the tick
     def step(self, n: int = 1) -> Snapshot:
+        """Advance n ticks of 1 ms and return the snapshot after the last."""
+        self.advance(n)
+        return self.snapshot()
+
+    def advance(self, n: int = 1) -> None:
+        """Advance n ticks without building a snapshot (headless runs)."""
         for _ in range(n):
             self._tick_once()
         self._snapshot = None
-        return self.snapshot()
 
     def _tick_once(self) -> None:
         w = self.world
@@ -329,13 +350,13 @@ class Twin:
         if plan is not None:
             s = plan.trajectory.sample(t - self.plan_t0)
             self.x_p, self.v_p = s.pose, s.v
-            if self.fsm.outputs.compliant_axis:
+            if self._manual_compliant if self.manual else self.fsm.outputs.compliant_axis:
                 kf_B = plan.kf_B
             if not self._plan_done_sent and plan.trajectory.done(t - self.plan_t0):
                 self._plan_done_sent = True
                 self._pending.append(TrajectoryDone(plan.seq))
         out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
-        self._last = out
+        self._last = self.last_output = out
         if not np.isfinite(out.tau).all():
             self._safe_stop("controller produced a non-finite torque")
             return
@@ -348,9 +369,6 @@ class Twin:
             pending, self._pending = self._pending, []
             for ev in pending:
                 self._fsm(ev)
-        if self.log_forces and plan is not None and plan.X_S is not None:
-            z = plan.X_S.R[:, 2]
-            self.force_log.append((t, float(out.F_ext_T[:3] @ z), float(out.E[:3] @ z)))
         w.step()
         self._tick += 1
         if self._tick % 100 == 0:

@@ -90,10 +90,12 @@ def add_screw(spec: mujoco.MjSpec, site: mujoco.MjsSite, index: int, cfg: ScrewC
     screw = mujoco.MjSpec.from_file(str(MODELS / "screw.xml"))
     L = cfg.length_m
     screw.joint("depth").range = [0.0, L + 2e-4]
-    placement = {"shank": L / 2, "head": L + 0.003, "socket": L + 0.00605, "head_top": L + 0.0045}
+    # geometry is written for L = 20 mm: shift everything above the shank by L - 0.020
     for g in screw.body("body").geoms:
-        if g.name in placement:
-            g.pos = [0.0, 0.0, placement[g.name]]
+        if g.name != "shank":
+            g.pos = [g.pos[0], g.pos[1], g.pos[2] + (L - 0.020)]
+        else:
+            g.pos = [0.0, 0.0, L / 2]
         if g.name == "shank":
             g.size = [0.003, L / 2, 0.0]
     screw.site("head_site").pos = [0.0, 0.0, L + 0.006]
@@ -314,6 +316,7 @@ class World:
         friction = self.coulomb * np.tanh(dq / 0.02)
         d.ctrl[self.acts] = self._tau_cmd - friction
         mujoco.mj_step2(m, d)
+        self.drive.measure(d)
         # Link-side torque the joint sensors read for this step.
         self._tau_J[:] = (
             d.qfrc_actuator[self.vs] + d.qfrc_passive[self.vs] - self.armature * d.qacc[self.vs]

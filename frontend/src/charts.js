@@ -41,7 +41,7 @@ function makePlot(el, title, series, height) {
       { stroke: "#9aa4b2", grid: { stroke: "#2a3140" }, label: "sim time [s]" },
       { stroke: "#9aa4b2", grid: { stroke: "#2a3140" } },
     ],
-    series: [{}, ...series],
+    series: [{}, ...series.map((s) => ({ points: { show: false }, ...s }))],
   };
   return new uPlot(opts, [[], ...series.map(() => [])], el);
 }

@@ -98,7 +98,8 @@ export class Panels {
     const state = String(msg.fsm_state ?? "–");
     setText(e.fsm, state);
     setAttr(e.fsm, "data-state", state);
-    setText(e.phase, [FSM_NAMES[state], msg.fsm_phase].filter(Boolean).join(" · "));
+    const phases = [FSM_NAMES[state], msg.fsm_phase].filter(Boolean);
+    setText(e.phase, [...new Set(phases)].join(" · "));
     setText(e.instruction, msg.instruction ?? "");
     setText(e.current, msg.current_screw ?? "none");
     setText(e.time, fmt(msg.sim_time_s, 2));

@@ -1,8 +1,12 @@
 """The contact-adaptive law of the paper, Eqs. (4)-(9): the commanded pose x_c of the impedance.
 
-All 6-vectors [linear (3); angular (3)] are resolved in X_B and belong to the controlled point
-X_C (bit tip); the wrenches F_H and F_ext^T given to :meth:`AdaptiveLaw.update` must be taken
-about X_C (moment about the bit tip) and resolved in X_B.
+All 6-vectors [linear (3); angular (3)] are resolved in X_B and describe the controlled point
+X_C (bit tip): x_c, x_p, x_d, x_q are poses/offsets of X_C. Reference points of the wrenches
+given to :meth:`AdaptiveLaw.update`:
+  * F_H about X_E (flange), as Eq. (7) is formed in the paper (F_ext^T "transformed to X_E").
+    A sideways push on the robot then translates the command and does not also tilt it, which it
+    would do with the moment r × f of the same push taken about the bit tip.
+  * F_ext^T about X_C (where the screw touches the bit): a push along the bit is a pure force.
 
     x_c = x_p + x_d + x_q                                                          # Eq. (5)
     ẋ_c = ẋ_p + ẋ_d + ẋ_q,  ẋ_p given by the caller (None = 0, as the paper does)   # Eq. (6)
@@ -28,15 +32,21 @@ moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (t
     x_q     = x_q_int + K_f4 F_ext^T          (m/N)
     ẋ_q     = K_f3 F_ext^T
 
-  K_f (6, 6) is K_f^B of Eq. (9), compliant only where it is > 0. Relaxation: while
+  K_f (6, 6) is K_f^B of Eq. (9), compliant only where it is > 0. The integral only ever backs
+  the command off while the tool is pushed; it comes back through a relaxation: while
   |f_T| < contact_force and |m_T| < contact_torque (no contact) x_q_int decays as
-  exp(−t/relax_time). The paper says x_q "become zero" without contact; without the leak the
-  integral of a finished stroke would stay as a permanent offset of the free-space pose. In
-  contact the leak pushes the command back towards x_p only while the force is below the
-  threshold, so the force that is kept on a seated screw settles near contact_force.
+  exp(−t/relax_time), at most relax_speed [m/s] / relax_rate [rad/s]. The paper says x_q
+  "become zero" without contact; without the leak the integral of a finished stroke would stay
+  as a permanent offset of the free-space pose. In contact the leak moves the command back
+  towards x_p only while the force is below the threshold, so on a seated screw the force
+  settles near contact_force: the "minimum force that maintains the contact".
 
-Orientation: the angular parts of x_d, x_q are rotation vectors in X_B composed onto the plan:
-R_c = Exp(φ_d + φ_q) R_p, p_c = p_p + x_d,lin + x_q,lin (:func:`compose`).
+Orientation: the angular parts of x_d, x_q are rotation vectors in X_B composed onto the plan,
+about X_C: R_c = Exp(φ_d + φ_q) R_p, p_c = p_p + x_d,lin + x_q,lin (:func:`compose`).
+
+Trajectory changes: x_d_int and x_q_int live in X_B and stay across trajectories. A planner
+that starts a new trajectory from the current command x_c should call :meth:`fold_into` (which
+returns x_p ⊕ integrals and clears them) or :meth:`reset_human` / :meth:`reset_tool`.
 """
 
 from __future__ import annotations
@@ -77,6 +87,8 @@ class AdaptiveConfig(BaseModel):
     relax_time: float | None = Field(
         0.5, gt=0, description="time constant of the x_q_int leak without contact [s]; None: off"
     )
+    relax_speed: float = Field(0.02, gt=0, description="speed cap of the leak [m/s]")
+    relax_rate: float = Field(0.2, gt=0, description="angular-rate cap of the leak [rad/s]")
     human_enabled: bool = True
     tool_enabled: bool = True
     dt: float = Field(0.001, gt=0, description="control period [s]")
@@ -126,6 +138,9 @@ class AdaptiveLaw:
         self._db_f, self._db_m = cfg.deadband_force, cfg.deadband_torque
         self._c_f2, self._c_m2 = cfg.contact_force**2, cfg.contact_torque**2
         self._decay = 1.0 if cfg.relax_time is None else math.exp(-cfg.dt / cfg.relax_time)
+        self._leak = 1.0 - self._decay  # fraction of x_q_int removed per tick without contact
+        self._leak_lin = cfg.relax_speed * cfg.dt  # [m per tick]
+        self._leak_ang = cfg.relax_rate * cfg.dt  # [rad per tick]
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
         # state
@@ -149,7 +164,7 @@ class AdaptiveLaw:
         self.reset_tool()
 
     def reset_human(self) -> None:
-        """Forget the human's integrated offset x_d_int (e.g. after :meth:`fold_human_into`)."""
+        """Forget the human's integrated offset x_d_int (see also :meth:`fold_into`)."""
         self._xd_int[:] = 0.0
         self._x_d = np.zeros(6)
         self._v_offset[:] = 0.0
@@ -198,22 +213,44 @@ class AdaptiveLaw:
         """(force, torque) factors the deadband applied to F_H on the last tick (0 = inside)."""
         return self._sf, self._sm
 
-    def fold_human_into(self, x_p: Pose) -> Pose:
-        """Return x_p ⊕ x_d_int and clear x_d_int.
+    def fold_into(self, x_p: Pose, human: bool = True, tool: bool = True) -> Pose:
+        """Return x_p ⊕ (x_d_int [+ x_q_int]) and clear the folded integral(s).
 
-        For a planner that starts the next trajectory from the pose the human left the robot
-        at: plan from the returned pose, so the offset is not applied twice.
+        For a planner that starts the next trajectory from where the robot was left (pushed by
+        the human, backed off by the screw): plan from the returned pose, so that the offset is
+        not applied twice. The proportional parts (F/K_f2, K_f4 F) are not folded.
         """
-        folded = compose(x_p, self._xd_int)
-        self.reset_human()
+        off = np.zeros(6)
+        if human:
+            off += self._xd_int
+        if tool:
+            off += self._xq_int
+        folded = compose(x_p, off)
+        if human:
+            self.reset_human()
+        if tool:
+            self.reset_tool()
         return folded
+
+    def _relax(self) -> None:
+        """x_q_int ← (1 − λ) x_q_int, λ = min(1 − e^(−dt/T), speed caps / |x_q_int|)."""
+        a, b, c, d, e, f = self._xq_int.tolist()
+        nl = math.sqrt(a * a + b * b + c * c)
+        na = math.sqrt(d * d + e * e + f * f)
+        lam = self._leak
+        if nl * lam > self._leak_lin:
+            lam = self._leak_lin / nl
+        if na * lam > self._leak_ang:
+            lam = self._leak_ang / na
+        if lam != 0.0:
+            self._xq_int *= 1.0 - lam
 
     # ---- per tick --------------------------------------------------------------------------
     def update(self, F_H: Vec, F_T: Vec, kf_B: Vec | None) -> tuple[Vec, Vec, Vec]:
         """Advance one tick; returns new arrays (x_d, x_q, x_d + x_q), each (6,) [m, rad].
 
-        F_H, F_T (6,): human and tool wrenches at X_C in X_B; kf_B (6, 6): K_f^B of Eq. (9)
-        (None: K_f = 0 everywhere, the cheaper path).
+        F_H (6,): human wrench about X_E; F_T (6,): tool wrench about X_C; both in X_B.
+        kf_B (6, 6): K_f^B of Eq. (9) (None: K_f = 0 everywhere, the cheaper path).
         """
         v_off = self._v_offset
         if self._human:  # Eq. (7)
@@ -232,25 +269,25 @@ class AdaptiveLaw:
                 S[0, 3] = S[0, 4] = S[0, 5] = sm * self._ik1_r
                 S[1, 0] = S[1, 1] = S[1, 2] = sf * self._ik2_t
                 S[1, 3] = S[1, 4] = S[1, 5] = sm * self._ik2_r
-                np.multiply(F_H, S, out=self._O)  # [F_H / K_f1 ; F_H / K_f2]
+                np.multiply(F_H, S, self._O)  # [F_H / K_f1 ; F_H / K_f2]
                 self._xd_int += self._O_inc  # x_d_int ← x_d_int + F_H / K_f1
                 x_d = self._O_prop + self._xd_int  # x_d = x_d_int + F_H / K_f2
-                np.multiply(self._O_inc, self._inv_dt, out=v_off)  # ẋ_d = F_H / (K_f1 dt)
+                mujoco.mju_scl(v_off, self._O_inc, self._inv_dt)  # ẋ_d = F_H / (K_f1 dt)
         else:
             x_d = np.zeros(6)
             v_off.fill(0.0)
         xq_int = self._xq_int
         if self._tool and kf_B is not None:  # Eq. (8)
             kF = self._kF
-            np.matmul(kf_B, F_T, out=kF)
+            np.dot(kf_B, F_T, kF)
             mujoco.mju_addToScl(xq_int, kF, self._k3dt)  # x_q_int += K_f3 F dt
             f0, f1, f2, m0, m1, m2 = F_T.tolist()
             self.in_contact = (
                 f0 * f0 + f1 * f1 + f2 * f2 >= self._c_f2
                 or m0 * m0 + m1 * m1 + m2 * m2 >= self._c_m2
             )
-            if not self.in_contact and self._decay != 1.0:
-                xq_int *= self._decay  # relaxation without contact
+            if not self.in_contact and self._leak != 0.0:
+                self._relax()  # relaxation without contact
             if self._k4 == 1.0:
                 x_q = np.add(xq_int, kF)  # x_q = x_q_int + K_f4 F
             else:
@@ -259,8 +296,8 @@ class AdaptiveLaw:
             mujoco.mju_addToScl(v_off, kF, self._k3)  # ẋ_q = K_f3 F
         else:  # K_f = 0 everywhere (or tool term off): only the relaxation of the integral
             self.in_contact = False
-            if self._decay != 1.0:
-                xq_int *= self._decay
+            if self._leak != 0.0:
+                self._relax()
             x_q = xq_int.copy()
         self._x_d, self._x_q = x_d, x_q
         return x_d, x_q, np.add(x_d, x_q)

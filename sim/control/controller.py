@@ -3,13 +3,17 @@
 One :meth:`ContactAdaptiveController.update` per 1 ms tick:
 
 1. τ_ext from the momentum observer on τ_J (:class:`~sim.control.estimator.MomentumObserver`),
-   F_ext^E = least-squares wrench of τ_ext, mapped with J_C: *at X_C, in X_B* (equivalent to the
-   paper's flange wrench moved to X_C, see estimator's docstring).
-2. F_ext^T from the F/T reading minus the drill's weight, *at X_C, in X_B*.
-3. F_H = F_ext^E − LPF(F_ext^T), Eq. (7), *at X_C, in X_B*. LPF: the same first-order low-pass
+   F_ext^E = (J_E J_Eᵀ)⁻¹ J_E τ_ext, the least-squares flange wrench: *about X_E, in X_B*.
+2. F_ext^T from the F/T reading minus the drill's weight, *about X_E, in X_B* (and a copy about
+   X_C for the tool term).
+3. F_H = F_ext^E − LPF(F_ext^T), Eq. (7), *about X_E, in X_B*. LPF: the same first-order low-pass
    (bandwidth K_O) that the observer puts on F_ext^E, so that a contact on the tool (which both
    see) cancels in F_H during transients too; without it a step of F_ext^T would leak into x_d
    (≈ F/(K_O·K_f1·dt) of permanent drift per step). ``match_observer_filter=False`` disables it.
+   Timing: τ_J and q̇ at tick k carry the external force of the step k−1 → k, while an F/T
+   sample read after mj_forward at the new state already holds the force of step k. With
+   ``ft_one_tick_ahead`` (default) F_H uses the filtered F/T of the previous tick, so that the
+   two cancel exactly; set it False if the world hands over sensor data of the previous step.
 4. x_c = x_p ⊕ (x_d + x_q), ẋ_c = ẋ_p + ẋ_d + ẋ_q  (Eqs. (5), (6), (7), (8)), see adaptive.py.
 5. τ of the Cartesian impedance at X_C towards (x_c, ẋ_c), Eq. (4), see impedance.py.
 
@@ -18,7 +22,8 @@ wrenches are reported), x_d = x_q = 0 and x_c = x_p; ``kf_B`` is ignored. With F
 adaptive mode gives bit-identical torques to the impedance mode.
 
 ControlOutput (all in X_B): tau (7,) N·m; x_c Pose of X_C; v_c (6,) = ẋ_c; x_d, x_q, E = x_c − x_p
-(6,) [m, rad] (rotation vectors, E = x_d + x_q); F_ext_E, F_ext_T, F_H (6,) wrenches at X_C.
+(6,) [m, rad] (rotation vectors, E = x_d + x_q); F_ext_E, F_ext_T, F_H (6,) wrenches about X_E
+(use :func:`~sim.control.estimator.shift_wrench` for another point; the forces do not change).
 Every array in a ControlOutput is a fresh array, never touched again by the controller.
 """
 
@@ -60,7 +65,13 @@ class ControllerConfig(BaseModel):
     ft_reading: Reading = "tool_on_sensor"
     observer_gain: float = Field(100.0, gt=0, description="K_O of the momentum observer [rad/s]")
     wrench_refresh_every: int = Field(10, ge=1, description="ticks between (J Jᵀ)⁻¹J refreshes")
-    match_observer_filter: bool = True
+    match_observer_filter: bool = Field(
+        True, description="low-pass F_ext^T like the observer before forming F_H (Eq. (7))"
+    )
+    ft_one_tick_ahead: bool = Field(
+        True,
+        description="the F/T sample of tick k belongs to the step the observer sees at k+1",
+    )
     tool_inertial: bool = Field(False, description="also remove the drill's m·a from F_ext^T")
     mode: Mode = "adaptive"
 
@@ -102,8 +113,10 @@ class ContactAdaptiveController:
         self.impedance = CartesianImpedance(cfg.impedance)
         self._ft_filter = FirstOrderFilter(6, cfg.observer_gain, dt)
         self._match = cfg.match_observer_filter
+        self._ft_delay = cfg.ft_one_tick_ahead
         self._inertial = cfg.tool_inertial
         self._mode: Mode = cfg.mode
+        self._F_TC = np.zeros(6)  # F_ext^T about X_C
         self._q_phi = np.zeros(4)
         self._R_phi = np.zeros((3, 3))
         self._R_phi_flat = self._R_phi.reshape(9)
@@ -126,7 +139,7 @@ class ContactAdaptiveController:
     def reset(self, state: RobotState) -> None:
         """Start from ``state``: observer p0, caches, integrals, rate limiter, posture."""
         self.observer.reset(state.M, state.dq)
-        self.wrench_map.reset(state.J_C)
+        self.wrench_map.reset(state.J_E)
         self.tool.reset()
         self._ft_filter.reset()
         self.law.reset()
@@ -152,22 +165,29 @@ class ContactAdaptiveController:
         """
         if not self._ready:
             self.reset(state)
-        X_C = state.X_C
-        # 1. F_ext^E from the joint torques: y = τ_ext/K_O, mapped with J_C (at X_C, in X_B)
+        X_C, X_E = state.X_C, state.X_E
+        # 1. F_ext^E from the joint torques: y = τ_ext/K_O, mapped with J_E (at X_E, in X_B)
         y = self.observer.step(state.tau_J, state.M, state.dq, state.bias)
-        F_E = self.wrench_map.map(state.J_C, y)
-        # 2. F_ext^T from the F/T sensor (at X_C, in X_B)
+        F_E = self.wrench_map.map(state.J_E, y)
+        # 2. F_ext^T from the F/T sensor (at X_E, in X_B) and moved to the bit tip X_C
         a_com = self.tool.com_acceleration(state.X_T, X_C, state.v_C) if self._inertial else None
-        F_T = self.tool.external_at(state.ft_T, state.X_T, X_C.p, a_com, np.empty(6))
-        # 3. F_H = F_ext^E − F_ext^T                                                   # Eq. (7)
-        F_H = np.subtract(F_E, self._ft_filter.update(F_T) if self._match else F_T)
+        F_T, F_TC = np.empty(6), self._F_TC
+        self.tool.external_at_two(state.ft_T, state.X_T, X_E.p, X_C.p, F_T, F_TC, a_com)
+        # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)
+        if not self._match:
+            F_H = np.subtract(F_E, F_T)
+        elif self._ft_delay:  # the F/T sample is one tick ahead of the observer's estimate
+            F_H = np.subtract(F_E, self._ft_filter.y)
+            self._ft_filter.update(F_T)
+        else:
+            F_H = np.subtract(F_E, self._ft_filter.update(F_T))
         # 4. x_c = x_p + x_d + x_q,  ẋ_c = ẋ_p + ẋ_d + ẋ_q                      # Eqs. (5)-(8)
         v_c: Vec | None
         if self._mode == "adaptive":
             law = self.law
-            x_d, x_q, E = law.update(F_H, F_T, kf_B)
+            x_d, x_q, E = law.update(F_H, F_TC, kf_B)
             p_c = x_p.p + E[:3]
-            a, b, c = E[3:].tolist()
+            _, _, _, a, b, c = E.tolist()
             th2 = a * a + b * b + c * c
             if th2 == 0.0:
                 R_c = x_p.R.copy()
@@ -177,7 +197,7 @@ class ContactAdaptiveController:
                 qp = self._q_phi
                 qp[0], qp[1], qp[2], qp[3] = math.cos(0.5 * th), sh * a, sh * b, sh * c
                 mujoco.mju_quat2Mat(self._R_phi_flat, qp)
-                R_c = self._R_phi @ x_p.R
+                R_c = np.dot(self._R_phi, x_p.R)
             v_c = law.v_offset.copy() if v_p is None else np.add(law.v_offset, v_p)
         else:
             p_c, R_c = x_p.p.copy(), x_p.R.copy()

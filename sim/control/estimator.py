@@ -15,10 +15,10 @@ low-pass of τ_ext with bandwidth K_O [rad/s] (default 100 rad/s ≈ 16 Hz, 95 %
 3/K_O = 30 ms); discretely r_k ≈ (1 − K_O dt) r_{k−1} + K_O dt τ_ext. τ_J is the *measured*
 joint torque, never the simulator's contact forces.
 
-Wrench from τ_ext: least squares F = (J Jᵀ)⁻¹ J τ_ext (a solve). The controller maps with J_C,
-which gives F_ext^E re-referenced at X_C directly: J_C = T J_E with T invertible, so the least-
-squares solutions satisfy F_E = Tᵀ F_C exactly (the same wrench, moment about another point).
-:class:`WrenchMap` caches the (6, 7) map and refreshes it every N ticks.
+Wrench from τ_ext: least squares F_ext^E = (J_E J_Eᵀ)⁻¹ J_E τ_ext (a solve, never a pinv), the
+flange wrench about X_E in X_B. :class:`WrenchMap` caches the (6, 7) map and refreshes it every
+N ticks (default 10). Mapping with J_C instead gives the same wrench about X_C (J_C = T J_E with
+T invertible, so the least-squares solutions satisfy F_E = Tᵀ F_C exactly).
 
 Tool compensation, sign convention (constructor argument ``reading``):
   * "tool_on_sensor" (default, RobotState's convention): ft_T is the wrench the tool exerts on
@@ -49,6 +49,7 @@ from sim.control.state import Pose
 Vec = NDArray[np.float64]
 
 G_BASE = np.array([0.0, 0.0, -9.81])  # gravity in X_B [m/s²]
+_dot, _sub, _add, _copyto = np.dot, np.subtract, np.add, np.copyto
 Reading = Literal["tool_on_sensor", "sensor_on_tool"]
 
 
@@ -88,7 +89,7 @@ def human_wrench(F_ext_E: Vec, F_ext_T: Vec) -> Vec:
 
 def wrench_from_joint_torques(J: Vec, tau_ext: Vec) -> Vec:
     """Least-squares wrench F (6,) with Jᵀ F ≈ τ_ext: F = (J Jᵀ)⁻¹ J τ_ext (solve, no pinv)."""
-    return np.linalg.solve(J @ J.T, J @ tau_ext)
+    return np.asarray(np.linalg.solve(J @ J.T, J @ tau_ext), dtype=np.float64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -113,7 +114,7 @@ class MomentumObserver:
             raise ValueError(f"observer gain K_O must be in (0, 1/dt), got {K_O}")
         self.K_O = K
         self.dt = dt
-        self._scalar = bool(np.all(K == K[0]))
+        self._scalar = bool(np.all(K[0] == K))
         self._c0 = float(1.0 - K[0] * dt)
         self._c = 1.0 - K * dt
         self._M_prev = np.zeros((n, n))
@@ -136,18 +137,18 @@ class MomentumObserver:
             self.reset(M, dq)
             return self._y
         d, y, t = self._d, self._y, self._y_next
-        np.subtract(dq, self._dq_prev, out=d)
-        np.matmul(self._M_prev, d, out=t)  # M_{k−1} (q̇_k − q̇_{k−1})
+        _sub(dq, self._dq_prev, d)
+        _dot(self._M_prev, d, t)  # M_{k−1} (q̇_k − q̇_{k−1})
         if self._scalar:
             mujoco.mju_addToScl(t, y, self._c0)  # + (1 − K_O dt) y_{k−1}
         else:
             y *= self._c
             t += y
-        np.subtract(tau_J, bias, out=d)
+        _sub(tau_J, bias, d)
         mujoco.mju_addToScl(t, d, -self.dt)  # − dt (τ_J − bias)
         self._y, self._y_next = t, y
-        np.copyto(self._M_prev, M)
-        np.copyto(self._dq_prev, dq)
+        _copyto(self._M_prev, M)
+        _copyto(self._dq_prev, dq)
         return t
 
     def update(self, tau_J: Vec, M: Vec, dq: Vec, bias: Vec) -> Vec:
@@ -170,7 +171,7 @@ class WrenchMap:
     def __init__(
         self,
         refresh_every: int = 10,
-        reg: float = 1e-9,
+        reg: float = 1e-12,
         phase: int = 0,
         scale: float | Vec = 1.0,
     ) -> None:
@@ -200,7 +201,7 @@ class WrenchMap:
         if self._tick % self.refresh_every == 0:
             self.refresh(J)
         self._tick += 1
-        return self.P @ tau
+        return _dot(self.P, tau)
 
 
 class FirstOrderFilter:
@@ -211,14 +212,15 @@ class FirstOrderFilter:
         if not 0.0 < self.alpha <= 1.0:
             raise ValueError("bandwidth·dt must be in (0, 1]")
         self.y = np.zeros(n)
+        self._tmp = np.zeros(n)
 
     def reset(self, x: Vec | None = None) -> None:
         self.y[:] = 0.0 if x is None else x
 
     def update(self, x: Vec) -> Vec:
         """Returns the filtered value (internal buffer)."""
-        mujoco.mju_scl(self.y, self.y, 1.0 - self.alpha)
-        mujoco.mju_addToScl(self.y, x, self.alpha)
+        _sub(x, self.y, self._tmp)
+        mujoco.mju_addToScl(self.y, self._tmp, self.alpha)
         return self.y
 
 
@@ -280,9 +282,15 @@ class ToolCompensator:
         self._FT2 = self._FT.reshape(2, 3)
         self._r = np.zeros(3)
         self._m = np.zeros(3)
+        self._f = np.zeros(3)
 
     def weight_wrench_T(self, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
-        """Tool-on-sensor wrench of the unloaded tool (6,) in X_T at X_T: A R_TBᵀ (g − a)."""
+        """Tool-on-sensor wrench of the unloaded tool (6,) in X_T at X_T: A R_TBᵀ (g − a).
+
+        That is what a perfect sensor reads at rest in the "tool_on_sensor" convention.
+        """
+        if a_com_B is None and self._gz_only:
+            return self._A_gz @ R_T_B[2]  # same operations as external_at: exact cancellation
         g = self.gravity if a_com_B is None else self.gravity - a_com_B
         return self._A @ (R_T_B.T @ g)
 
@@ -297,26 +305,45 @@ class ToolCompensator:
 
         Per-tick path: no allocation when ``out`` (6,) is given.
         """
-        R = X_T.R
-        W = self._W
-        if a_com_B is None and self._gz_only:
-            np.matmul(self._A_gz, R[2], out=W)
-        else:
-            g = self.gravity if a_com_B is None else self.gravity - a_com_B
-            np.matmul(R.T, g, out=self._gT)
-            np.matmul(self._A, self._gT, out=W)
-        FT = self._FT
-        if self.sign == 1.0:
-            np.subtract(ft_T, W, out=FT)
-        else:
-            np.add(ft_T, W, out=FT)
-            np.negative(FT, out=FT)
         F = np.empty(6) if out is None else out
-        np.matmul(self._FT2, R.T, out=F.reshape(2, 3))  # [R f; R m], resolved in X_B
-        np.subtract(X_T.p, p_ref, out=self._r)
+        self._to_base(ft_T, X_T.R, a_com_B, F)
+        _sub(X_T.p, p_ref, self._r)
         mujoco.mju_cross(self._m, self._r, F[:3])  # moment about p_ref
         F[3:] += self._m
         return F
+
+    def external_at_two(
+        self, ft_T: Vec, X_T: Pose, p_a: Vec, p_b: Vec, out_a: Vec, out_b: Vec, a_com_B: Vec | None
+    ) -> None:
+        """:meth:`external_at` about two points at once (X_E and X_C for the controller)."""
+        self._to_base(ft_T, X_T.R, a_com_B, out_a)
+        m, r = self._m, self._r
+        f = self._f
+        _copyto(f, out_a[:3])
+        _copyto(out_b, out_a)
+        _sub(X_T.p, p_a, r)
+        mujoco.mju_cross(m, r, f)
+        out_a[3:] += m
+        _sub(X_T.p, p_b, r)
+        mujoco.mju_cross(m, r, f)
+        out_b[3:] += m
+
+    def _to_base(self, ft_T: Vec, R: Vec, a_com_B: Vec | None, F: Vec) -> None:
+        """F = rotate(s·ft_T − W_T) into X_B, still about the sensor origin."""
+        W = self._W
+        if a_com_B is None and self._gz_only:
+            _dot(self._A_gz, R[2], W)
+        else:
+            g = self.gravity if a_com_B is None else self.gravity - a_com_B
+            _dot(R.T, g, self._gT)
+            _dot(self._A, self._gT, W)
+        FT = self._FT
+        if self.sign == 1.0:
+            _sub(ft_T, W, FT)
+        else:
+            _add(ft_T, W, FT)
+            np.negative(FT, FT)
+        _dot(self._FT2, R.T, F.reshape(2, 3))  # [R f; R m]
 
     def com_acceleration(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
         """Low-passed finite-difference acceleration of the tool COM in X_B (3,) [m/s²]."""

@@ -13,8 +13,9 @@ Control law (all vectors resolved in X_B = world, 6-vectors [linear; angular]):
   the short way round (|angle| ≤ π, i.e. q and −q give the same error), in X_B.
 * K_d = diag(K_trans·I3, K_rot·I3) [N/m, N·m/rad]. D_d by the *factorisation design*
   (Albu-Schäffer et al. 2003): D_d = ζ (Λ^½ K_d^½ + K_d^½ Λ^½), Λ^½ the symmetric square root
-  (from one eigendecomposition of J M⁻¹ Jᵀ, which also gives Λ). For Λ diagonal this is D_ii = 2 ζ sqrt(Λ_ii K_ii), i.e. critical damping per axis at
-  ζ = 1. Λ, Λ^½, D_d and the nullspace projector N are *cached* and refreshed every
+  (from one eigendecomposition of J M⁻¹ Jᵀ, which also gives Λ). For Λ diagonal this is
+  D_ii = 2 ζ sqrt(Λ_ii K_ii), i.e. critical damping per axis at ζ = 1.
+  Λ, Λ^½, D_d and the nullspace projector N are *cached* and refreshed every
   ``refresh_every`` ticks (default 10 ticks = 10 ms at 1 kHz): the arm's inertia changes slowly
   against that, and this keeps the per-tick cost to a few matrix-vector products.
 * Nullspace posture term through the dynamically consistent projector N (τ_ns produces no
@@ -41,6 +42,10 @@ from sim.control.state import Pose, RobotState
 Vec = NDArray[np.float64]
 
 N_JOINTS = 7
+
+# numpy entry points bound once (positional ``out``, np.dot: the cheapest small-array calls)
+_dot, _sub, _add, _copyto = np.dot, np.subtract, np.add, np.copyto
+_minimum, _maximum = np.minimum, np.maximum
 PANDA_TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 PANDA_DTAU_MAX = 1000.0  # N·m/s
 
@@ -128,7 +133,7 @@ class ImpedanceConfig(BaseModel):
     dt: float = Field(0.001, gt=0, description="control period [s]")
     refresh_every: int = Field(10, ge=1, description="ticks between Λ / D_d / N refreshes")
     lambda_reg: float = Field(
-        1e-6, ge=0, description="added to J M⁻¹ Jᵀ before inversion (near singularities)"
+        1e-6, ge=0, description="floor on the eigenvalues of J M⁻¹ Jᵀ [1/kg] (singularities)"
     )
 
     @field_validator("tau_max")
@@ -160,11 +165,14 @@ def damping_factorisation(Lam: Vec, k_diag: Vec, zeta: float) -> Vec:
 
 
 def _inv_and_sqrt_from_inverse(Li: Vec, reg: float) -> tuple[Vec, Vec]:
-    """Λ = Li⁻¹ and Λ^½ from one symmetric eigendecomposition of Li = J M⁻¹ Jᵀ."""
+    """Λ = Li⁻¹ and Λ^½ from one symmetric eigendecomposition of Li = J M⁻¹ Jᵀ.
+
+    Eigenvalues of Li below ``reg`` are raised to it (Λ stays bounded near singularities).
+    """
     w, V, info = lapack.dsyevd(Li)
     if info != 0:  # pragma: no cover - LAPACK failure on a non-finite input
         w, V = np.linalg.eigh(Li)
-    w = np.maximum(w, 0.0) + reg
+    w = np.maximum(w, reg)
     return (V / w) @ V.T, (V / np.sqrt(w)) @ V.T
 
 
@@ -186,6 +194,8 @@ class CartesianImpedance:
         self._tau_max = np.array(cfg.tau_max)
         self._neg_tau_max = -self._tau_max
         self._dtau = cfg.dtau_max * cfg.dt
+        self._dtau_v = np.full(n, self._dtau)
+        self._neg_dtau_v = -self._dtau_v
         self._q_ns = np.zeros(n) if cfg.q_ns is None else np.array(cfg.q_ns)
         self._I = np.eye(n)
         # cached dynamics (refreshed every N ticks)
@@ -210,7 +220,7 @@ class CartesianImpedance:
         self._RRc_flat = self._RRc.reshape(9)
         self._qerr = np.zeros(4)
         self._u = np.zeros(n)
-        self._bg = np.zeros(n)
+        self._d = np.zeros(n)
         self._u_last = np.zeros(n)
         self._tick = 0
 
@@ -267,34 +277,35 @@ class CartesianImpedance:
         self._tick += 1
         X = state.X_C
         # pose error [p − p_c ; Log(R R_cᵀ)]
-        np.matmul(X.R, R_c.T, out=self._RRc)
+        _dot(X.R, R_c.T, self._RRc)
         mujoco.mju_mat2Quat(self._qerr, self._RRc_flat)
         mujoco.mju_quat2Vel(self._e_rot, self._qerr, 1.0)  # short way round, |angle| ≤ π
-        np.subtract(X.p, p_c, out=self._e_lin)
+        _sub(X.p, p_c, self._e_lin)
         if v_c is None:
-            np.copyto(self._ev, state.v_C)
+            _copyto(self._ev, state.v_C)
         else:
-            np.subtract(state.v_C, v_c, out=self._ev)
+            _sub(state.v_C, v_c, self._ev)
         # F = −K e − D (v − v_c)                                                    # Eq. (4)
-        np.matmul(self._KDn, self._eev, out=self._F)
-        # nullspace input K_ns (q_ns − q) − D_ns q̇ (gains are in B)
-        np.subtract(self._q_ns, state.q, out=self._w_q)
-        np.copyto(self._w_dq, state.dq)
-        np.copyto(self._B_J, state.J_C)
-        u = self._u
-        np.matmul(self._w, self._B, out=u)  # J_Cᵀ F + N (K_ns (q_ns − q) − D_ns q̇)
+        _dot(self._KDn, self._eev, self._F)
+        # τ = J_Cᵀ F + N (K_ns (q_ns − q) − D_ns q̇) + bias  (nullspace gains are in B)
+        _sub(self._q_ns, state.q, self._w_q)
+        _copyto(self._w_dq, state.dq)
+        _copyto(self._B_J, state.J_C)
+        tau = _dot(self._w, self._B)
+        tau += state.bias
+        # saturation: rate limit of the user torque u = τ − g, then the torque limits
         g = state.gravity
-        np.subtract(state.bias, g, out=self._bg)
-        u += self._bg  # user torque u = τ − g: Coriolis is the user's job on a Panda
-        # rate limit against the last tick's user torque, then the torque limits
-        u -= self._u_last
-        np.minimum(u, self._dtau, out=u)
-        np.maximum(u, -self._dtau, out=u)
-        u += self._u_last
-        tau = np.add(u, g)
-        np.minimum(tau, self._tau_max, out=tau)
-        np.maximum(tau, self._neg_tau_max, out=tau)
-        np.subtract(tau, g, out=self._u_last)
+        u, d = self._u, self._d
+        _sub(tau, g, u)
+        _sub(u, self._u_last, d)
+        if mujoco.mju_norm(d) > self._dtau:  # (‖d‖ ≤ dτ is enough for every |d_i| ≤ dτ)
+            _minimum(d, self._dtau_v, out=d)
+            _maximum(d, self._neg_dtau_v, out=d)
+            _add(self._u_last, d, u)
+            _add(u, g, tau)
+        _minimum(tau, self._tau_max, out=tau)
+        _maximum(tau, self._neg_tau_max, out=tau)
+        _sub(tau, g, self._u_last)
         return tau
 
     def torque_pose(self, state: RobotState, x_c: Pose, v_c: Vec | None = None) -> Vec:

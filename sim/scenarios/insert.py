@@ -21,13 +21,15 @@ import numpy as np
 
 from sim.config import apply_overrides, load_config
 from sim.planner import T_screw_above, T_screw_bottom, Target
+from sim.screw import SeatDetector
 from sim.twin import Twin
 
 HOLE = 1
+FT_FILTER_HZ = 50.0
 
 
 def _settle(tw: Twin, seconds: float) -> None:
-    tw.step(int(seconds / tw.dt))
+    tw.advance(int(seconds / tw.dt))
 
 
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
@@ -43,80 +45,88 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     w.place_screw(HOLE)
     X_S = w.screw_frame(HOLE)
     pl = tw.planner
-    # 1. go above the screw, then down until the bit rests in the socket (the coupling)
-    start = tw._x_c_now()
-    tw.plan = pl.plan_to(start, T_screw_above(X_S, 0.01, start.R), label="approach")
-    tw.plan_t0, tw._plan_done_sent = w.t, True
-    _settle(tw, tw.plan.trajectory.duration + 0.3)
-    start = tw._x_c_now()
-    tw.plan = pl.plan_to(
-        start, T_screw_above(X_S, -0.0015, start.R), label="couple", limits=pl.config.insert_limits
-    )
-    tw.plan_t0 = w.t
-    _settle(tw, tw.plan.trajectory.duration + 0.5)
+    # 1. go above the screw, then down until the bit sits in the socket (the coupling)
+    start = tw.command_pose()
+    tw.run_plan(pl.plan_to(start, T_screw_above(X_S, 0.01, start.R), label="approach"))
+    _settle(tw, tw.plan.trajectory.duration + 0.3)  # type: ignore[union-attr]
+    start = tw.command_pose()
+    tw.run_plan(
+        pl.plan_to(start, T_screw_above(X_S, -0.0045, start.R), label="couple",
+                   limits=pl.config.insert_limits)
+    )  # fmt: skip
+    _settle(tw, tw.plan.trajectory.duration + 0.5)  # type: ignore[union-attr]
     coupled = w.drive.screws[HOLE].engaged
-    # 2. S2: drill on, stroke along the axis
+    # 2. S2: drill on, the stroke along the axis, K_f on the screw axis (adaptive) or none
     tw.set_mode(mode)
     kf_S = np.array(cfg.planner.kf_S) if mode == "adaptive" else np.zeros(6)
-    start = tw._x_c_now()
-    tw.controller.law.reset()
+    start = tw.command_pose()
     goal = T_screw_bottom(X_S, cfg.planner.stroke_m, start.R)
-    tw.plan = pl.plan_to(
-        start,
-        goal,
-        label="insert",
-        kf_S=kf_S,
-        X_S=X_S,
-        limits=pl.config.insert_limits,
-        target=Target.SCREW_BOTTOM,
-    )
-    tw.plan_t0 = t_stroke = w.t
+    plan = pl.plan_to(start, goal, label="insert", kf_S=kf_S, X_S=X_S,
+                      limits=pl.config.insert_limits, target=Target.SCREW_BOTTOM)  # fmt: skip
+    tw.run_plan(plan, compliant=True)
+    t_stroke = w.t
     w.set_drill(True)
     z = X_S.R[:, 2]
     curve: list[tuple[float, float, float]] = []
     peak, peak_contact = 0.0, 0.0
     seated_t: float | None = None
-    duration = tw.plan.trajectory.duration + tail_s
-    n = int(duration / tw.dt)
+    seat = SeatDetector(tw.dt)
+    drill_off_t: float | None = None
+    cam_before_seat = 0
+    n = int((plan.trajectory.duration + tail_s) / tw.dt)
     forces = np.zeros(n)
-    kf_B = tw.plan.kf_B
+    sc = w.drive.screws[HOLE]
     for i in range(n):
-        # The paper's S2 keeps K_f on the axis for the whole stroke (FSM-free here).
-        s = tw.plan.trajectory.sample(w.t - tw.plan_t0)
-        state = w.robot_state()
-        out = tw.controller.update(state, s.pose, s.v, kf_B if mode == "adaptive" else None)
-        tw._last = out
-        w.set_arm_torque(out.tau)
-        w.step()
+        tw.advance()
+        out = tw.last_output
+        assert out is not None
         f = float(out.F_ext_T[:3] @ z)  # the screw pushing the bit back along its axis (>0)
         forces[i] = f
         peak = max(peak, f)
-        sc = w.drive.screws[HOLE]
         peak_contact = max(peak_contact, sc.axial)
         if seated_t is None and w.drive.seated(w.data, HOLE):
             seated_t = w.t - t_stroke
+            cam_before_seat = w.drive.cam_out_count
+        # As the FSM does: the seat detector (clutch slip or a stalled screw) stops the drill.
+        depth = float(w.data.qpos[sc.depth_q])
+        if w.drive.on and seat.update(depth, True, sc.engaged, w.drive.clutch_slipping):
+            w.set_drill(False)
+            drill_off_t = w.t - t_stroke
         if i % 10 == 0:
             curve.append((round(w.t - t_stroke, 3), round(f, 3), round(float(out.E[:3] @ z), 6)))
-        if not w.is_finite():
-            raise RuntimeError("simulation diverged during the insert trial")
+        if tw.fault:
+            raise RuntimeError(f"simulation fault during the insert trial: {tw.fault}")
     w.set_drill(False)
     final = float(np.mean(forces[-500:]))
+    # The F/T signal as a force plot shows it: low-passed at 50 Hz (first order), as the Mini45's
+    # acquisition filter would; the raw 1 kHz peak (bit impacts of a few ms) is reported too.
+    alpha = tw.dt / (tw.dt + 1.0 / (2 * np.pi * FT_FILTER_HZ))
+    filt = np.empty_like(forces)
+    acc = 0.0
+    for k, f in enumerate(forces):
+        acc += alpha * (f - acc)
+        filt[k] = acc
     st = w.drive.screw_state(w.data, HOLE)
     return {
         "controller": mode,
         "kf_z": float(kf_S[2]),
-        "peak_force_z_n": float(peak),
+        "peak_force_z_n": float(filt.max()),
+        "peak_force_z_raw_n": float(peak),
+        "ft_filter_hz": FT_FILTER_HZ,
         "final_force_z_n": final,
         "peak_contact_force_n": float(peak_contact),
         "screw_seated": bool(st.seated),
         "time_to_seat_s": seated_t,
         "screw_depth_mm": st.depth_m * 1e3,
         "coupled_before_stroke": bool(coupled),
-        "over_damage_limit": bool(peak > cfg.damage_limit_n),
+        "over_damage_limit": bool(filt.max() > cfg.damage_limit_n),
         "damage_limit_n": cfg.damage_limit_n,
         "stroke_m": cfg.planner.stroke_m,
-        "stroke_duration_s": tw.plan.trajectory.duration,
+        "stroke_duration_s": plan.trajectory.duration,
+        "drill_stopped_at_s": drill_off_t,
         "cam_outs": w.drive.cam_out_count,
+        "cam_outs_before_seating": cam_before_seat if seated_t is not None else None,
+        "peak_force_t_s": float(np.argmax(filt) * tw.dt),
         "curve": curve,
         "sim_time_s": w.t,
         "wall_time_s": time.perf_counter() - wall0,

@@ -55,6 +55,7 @@ class ScrewRig:
             d.qfrc_applied[self.rig_v] = self.weight - self.axial_force
             self.drive.apply(d, d.qfrc_applied)
             mujoco.mj_step2(m, d)
+            self.drive.measure(d)
 
     @property
     def state(self):  # type: ignore[no-untyped-def]

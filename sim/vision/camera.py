@@ -6,8 +6,8 @@ Frames and conventions
 * A MuJoCo camera looks along its **−z** axis with **+y up** in the image and +x to the right
   (``data.cam_xmat`` columns are these axes in X_B). Vision code uses the **optical**
   (OpenCV/RealSense) frame X_C instead: +x right, **+y down**, **+z forward** (the viewing
-  direction). Hence ``R_B_C = cam_xmat @ diag(1, −1, −1)``; ``R_C = diag(1, −1, −1)`` maps one
-  frame's axes to the other's (it is its own inverse). Only the pose of the named MuJoCo camera is
+  direction). Hence ``R_B_C = cam_xmat @ R_MJ_TO_OPTICAL`` with ``R_MJ_TO_OPTICAL =
+  diag(1, −1, −1)`` (its own inverse). Only the pose of the named MuJoCo camera is
   used; its ``fovy`` is ignored: the field of view is the D435i's (:class:`CameraIntrinsics`).
 * Pixels (u, v): u = column (→ right), v = row (↓ down), pixel centres at integer coordinates.
   Pinhole model: u = fx·x/z + cx, v = fy·y/z + cy with (x, y, z) in X_C.
@@ -247,16 +247,17 @@ class DepthCamera:
     def window_around(
         self, data: mujoco.MjData, point_B: Vec, radius: float
     ) -> tuple[int, int, int, int] | None:
-        """Pixel window (u0, v0, w, h) covering a sphere (centre in X_B, radius [m]), or None."""
+        """Pixel window (u0, v0, w, h) covering a sphere (centre in X_B, radius [m]): the image
+        of its bounding cube, clipped to the image; None if it is not in front of the camera."""
         X = self.pose(data)
         c = X.R.T @ (np.asarray(point_B, dtype=np.float64) - X.p)
-        if c[2] <= radius:
+        corners = c + radius * np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+        if np.any(corners[:, 2] <= 1e-3):
             return None
         K = self.intrinsics
-        uv = K.project(c[None, :])[0]
-        ru, rv = K.fx * radius / (c[2] - radius), K.fy * radius / (c[2] - radius)
-        u0, u1 = int(max(0, math.floor(uv[0] - ru))), int(min(K.width, math.ceil(uv[0] + ru) + 1))
-        v0, v1 = int(max(0, math.floor(uv[1] - rv))), int(min(K.height, math.ceil(uv[1] + rv) + 1))
+        uv = K.project(corners)
+        u0, u1 = max(0, math.floor(uv[:, 0].min())), min(K.width, math.ceil(uv[:, 0].max()) + 1)
+        v0, v1 = max(0, math.floor(uv[:, 1].min())), min(K.height, math.ceil(uv[:, 1].max()) + 1)
         if u1 <= u0 or v1 <= v0:
             return None
         return u0, v0, u1 - u0, v1 - v0
@@ -298,7 +299,7 @@ class DepthCamera:
         )  # fmt: skip
         hit = (geom_id >= 0) & (dist >= cfg.min_depth) & (dist <= cfg.max_depth)
         depth = np.where(hit, dist, 0.0).reshape(h, w)
-        geom_id = np.where(geom_id >= 0, geom_id, -1).astype(np.int32)
+        geom_id = np.where(hit, geom_id, -1).astype(np.int32)
         if normal is not None:
             cos = (np.abs(np.einsum("ij,ij->i", normal, vec)) / norms).astype(np.float32)
             rgb = self._shade(geom_id, cos).reshape(h, w, 3)
@@ -306,8 +307,8 @@ class DepthCamera:
             rgb = np.zeros((h, w, 3), dtype=np.uint8)
         depth = self._noisy(depth)
         K = self.intrinsics if window is None else self.intrinsics.crop(u0, v0, w, h)
-        geom_id = geom_id.reshape(h, w)
-        return DepthFrame(depth, geom_id, rgb, K, X, float(data.time if t is None else t))
+        ids = geom_id.reshape(h, w)
+        return DepthFrame(depth, ids, rgb, K, X, float(data.time if t is None else t))
 
     def _shade(self, geom_id: NDArray[np.int32], cos: Vec) -> NDArray[np.uint8]:
         """Lambert shading with the light at the camera: I = a + (1 − a)·|n·d̂|, (N,) → (N, 3)."""

@@ -359,8 +359,11 @@ class ScrewDetector:
         # initial guess: head-top band of the filtered heights, rays cut at that height
         H0 = float(np.percentile(hf[head], 90))
         band = max(cfg.top_band_sigmas * sigma_f, cfg.min_top_band)
+        sel = head
         for _ in range(2):
             sel = head & (np.abs(hf - H0) < band)
+            if not np.any(sel):
+                sel = head
             H0 = float(np.median(hf[sel]))
         s0 = (H0 - o[2]) / d[sel, 2]
         c0 = np.mean(o[:2] + s0[:, None] * d[sel, :2], axis=0)

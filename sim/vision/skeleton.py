@@ -52,7 +52,7 @@ PALM = (0, 5, 9, 13, 17)  # wrist and the four finger knuckles (MCP)
 # Right hand, hand frame [m]: flat (open = 1) and pinching (open = 0).
 _HAND_OPEN = np.array([
     [0.0, 0.0, 0.0],
-    [0.025, -0.022, 0.010], [0.045, -0.042, 0.014], [0.065, -0.058, 0.016], [0.085, -0.068, 0.017],
+    [0.025, -0.022, 0.006], [0.045, -0.042, 0.007], [0.065, -0.058, 0.007], [0.085, -0.068, 0.007],
     [0.085, -0.025, 0.0], [0.125, -0.028, 0.0], [0.150, -0.030, 0.0], [0.170, -0.031, 0.0],
     [0.088, -0.005, 0.0], [0.133, -0.005, 0.0], [0.161, -0.005, 0.0], [0.183, -0.005, 0.0],
     [0.083, 0.014, 0.0], [0.125, 0.016, 0.0], [0.151, 0.017, 0.0], [0.172, 0.018, 0.0],
@@ -292,9 +292,9 @@ class HoldConfig(BaseModel):
     def _check(self) -> HoldConfig:
         if (self.workspace_lo is None) != (self.workspace_hi is None):
             raise ValueError("give both workspace_lo and workspace_hi, or neither")
-        if self.workspace_lo is not None and self.workspace_hi is not None:
-            if any(lo >= hi for lo, hi in zip(self.workspace_lo, self.workspace_hi, strict=True)):
-                raise ValueError("workspace_lo must be below workspace_hi")
+        lo, hi = self.workspace_lo, self.workspace_hi
+        if lo is not None and hi is not None and any(a >= b for a, b in zip(lo, hi, strict=True)):
+            raise ValueError("workspace_lo must be below workspace_hi")
         if self.leave_radius <= self.radius:
             raise ValueError("leave_radius must exceed radius")
         return self
@@ -302,20 +302,17 @@ class HoldConfig(BaseModel):
 
 @dataclass(frozen=True, slots=True)
 class HoldEvent:
-    """Detector output at time t. countdown_s: left while holding; position (3,) [m, X_B] when
-    detected; n_samples / spread [m]: frames averaged and their reference points' RMS spread."""
+    """Detector output at time t. countdown_s: left while holding; progress: 0..1 of the hold
+    (a GUI ring); position (3,) [m, X_B] of the screw when detected (and while remove_hand);
+    n_samples / spread [m]: frames averaged and the RMS spread of their reference points."""
 
     state: HoldState
     t: float
     countdown_s: float | None = None
+    progress: float = 0.0
     position: Vec | None = None
     n_samples: int = 0
     spread: float = 0.0
-
-    @property
-    def progress(self) -> float:
-        """0..1 while holding (for a GUI progress ring)."""
-        return 0.0 if self.countdown_s is None else float(np.clip(1.0 - self.countdown_s / 3, 0, 1))
 
 
 def reference_point(hand: Vec, reference: Reference = "pinch") -> Vec:
@@ -341,16 +338,21 @@ class HoldDetector:
 
     def __init__(self, config: HoldConfig | None = None) -> None:
         self.config = config or HoldConfig()
-        self.reset()
-
-    def reset(self) -> None:
         self.state: HoldState = "idle"
         self._t0 = 0.0
         self._last_seen = -np.inf
         self._centroids: list[Vec] = []
         self._refs: list[Vec] = []
         self._hold_at: Vec | None = None
+        self._detected: Vec | None = None
         self._away_since: float | None = None
+
+    def reset(self) -> None:
+        """Back to idle, forgetting any hold in progress."""
+        self.state = "idle"
+        self._t0, self._last_seen = 0.0, -np.inf
+        self._centroids, self._refs = [], []
+        self._hold_at = self._detected = self._away_since = None
 
     def _in_workspace(self, p: Vec) -> bool:
         lo, hi = self.config.workspace_lo, self.config.workspace_hi
@@ -359,7 +361,7 @@ class HoldDetector:
     def _start(self, t: float, c: Vec, r: Vec) -> HoldEvent:
         self.state, self._t0, self._last_seen = "holding", t, t
         self._centroids, self._refs = [c], [r]
-        return HoldEvent("holding", t, self.config.hold_time, n_samples=1)
+        return HoldEvent("holding", t, self.config.hold_time, 0.0, n_samples=1)
 
     def update(self, t: float, hand: Vec | None) -> HoldEvent:
         cfg = self.config
@@ -370,15 +372,15 @@ class HoldDetector:
             away = c is None or float(np.linalg.norm(c - self._hold_at)) > cfg.leave_radius
             if not away:
                 self._away_since = None
-            elif self._away_since is None:
-                self._away_since = t
-            if away and t - self._away_since >= cfg.leave_time:  # type: ignore[operator]
-                self.reset()
-                return HoldEvent("idle", t)
-            return HoldEvent("remove_hand", t, position=self._hold_at)
+            else:
+                self._away_since = t if self._away_since is None else self._away_since
+                if t - self._away_since >= cfg.leave_time:
+                    self.reset()
+                    return HoldEvent("idle", t)
+            return HoldEvent("remove_hand", t, 0.0, 1.0, self._detected)
         if c is None or hand is None or not self._in_workspace(c):
             if self.state == "holding" and t - self._last_seen <= cfg.max_gap:
-                return HoldEvent("holding", t, self._countdown(t), n_samples=len(self._refs))
+                return self._holding(t)
             self.reset()
             return HoldEvent("idle", t)
         r = reference_point(hand, cfg.reference)
@@ -394,9 +396,12 @@ class HoldDetector:
             refs = np.array(self._refs)
             pos = np.nanmean(refs, axis=0)
             spread = float(np.sqrt(np.nanmean(np.sum((refs - pos) ** 2, axis=1))))
-            self.state, self._hold_at, self._away_since = "remove_hand", mean_c, None
-            return HoldEvent("detected", t, 0.0, pos, len(refs), spread)
-        return HoldEvent("holding", t, self._countdown(t), n_samples=len(self._refs))
+            self.state, self._hold_at, self._detected = "remove_hand", mean_c, pos
+            self._away_since = None
+            return HoldEvent("detected", t, 0.0, 1.0, pos, len(refs), spread)
+        return self._holding(t)
 
-    def _countdown(self, t: float) -> float:
-        return max(0.0, self.config.hold_time - (t - self._t0))
+    def _holding(self, t: float) -> HoldEvent:
+        left = max(0.0, self.config.hold_time - (t - self._t0))
+        progress = 1.0 - left / self.config.hold_time
+        return HoldEvent("holding", t, left, progress, n_samples=len(self._refs))

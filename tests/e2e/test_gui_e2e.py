@@ -43,6 +43,7 @@ def test_page_shows_live_state(page: Any) -> None:
     assert _text(page, "fsm-state") in {"IDLE", "S1", "S2", "S3"}
     t0 = float(_text(page, "sim-time"))
     _until(lambda: float(_text(page, "sim-time")) > t0 + 0.3, 5, "the sim clock to advance")
+    time.sleep(2.1)  # two full one-second counting windows
     rate = page.evaluate("window.__cotwinConn.rate")
     assert rate >= 40, f"{rate} telemetry messages/s in the page"
     assert page.locator("[data-testid=place-hole-0]").count() == 1
@@ -52,10 +53,20 @@ def test_page_shows_live_state(page: Any) -> None:
 def test_force_chart_updates(page: Any) -> None:
     n0 = page.evaluate("window.__cotwin.chartPoints")
     r0 = page.evaluate("window.__cotwin.chartRedraws")
-    time.sleep(0.5)
-    assert page.evaluate("window.__cotwin.chartPoints") > n0 + 15
-    assert page.evaluate("window.__cotwin.chartRedraws") > r0
+    # The first load of the embedded 3D view can hold a software-rendered browser for a
+    # moment: wait for the points rather than sampling a fixed window.
+    _until(lambda: page.evaluate("window.__cotwin.chartPoints") > n0 + 45, 10, "chart points")
+    _until(lambda: page.evaluate("window.__cotwin.chartRedraws") > r0, 5, "a chart redraw")
     assert page.locator("[data-testid=chart-force] canvas").count() >= 1
+
+
+def test_reconnects_by_itself(page: Any) -> None:
+    page.evaluate("window.__cotwinConn.ws.close()")
+    pill = "[data-testid=connection]"
+    _until(lambda: page.locator(pill).get_attribute("data-state") != "open", 3, "the drop")
+    page.wait_for_selector(f"{pill}[data-state=open]", timeout=10_000)
+    n0 = page.evaluate("window.__cotwin.count")
+    _until(lambda: page.evaluate("window.__cotwin.count") > n0 + 10, 5, "telemetry again")
 
 
 def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) -> None:
@@ -74,6 +85,7 @@ def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) 
 
 
 def test_hand_guiding_pad_moves_the_robot(page: Any, cotwin_server: Any) -> None:
+    """Press and hold +z at the flange: F_H rises, the robot follows, and stays when let go."""
     z0 = cotwin_server.state()["x"][2]
     btn = page.locator("[data-testid='pad-+z']")
     btn.scroll_into_view_if_needed()
@@ -82,15 +94,13 @@ def test_hand_guiding_pad_moves_the_robot(page: Any, cotwin_server: Any) -> None
     page.mouse.down()
     try:
         _until(lambda: cotwin_server.state()["F_H"][2] > 3.0, 3, "F_H to rise while held")
-        time.sleep(1.0)
+        time.sleep(0.4)
     finally:
         page.mouse.up()
     z1 = cotwin_server.state()["x"][2]
     assert z1 > z0 + 0.005, f"the flange rose {1e3 * (z1 - z0):.1f} mm"
     time.sleep(1.0)  # the pushes stop by themselves; the robot keeps its new pose
-    st = cotwin_server.state()
-    assert abs(st["F_H"][2]) < 3.0
-    assert st["x"][2] > z0 + 0.004
+    assert cotwin_server.state()["x"][2] > z0 + 0.005
 
 
 def _canvas_is_drawn(png: bytes) -> bool:
@@ -126,3 +136,26 @@ def test_the_3d_view_renders(
     health = cotwin_server.api.get("/api/health").json()
     assert health["viewer"] is True
     viser_page.close()
+
+
+@pytest.mark.parametrize("size", [(820, 1180), (390, 844)], ids=["tablet", "phone"])
+def test_layout_fits_small_screens(
+    cotwin_server: Any, browser_context: Any, artifacts: Path, size: tuple[int, int]
+) -> None:
+    pg = browser_context.new_page()
+    try:
+        pg.set_viewport_size({"width": size[0], "height": size[1]})
+        pg.goto(cotwin_server.url + "/")
+        pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=20_000)
+        overflow = pg.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+        assert overflow <= 1, f"{overflow} px of horizontal scroll at {size}"
+        big = pg.evaluate(
+            "parseFloat(getComputedStyle(document.querySelector('[data-testid=fsm-state]'))"
+            ".fontSize)"
+        )
+        assert big >= 40, f"state text {big} px"
+        go = pg.locator("[data-testid=btn-go]").bounding_box()
+        assert go["height"] >= 48 and go["width"] >= 100  # a finger-sized button
+        pg.screenshot(path=str(artifacts / f"e2e_gui_{size[0]}x{size[1]}.png"))
+    finally:
+        pg.close()

@@ -120,3 +120,30 @@ def test_a_slow_client_does_not_slow_the_others(server: Any) -> None:
     n, rtf = asyncio.run(run())
     assert n / RATE_SECONDS >= 40
     assert rtf == pytest.approx(1.0, abs=0.05)
+
+
+def test_twin_events_arrive_once_as_event_messages(server: Any) -> None:
+    """GO with no screw detected: the FSM answers with an event, sent once to each client."""
+
+    async def run() -> list[dict[str, Any]]:
+        async with connect(server.ws_url) as ws:
+            await ws.send(json.dumps({"type": "command", "id": 1, "name": "go", "args": {}}))
+            events: list[dict[str, Any]] = []
+            end = time.monotonic() + 1.5
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    msg = json.loads(await asyncio.wait_for(ws.recv(), left))
+                except TimeoutError:
+                    break
+                if msg["type"] == "event":
+                    events.append(msg["event"])
+            return events
+
+    events = asyncio.run(run())
+    assert events, "no event message"
+    assert all({"t", "kind", "message"} <= set(e) for e in events)
+    keys = [json.dumps(e, sort_keys=True) for e in events]
+    assert len(keys) == len(set(keys)), "an event was sent twice"
+    recorded = httpx.get(f"{server.url}/api/runs", timeout=10).json()[0]
+    got = httpx.get(f"{server.url}/api/runs/{recorded['id']}/events", timeout=10).json()
+    assert {e["kind"] for e in got} >= {"command", events[-1]["kind"]}

@@ -1,0 +1,274 @@
+"""ContactAdaptiveController end to end on a 7-DoF linear arm (numpy): the paper's behaviours."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from sim.control.adaptive import PAPER_KF_S, AdaptiveConfig, kf_to_base
+from sim.control.controller import ContactAdaptiveController, ControllerConfig
+from sim.control.estimator import ToolCompensator, ToolParams
+from sim.control.impedance import CartesianImpedance, ImpedanceConfig, so3_exp
+from sim.control.state import Pose, RobotState
+
+DT = 0.001
+rng = np.random.default_rng(5)
+J0 = np.hstack((np.diag([0.6, 0.7, 0.5, 1.0, 1.0, 1.0]), np.zeros((6, 1))))
+J0 += 0.15 * rng.standard_normal((6, 7))
+A0 = rng.standard_normal((7, 7))
+M0 = 0.02 * A0 @ A0.T + np.diag([1.5, 1.5, 1.0, 0.8, 0.1, 0.08, 0.03])
+G0 = np.array([0.0, -20.0, 0.5, 15.0, 0.2, 1.0, 0.0])  # "gravity" torque, arm + drill
+R0 = so3_exp(np.array([np.pi, 0.0, 0.0]))  # the bit points down (z of X_C = −z of X_B)
+P0 = np.array([0.5, 0.0, 0.3])
+TOOL = ToolParams(mass_kg=1.3, com_T=(0.0, 0.01, 0.07))
+KF_SCREW = kf_to_base(np.array(PAPER_KF_S), np.eye(3))  # screw axis along z of X_B
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+M0_INV = np.linalg.inv(M0)
+
+
+class LinearArm:
+    """M q̈ = τ + J_Cᵀ F_tip + J_Eᵀ F_hand − g with constant M, J_C; X_C = P0 + J_lin q, R from
+    ω = J_ang q̇. Flange X_E 0.2 m and sensor X_T 0.17 m up the bit from the tip. F_tip (about
+    X_C) acts on the tool, so the F/T sensor sees it; F_hand (about X_E) acts on the robot."""
+
+    def __init__(self, wall: bool = False) -> None:
+        self.q, self.dq, self.R = np.zeros(7), np.zeros(7), R0.copy()
+        self.tau_J = G0.copy()
+        self.wall = wall
+        self.wall_z = float(P0[2])  # screw head at the tip's start
+        self.weight = ToolCompensator(TOOL)  # the sensor reads the tool's weight (tool on sensor)
+        self._frames()
+
+    def _frames(self) -> None:
+        p_C = P0 + J0[:3] @ self.q
+        z = self.R[:, 2]
+        p_E, p_T = p_C - 0.2 * z, p_C - 0.17 * z
+        self.J_E = J0.copy()
+        self.J_E[:3] -= _skew(p_E - p_C) @ J0[3:]
+        R = self.R.copy()
+        self.X_C, self.X_E, self.X_T = Pose(p_C, R), Pose(p_E, R), Pose(p_T, R)
+        self.v_C = J0 @ self.dq
+
+    def tip_force(self) -> np.ndarray:
+        if not self.wall:
+            return np.zeros(6)
+        pen = self.wall_z - self.X_C.p[2]
+        f = max(0.0, 2e4 * pen - 50.0 * self.v_C[2]) if pen > 0.0 else 0.0
+        return np.array([0.0, 0.0, f, 0.0, 0.0, 0.0])
+
+    def state(self, F_tip: np.ndarray, t: float) -> RobotState:
+        X_C, X_T = self.X_C, self.X_T
+        f_T = X_T.R.T @ F_tip[:3]
+        m_T = X_T.R.T @ (F_tip[3:] + np.cross(X_C.p - X_T.p, F_tip[:3]))
+        ft = self.weight.weight_wrench_T(X_T.R) + np.concatenate((f_T, m_T))
+        return RobotState(
+            q=self.q,
+            dq=self.dq,
+            tau_J=self.tau_J,
+            tau_cmd=self.tau_J,
+            M=M0,
+            bias=G0,
+            gravity=G0,
+            X_E=self.X_E,
+            X_T=X_T,
+            X_C=X_C,
+            J_E=self.J_E,
+            J_C=J0,
+            v_C=self.v_C,
+            ft_T=ft,
+            t=t,
+        )
+
+    def step(self, tau: np.ndarray, F_tip: np.ndarray, F_hand: np.ndarray) -> None:
+        tau_ext = J0.T @ F_tip + self.J_E.T @ F_hand
+        self.dq = self.dq + DT * (M0_INV @ (tau + tau_ext - G0))
+        self.q = self.q + DT * self.dq
+        self.R = so3_exp(DT * (J0[3:] @ self.dq)) @ self.R
+        self.tau_J = tau  # the joint torque sensors read what acted over the step
+        self._frames()
+
+
+def quintic(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def simulate(ctrl, T, plan, hand=None, tip=None, kf=None, arm=None):
+    """Closed loop; plan(t) -> Pose, hand(t)/tip(t) -> external wrenches. Returns the log."""
+    arm = LinearArm() if arm is None else arm
+    log = []
+    for k in range(int(round(T / DT))):
+        t = k * DT
+        F_tip = arm.tip_force() if tip is None else tip(t)
+        F_hand = np.zeros(6) if hand is None else hand(t)
+        s = arm.state(F_tip, t)
+        out = ctrl.update(s, plan(t), None, kf)
+        log.append((t, s, out, F_tip))
+        arm.step(out.tau, F_tip, F_hand)
+    return log
+
+
+def rest(t: float) -> Pose:
+    return Pose(P0.copy(), R0.copy())
+
+
+# ---- behaviour 1: free space = impedance -------------------------------------------------------
+
+
+def test_free_space_is_exactly_the_impedance_controller() -> None:
+    def plan(t: float) -> Pose:
+        s = quintic(t / 0.6)
+        return Pose(P0 + np.array([0.05 * s, -0.03 * s, 0.02 * s]), so3_exp([0, 0.1 * s, 0]) @ R0)
+
+    adaptive = ContactAdaptiveController()
+    baseline = ContactAdaptiveController(ControllerConfig(mode="impedance"))
+    bare = CartesianImpedance(ImpedanceConfig())
+    arm_a, arm_b = LinearArm(), LinearArm()
+    for k in range(800):
+        t = k * DT
+        s_a, s_b = arm_a.state(np.zeros(6), t), arm_b.state(np.zeros(6), t)
+        if k == 0:
+            bare.reset(s_b)
+        out_a = adaptive.update(s_a, plan(t), None, KF_SCREW)
+        out_b = baseline.update(s_b, plan(t), None, KF_SCREW)
+        np.testing.assert_array_equal(out_a.tau, out_b.tau)
+        np.testing.assert_array_equal(out_b.tau, bare.torque(s_b, plan(t).p, plan(t).R, None))
+        assert not (out_a.x_d.any() or out_a.x_q.any() or out_a.E.any())
+        np.testing.assert_array_equal(out_a.x_c.p, plan(t).p)
+        arm_a.step(out_a.tau, np.zeros(6), np.zeros(6))
+        arm_b.step(out_b.tau, np.zeros(6), np.zeros(6))
+    # and it tracks the plan
+    assert np.linalg.norm(arm_a.X_C.p - plan(1.0).p) < 2e-3
+
+
+# ---- behaviour 2: human push integrates and stays ----------------------------------------------
+
+
+def push_y(t: float) -> np.ndarray:
+    return np.array([0.0, 10.0, 0.0, 0.0, 0.0, 0.0]) if 0.2 <= t < 0.7 else np.zeros(6)
+
+
+def test_human_push_moves_the_robot_and_it_stays() -> None:
+    cfg = AdaptiveConfig()
+    log = simulate(ContactAdaptiveController(), 2.7, rest, hand=push_y)
+    p = np.array([s.X_C.p for _, s, _, _ in log])
+    out_end = log[-1][2]
+    moved = p[-1] - P0
+    # x_d integrated the push: ≈ (|F| − deadband)·0.5 s / (K_f1·dt)
+    expected = (10.0 - cfg.deadband_force) * 0.5 / (cfg.K_f1_trans * DT)
+    assert 0.85 * expected < out_end.x_d[1] < 1.1 * expected
+    # the robot went there and stays there after the human let go
+    assert abs(moved[1] - out_end.x_d[1]) < 1e-3
+    assert np.linalg.norm(p[-1] - p[-1000]) < 5e-4  # the last second: no drift back
+    assert np.linalg.norm(out_end.x_d[3:]) < 1e-3  # a push at the flange does not tilt
+    assert np.linalg.norm(out_end.x_q) < 1e-4  # the F/T sensor did not see the human
+    F_H = np.array([o.F_H for _, _, o, _ in log])
+    assert F_H[600, 1] > 9.0 and abs(F_H[-1]).max() < 1.0
+    # the baseline impedance controller springs back
+    log_imp = simulate(ContactAdaptiveController(ControllerConfig(mode="impedance")), 2.7, rest,
+                       hand=push_y)  # fmt: skip
+    assert np.linalg.norm(log_imp[-1][1].X_C.p - P0) < 1e-3
+
+
+# ---- behaviour 3: force on the tool ------------------------------------------------------------
+
+
+def press_tool(t: float) -> np.ndarray:
+    """An operator pushes on the bit (seen by the F/T sensor and the joints alike)."""
+    return np.array([6.0, -6.0, 20.0, 0.0, 0.0, 0.0]) if 0.2 <= t < 0.7 else np.zeros(6)
+
+
+@pytest.mark.parametrize("matched", [True, False])
+def test_force_on_tool_moves_only_x_q(matched: bool) -> None:
+    ctrl = ContactAdaptiveController(ControllerConfig(match_observer_filter=matched))
+    log = simulate(ctrl, 0.7, rest, tip=press_tool, kf=KF_SCREW)
+    t, s, out, _ = log[-1]
+    np.testing.assert_allclose(out.F_ext_T[:3], press_tool(0.5)[:3], atol=1e-6)
+    x_d = np.array([o.x_d for _, _, o, _ in log])
+    if not matched:  # F_ext^E lags F_ext^T: a step leaks into x_d without the matched filter
+        assert np.abs(x_d[:, :3]).max() > 5e-4
+        return
+    assert np.abs(x_d).max() < 1e-4  # Eq. (7): F_H = 0, x_d is not updated
+    assert abs(out.x_q[2]) > 0.05 and np.abs(out.x_q[:2]).max() < 1e-9  # compliant along z only
+    d = s.X_C.p - P0
+    assert d[2] > 0.05  # the bit gave way along the screw axis ...
+    assert np.abs(d[:2]).max() < 1.5 * 6.0 / 1000.0  # ... stayed stiff (K_d) across it
+    np.testing.assert_allclose(out.E, out.x_d + out.x_q)
+
+
+# ---- behaviour 4: screwing ---------------------------------------------------------------------
+
+
+def screw_plan(t: float) -> Pose:
+    return Pose(P0 - np.array([0.0, 0.0, 0.15 * quintic(t / 5.0)]), R0.copy())
+
+
+class ScrewArm(LinearArm):
+    """The screw head recedes at 5 mm/s while the bit pushes on it, until seated (15 mm)."""
+
+    def step(self, tau: np.ndarray, F_tip: np.ndarray, F_hand: np.ndarray) -> None:
+        super().step(tau, F_tip, F_hand)
+        if F_tip[2] > 0.5:
+            self.wall_z = max(float(P0[2]) - 0.015, self.wall_z - 0.005 * DT)
+
+
+def test_screwing_backs_off_and_keeps_minimal_contact() -> None:
+    T = 7.0
+    runs = {}
+    for mode in ("impedance", "adaptive"):
+        arm = ScrewArm(wall=True)
+        ctrl = ContactAdaptiveController(ControllerConfig(mode=mode))  # type: ignore[arg-type]
+        log = simulate(ctrl, T, screw_plan, kf=KF_SCREW, arm=arm)
+        runs[mode] = (np.array([o.F_ext_T[2] for _, _, o, _ in log]), arm, log)
+    F_imp, arm_imp, _ = runs["impedance"]
+    F_ad, arm_ad, log_ad = runs["adaptive"]
+    assert arm_imp.wall_z == arm_ad.wall_z == pytest.approx(P0[2] - 0.015)  # both seat it
+    assert F_imp.max() > 100.0  # the stiff controller crushes the screw (paper: ≈ 110 N)
+    assert F_ad.max() < 0.25 * F_imp.max()  # the adaptive one: paper ≈ 20 N
+    assert F_ad[-500:].min() > 0.0 and F_ad[-500:].mean() < 3.0  # minimal, but in contact
+    x_d = np.array([o.x_d for _, _, o, _ in log_ad])
+    assert np.abs(x_d).max() < 2e-3  # the screw is not mistaken for the human
+
+
+# ---- API ---------------------------------------------------------------------------------------
+
+
+def test_outputs_are_fresh_arrays_and_mode_switch() -> None:
+    ctrl = ContactAdaptiveController()
+    arm = LinearArm()
+    s = arm.state(np.zeros(6), 0.0)
+    a = ctrl.update(s, rest(0.0), np.ones(6) * 0.01, KF_SCREW)
+    b = ctrl.update(s, rest(0.0), None, None)
+    for name in ("tau", "v_c", "x_d", "x_q", "E", "F_ext_E", "F_ext_T", "F_H"):
+        assert not np.shares_memory(getattr(a, name), getattr(b, name)), name
+    assert not np.shares_memory(a.x_c.p, b.x_c.p)
+    np.testing.assert_allclose(a.v_c, 0.01)  # ẋ_p is passed through (Eq. (6))
+    with pytest.raises(Exception):  # noqa: B017 - frozen dataclass
+        a.tau = np.zeros(7)  # type: ignore[misc]
+    ctrl.law.x_d_int = np.ones(6)
+    ctrl.mode = "impedance"
+    assert not ctrl.law.x_d_int.any()
+    with pytest.raises(ValueError):
+        ctrl.mode = "admittance"  # type: ignore[assignment]
+    ctrl.reset(s)
+    assert ctrl.tau_ext.shape == (7,)
+
+
+def test_controller_config_validation() -> None:
+    with pytest.raises(ValidationError):
+        ControllerConfig(impedance=ImpedanceConfig(dt=0.002))
+    with pytest.raises(ValidationError):
+        ControllerConfig(observer_gain=1000.0)
+    with pytest.raises(ValidationError):
+        ControllerConfig(mode="admittance")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError):
+        ControllerConfig(ft_reading="upside_down")  # type: ignore[arg-type]
+    assert math.isclose(ControllerConfig().adaptive.K_f1_trans, 1e5)
