@@ -238,8 +238,11 @@ async def websocket_endpoint(ws: WebSocket) -> None:
             task = asyncio.create_task(_handle_message(hub, client, raw, token))
             tasks.add(task)
             task.add_done_callback(tasks.discard)
-    except (WebSocketDisconnect, RuntimeError):
+    except WebSocketDisconnect:
         pass
+    except Exception:  # a malformed frame (binary, bad UTF-8): drop this client only
+        with contextlib.suppress(Exception):
+            await ws.close(code=1003)
     finally:
         hub.clients.discard(client)
         sender.cancel()

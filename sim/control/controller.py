@@ -64,7 +64,7 @@ class ControllerConfig(BaseModel):
     tool: ToolParams = ToolParams()
     ft_reading: Reading = "tool_on_sensor"
     observer_gain: float = Field(100.0, gt=0, description="K_O of the momentum observer [rad/s]")
-    wrench_refresh_every: int = Field(10, ge=1, description="ticks between (J Jᵀ)⁻¹J refreshes")
+    wrench_refresh_every: int = Field(20, ge=1, description="ticks between (J Jᵀ)⁻¹J refreshes")
     match_observer_filter: bool = Field(
         True, description="low-pass F_ext^T like the observer before forming F_H (Eq. (7))"
     )
@@ -73,6 +73,16 @@ class ControllerConfig(BaseModel):
         description="the F/T sample of tick k belongs to the step the observer sees at k+1",
     )
     tool_inertial: bool = Field(False, description="also remove the drill's m·a from F_ext^T")
+    tool_filter_hz: float = Field(
+        5.0,
+        gt=0,
+        le=159.0,
+        description="low-pass of F_ext^T for the tool term of Eq. (8) [Hz]: x_q = K_f4 F_T closes"
+        " an algebraic loop through a stiff contact (gain K_d·K_f4 = 3 with the paper's gains),"
+        " which stays stable in contact only if that force loop is slower than the bit-screw"
+        " contact dynamics (tens of Hz): 5 Hz is stable up to K_f z = 0.005 m/N, 10 Hz only"
+        " to 0.003 (cotwin compare)",
+    )
     mode: Mode = "adaptive"
 
     @model_validator(mode="after")
@@ -112,11 +122,21 @@ class ContactAdaptiveController:
         self.law = AdaptiveLaw(cfg.adaptive)
         self.impedance = CartesianImpedance(cfg.impedance)
         self._ft_filter = FirstOrderFilter(6, cfg.observer_gain, dt)
+        self._tool_filter = FirstOrderFilter(6, 2.0 * math.pi * cfg.tool_filter_hz, dt)
         self._match = cfg.match_observer_filter
         self._ft_delay = cfg.ft_one_tick_ahead
         self._inertial = cfg.tool_inertial
         self._mode: Mode = cfg.mode
-        self._F_TC = np.zeros(6)  # F_ext^T about X_C
+        self._F12B_E = self.tool._F12B[:6]  # F_ext^T about X_E (views of the tool's buffer)
+        self._F12B_C = self.tool._F12B[6:]  # F_ext^T about X_C
+        self._bind_every = cfg.impedance.refresh_every
+        self._obs_step = self.observer.step  # bound once: the per-tick path
+        self._wmap = self.wrench_map.map
+        self._tool_two = self.tool.external_two
+        self._law_update = self.law.update
+        self._torque = self.impedance.torque
+        self._tick = 0
+        self._phi_last = (0.0, 0.0, 0.0)
         self._q_phi = np.zeros(4)
         self._R_phi = np.zeros((3, 3))
         self._R_phi_flat = self._R_phi.reshape(9)
@@ -141,7 +161,10 @@ class ContactAdaptiveController:
         self.observer.reset(state.M, state.dq)
         self.wrench_map.reset(state.J_E)
         self.tool.reset()
+        self.tool.bind_points(state.X_T, state.X_E.p, state.X_C.p)
+        self._tick = 1
         self._ft_filter.reset()
+        self._tool_filter.reset()
         self.law.reset()
         self.impedance.reset(state)
         self._ready = True
@@ -167,12 +190,15 @@ class ContactAdaptiveController:
             self.reset(state)
         X_C, X_E = state.X_C, state.X_E
         # 1. F_ext^E from the joint torques: y = τ_ext/K_O, mapped with J_E (at X_E, in X_B)
-        y = self.observer.step(state.tau_J, state.M, state.dq, state.bias)
-        F_E = self.wrench_map.map(state.J_E, y)
+        y = self._obs_step(state.tau_J, state.M, state.dq, state.bias)
+        F_E = self._wmap(state.J_E, y)
         # 2. F_ext^T from the F/T sensor (at X_E, in X_B) and moved to the bit tip X_C
         a_com = self.tool.com_acceleration(state.X_T, X_C, state.v_C) if self._inertial else None
-        F_T, F_TC = np.empty(6), self._F_TC
-        self.tool.external_at_two(state.ft_T, state.X_T, X_E.p, X_C.p, F_T, F_TC, a_com)
+        if self._tick % self._bind_every == 0:
+            self.tool.bind_points(state.X_T, X_E.p, X_C.p)
+        self._tick += 1
+        self._tool_two(state.ft_T, state.X_T.R, a_com)
+        F_T, F_TC = self._F12B_E.copy(), self._F12B_C
         # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)
         if not self._match:
             F_H = np.subtract(F_E, F_T)
@@ -185,18 +211,21 @@ class ContactAdaptiveController:
         v_c: Vec | None
         if self._mode == "adaptive":
             law = self.law
-            x_d, x_q, E = law.update(F_H, F_TC, kf_B)
+            x_d, x_q, E = law.update(F_H, self._tool_filter.update(F_TC), kf_B)
             p_c = x_p.p + E[:3]
             _, _, _, a, b, c = E.tolist()
             th2 = a * a + b * b + c * c
             if th2 == 0.0:
                 R_c = x_p.R.copy()
             else:  # R_c = Exp(φ) R_p
-                th = math.sqrt(th2)
-                sh = math.sin(0.5 * th) / th
-                qp = self._q_phi
-                qp[0], qp[1], qp[2], qp[3] = math.cos(0.5 * th), sh * a, sh * b, sh * c
-                mujoco.mju_quat2Mat(self._R_phi_flat, qp)
+                phi = (a, b, c)
+                if phi != self._phi_last:  # Exp(φ) only when φ changed
+                    self._phi_last = phi
+                    th = math.sqrt(th2)
+                    sh = math.sin(0.5 * th) / th
+                    qp = self._q_phi
+                    qp[0], qp[1], qp[2], qp[3] = math.cos(0.5 * th), sh * a, sh * b, sh * c
+                    mujoco.mju_quat2Mat(self._R_phi_flat, qp)
                 R_c = np.dot(self._R_phi, x_p.R)
             v_c = law.v_offset.copy() if v_p is None else np.add(law.v_offset, v_p)
         else:
@@ -204,15 +233,7 @@ class ContactAdaptiveController:
             v_c = None if v_p is None else np.array(v_p, dtype=float)
             x_d, x_q, E = np.zeros(6), np.zeros(6), np.zeros(6)
         # 5. Cartesian impedance towards (x_c, ẋ_c)                                    # Eq. (4)
-        tau = self.impedance.torque(state, p_c, R_c, v_c)
-        return ControlOutput(
-            tau=tau,
-            x_c=Pose(p=p_c, R=R_c),
-            v_c=np.zeros(6) if v_c is None else v_c,
-            x_d=x_d,
-            x_q=x_q,
-            E=E,
-            F_ext_E=F_E,
-            F_ext_T=F_T,
-            F_H=F_H,
+        tau = self._torque(state, p_c, R_c, v_c)
+        return ControlOutput(  # positional: the cheapest construction
+            tau, Pose(p_c, R_c), np.zeros(6) if v_c is None else v_c, x_d, x_q, E, F_E, F_T, F_H
         )

@@ -282,7 +282,15 @@ class ToolCompensator:
         self._FT2 = self._FT.reshape(2, 3)
         self._r = np.zeros(3)
         self._m = np.zeros(3)
-        self._f = np.zeros(3)
+        # two-point fast path (bind_points / external_two)
+        self._Ad12 = np.vstack((np.eye(6), np.eye(6)))
+        self._S12 = self.sign * self._Ad12
+        self._G12 = self._Ad12 @ self._A_gz
+        self._g12 = np.zeros(12)
+        self._F12T = np.zeros(12)
+        self._F12T_43 = self._F12T.reshape(4, 3)
+        self._F12B = np.zeros(12)
+        self._F12B_43 = self._F12B.reshape(4, 3)
 
     def weight_wrench_T(self, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
         """Tool-on-sensor wrench of the unloaded tool (6,) in X_T at X_T: A R_TBᵀ (g − a).
@@ -312,21 +320,37 @@ class ToolCompensator:
         F[3:] += self._m
         return F
 
-    def external_at_two(
-        self, ft_T: Vec, X_T: Pose, p_a: Vec, p_b: Vec, out_a: Vec, out_b: Vec, a_com_B: Vec | None
-    ) -> None:
-        """:meth:`external_at` about two points at once (X_E and X_C for the controller)."""
-        self._to_base(ft_T, X_T.R, a_com_B, out_a)
-        m, r = self._m, self._r
-        f = self._f
-        _copyto(f, out_a[:3])
-        _copyto(out_b, out_a)
-        _sub(X_T.p, p_a, r)
-        mujoco.mju_cross(m, r, f)
-        out_a[3:] += m
-        _sub(X_T.p, p_b, r)
-        mujoco.mju_cross(m, r, f)
-        out_b[3:] += m
+    def bind_points(self, X_T: Pose, p_a: Vec, p_b: Vec) -> None:
+        """Fix two reference points for :meth:`external_two` as offsets in X_T coordinates.
+
+        r = R_TBᵀ (p_T − p): on the cell X_T, X_E and X_C are rigidly attached (sensor bolted to
+        the flange, bit tip on the drill axis), so these offsets are constant; the controller
+        re-binds them from the measured poses every refresh period anyway.
+        """
+        R = X_T.R
+        Ad = self._Ad12
+        for i, p in enumerate((p_a, p_b)):
+            r0, r1, r2 = (R.T @ (X_T.p - p)).tolist()
+            o = 6 * i + 3  # moment rows: m + r × f
+            Ad[o, 1], Ad[o, 2] = -r2, r1
+            Ad[o + 1, 0], Ad[o + 1, 2] = r2, -r0
+            Ad[o + 2, 0], Ad[o + 2, 1] = -r1, r0
+        np.multiply(Ad, self.sign, out=self._S12)
+        _dot(Ad, self._A_gz, self._G12)
+
+    def external_two(self, ft_T: Vec, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
+        """[F_ext^T about p_a ; F_ext^T about p_b] (12,) in X_B, for the points of
+        :meth:`bind_points` (internal buffer). Four small matrix products per tick."""
+        F = self._F12T
+        _dot(self._S12, ft_T, F)  # s·Ad ft
+        if a_com_B is None and self._gz_only:
+            _dot(self._G12, R_T_B[2], self._g12)  # Ad W_T
+        else:
+            g = self.gravity if a_com_B is None else self.gravity - a_com_B
+            _dot(_dot(self._Ad12, self._A), R_T_B.T @ g, self._g12)
+        F -= self._g12
+        _dot(self._F12T_43, R_T_B.T, self._F12B_43)  # every 3-block rotated into X_B
+        return self._F12B
 
     def _to_base(self, ft_T: Vec, R: Vec, a_com_B: Vec | None, F: Vec) -> None:
         """F = rotate(s·ft_T − W_T) into X_B, still about the sensor origin."""

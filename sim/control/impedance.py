@@ -16,8 +16,9 @@ Control law (all vectors resolved in X_B = world, 6-vectors [linear; angular]):
   (from one eigendecomposition of J M⁻¹ Jᵀ, which also gives Λ). For Λ diagonal this is
   D_ii = 2 ζ sqrt(Λ_ii K_ii), i.e. critical damping per axis at ζ = 1.
   Λ, Λ^½, D_d and the nullspace projector N are *cached* and refreshed every
-  ``refresh_every`` ticks (default 10 ticks = 10 ms at 1 kHz): the arm's inertia changes slowly
-  against that, and this keeps the per-tick cost to a few matrix-vector products.
+  ``refresh_every`` ticks (default 20 ticks = 20 ms at 1 kHz; the Panda moves ≤ 0.05 rad per
+  joint in that time): the arm's inertia changes slowly against that, and this keeps the
+  per-tick cost to a few matrix-vector products (a refresh costs ≈ 20 µs).
 * Nullspace posture term through the dynamically consistent projector N (τ_ns produces no
   acceleration of X_C: J M⁻¹ N τ0 = 0).
 * Saturation like libfranka: the *user* torque u = τ − g(q) (what the Panda receives; it adds
@@ -131,7 +132,7 @@ class ImpedanceConfig(BaseModel):
     tau_max: tuple[float, ...] = Field(PANDA_TAU_MAX, description="joint torque limits [N·m]")
     dtau_max: float = Field(PANDA_DTAU_MAX, gt=0, description="torque-rate limit [N·m/s]")
     dt: float = Field(0.001, gt=0, description="control period [s]")
-    refresh_every: int = Field(10, ge=1, description="ticks between Λ / D_d / N refreshes")
+    refresh_every: int = Field(20, ge=1, description="ticks between Λ / D_d / N refreshes")
     lambda_reg: float = Field(
         1e-6, ge=0, description="floor on the eigenvalues of J M⁻¹ Jᵀ [1/kg] (singularities)"
     )
@@ -189,8 +190,7 @@ class CartesianImpedance:
         n = N_JOINTS
         self._N_refresh = cfg.refresh_every
         self._k = cfg.stiffness
-        self._sk = np.sqrt(self._k)
-        self._zeta = cfg.damping_ratio
+        self._zsk = cfg.damping_ratio * np.sqrt(self._k)
         self._tau_max = np.array(cfg.tau_max)
         self._neg_tau_max = -self._tau_max
         self._dtau = cfg.dtau_max * cfg.dt
@@ -254,17 +254,16 @@ class CartesianImpedance:
         _, X, info = lapack.dposv(M, J.T)  # X = M⁻¹ J_Cᵀ (7, 6)
         if info != 0:
             X = np.linalg.solve(M, J.T)
-        Li = J @ X
-        Lam, S = _inv_and_sqrt_from_inverse(0.5 * (Li + Li.T), cfg.lambda_reg)
-        self.Lambda = Lam
-        sk = self._sk
-        self.D = D = self._zeta * (S * sk[None, :] + sk[:, None] * S)
-        self._KDn[:, 6:] = -D
-        JbarT = Lam @ X.T  # J̄ᵀ = Λ J M⁻¹  (6, 7)
-        self.N = N = self._I - J.T @ JbarT
+        Li = _dot(J, X)  # symmetric; dsyevd reads one triangle
+        self.Lambda, S = Lam, S = _inv_and_sqrt_from_inverse(Li, cfg.lambda_reg)
+        T = S * self._zsk  # ζ Λ^½ K^½ ;  D = T + Tᵀ = ζ (Λ^½ K^½ + K^½ Λ^½)
+        self.D = D = T + T.T
+        np.negative(D, out=self._KDn[:, 6:])
+        JbarT = _dot(Lam, X.T)  # J̄ᵀ = Λ J M⁻¹  (6, 7)
+        self.N = N = self._I - _dot(J.T, JbarT)
         n = N_JOINTS
-        self._B[6 : 6 + n] = N.T * cfg.K_ns
-        self._B[6 + n :] = N.T * (-cfg.D_ns)
+        np.multiply(N.T, cfg.K_ns, out=self._B[6 : 6 + n])
+        np.multiply(N.T, -cfg.D_ns, out=self._B[6 + n :])
 
     # ---- per tick --------------------------------------------------------------------------
     def torque(self, state: RobotState, p_c: Vec, R_c: Vec, v_c: Vec | None) -> Vec:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import statistics
 import time
@@ -147,3 +148,23 @@ def test_twin_events_arrive_once_as_event_messages(server: Any) -> None:
     recorded = httpx.get(f"{server.url}/api/runs", timeout=10).json()[0]
     got = httpx.get(f"{server.url}/api/runs/{recorded['id']}/events", timeout=10).json()
     assert {e["kind"] for e in got} >= {"command", events[-1]["kind"]}
+
+
+def test_garbage_only_costs_the_sender_its_connection(server: Any) -> None:
+    async def run() -> int:
+        async with connect(server.ws_url) as bad:
+            await bad.send(json.dumps({"type": "command", "name": "go"})[:-3])  # not JSON
+            await bad.send(json.dumps([1, 2]))
+            await bad.send(json.dumps({"type": "dance"}))
+            errors = 0
+            while errors < 3:
+                msg = json.loads(await asyncio.wait_for(bad.recv(), 5))
+                errors += msg["type"] == "error"
+            await bad.send(b"\x00\x01binary")
+            with contextlib.suppress(Exception):
+                while True:
+                    await asyncio.wait_for(bad.recv(), 5)
+        msgs = await _collect(server.ws_url, 1.0)
+        return sum(m["type"] == "telemetry" for m in msgs)
+
+    assert asyncio.run(run()) >= 40

@@ -1,0 +1,94 @@
+"""``cotwin compare``: the paper's Fig. 6, impedance vs contact-adaptive for several K_f z.
+
+Runs ``insert`` once with the impedance controller (the paper's "stiff K_f") and once per K_f z
+value with the contact-adaptive controller, in worker processes (one per core), and returns a
+table of the ``insert`` summaries; ``plot`` writes the axial force curves (F_ext^T along the
+screw axis, 50 Hz low-passed as in the summaries) and the E term in one figure.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from sim.scenarios.insert import run as run_insert
+
+DEFAULT_KF = (0.001, 0.002, 0.003, 0.005)
+
+
+def _one(args: tuple[str, float | None, dict[str, str]]) -> dict[str, Any]:
+    controller, kf, overrides = args
+    ov = dict(overrides)
+    ov["controller"] = controller
+    if kf is not None:
+        ov["kf_z"] = str(kf)
+    return run_insert(ov)
+
+
+def run_compare(
+    kf_values: list[float] | None = None,
+    overrides: dict[str, str] | None = None,
+    plot: str | None = None,
+    workers: int | None = None,
+) -> dict[str, Any]:
+    wall0 = time.perf_counter()
+    kfs = list(kf_values) if kf_values else list(DEFAULT_KF)
+    for k in kfs:
+        if not k > 0:
+            raise ValueError(f"K_f z values must be > 0 m/N, got {k}")
+    ov = dict(overrides or {})
+    jobs: list[tuple[str, float | None, dict[str, str]]] = [("impedance", None, ov)]
+    jobs += [("adaptive", k, ov) for k in kfs]
+    n = workers or min(len(jobs), os.cpu_count() or 1)
+    if n > 1:
+        with ProcessPoolExecutor(max_workers=n) as pool:
+            runs = list(pool.map(_one, jobs))
+    else:
+        runs = [_one(j) for j in jobs]
+    if plot:
+        _plot(runs, plot)
+    imp = runs[0]["peak_force_z_n"]
+    paper = next((r for r in runs[1:] if abs(r["kf_z"] - 0.003) < 1e-12), None)
+    result: dict[str, Any] = {
+        "runs": [{k: v for k, v in r.items() if k != "curve"} for r in runs],
+        "impedance_peak_n": imp,
+        "adaptive_peak_n_at_paper_kf": paper["peak_force_z_n"] if paper else None,
+        "ratio_adaptive_to_impedance": (paper["peak_force_z_n"] / imp) if paper and imp else None,
+        "plot": plot,
+        "wall_time_s": time.perf_counter() - wall0,
+    }
+    return result
+
+
+def _plot(runs: list[dict[str, Any]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax_f, ax_e) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for r in runs:
+        c = np.array(r["curve"])
+        if c.size == 0:
+            continue
+        label = "impedance" if r["controller"] == "impedance" else f"adaptive K_f z={r['kf_z']}"
+        # same 50 Hz first-order filter as the summary's peak, on the 100 Hz curve
+        f = c[:, 1].copy()
+        a = 0.01 / (0.01 + 1.0 / (2 * np.pi * 50.0))
+        for i in range(1, len(f)):
+            f[i] = f[i - 1] + a * (c[i, 1] - f[i - 1])
+        ax_f.plot(c[:, 0], f, label=label, lw=1.2)
+        ax_e.plot(c[:, 0], c[:, 2] * 1e3, lw=1.2)
+    ax_f.set_ylabel("F_ext^T along screw axis [N]")
+    ax_f.legend(fontsize=8)
+    ax_f.grid(alpha=0.3)
+    ax_e.set_ylabel("E along axis [mm]")
+    ax_e.set_xlabel("time since stroke start [s]")
+    ax_e.grid(alpha=0.3)
+    fig.suptitle("S2 insert_screw: impedance vs contact-adaptive (cf. paper Fig. 6)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
