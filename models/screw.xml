@@ -33,7 +33,7 @@
             conaffinity="0" rgba="0.05 0.05 0.05 1" group="2"/>
       <!-- collision: the hex socket (3 mm deep, 5.8 mm across) as its floor and a square rim of
            four boxes; the bit tip drops into it when aligned, the walls hold it laterally -->
-      <geom name="socket_floor" type="box" pos="0 0 0.0225" size="0.0029 0.0029 0.0005"
+      <geom name="socket_floor" type="box" pos="0 0 0.020" size="0.0029 0.0029 0.003"
             contype="1" conaffinity="2" condim="3" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
             solref="0.01 1" solimp="0.99 0.999 0.0005" group="3"/>
       <geom name="rim_xp" type="box" pos="0.00395 0 0.0245" size="0.00105 0.005 0.0015"

@@ -11,7 +11,7 @@
     <geom name="plate_g" type="box" pos="0 0 -0.01" size="0.05 0.05 0.01" contype="1"
           conaffinity="2"/>
     <site name="hole_0" pos="0 0 0"/>
-    <body name="rig" pos="0 0 0.0315">
+    <body name="rig" pos="0 0 0.0265">
       <joint name="rig_z" type="slide" axis="0 0 1" damping="50"/>
       <inertial pos="0 0 0" mass="1.3" diaginertia="0.01 0.01 0.01"/>
       <body name="drill" quat="0 1 0 0">

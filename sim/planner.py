@@ -63,7 +63,9 @@ class PlannerConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    limits: CartesianLimits = CartesianLimits(v_lin=0.25, a_lin=1.0, v_ang=1.0, a_ang=4.0)
+    # 0.2 m/s, 0.5 m/s²: the impedance (K_d = 1000 N/m, no inertia shaping, joint friction and
+    # rotor inertia uncompensated) then tracks a 20 cm move within 2 mm (1.65 mm measured)
+    limits: CartesianLimits = CartesianLimits(v_lin=0.2, a_lin=0.5, v_ang=1.0, a_ang=4.0)
     # S2 stroke: slower, the drill advances the screw ~1 mm/rev (twin choice, not in the paper).
     insert_limits: CartesianLimits = CartesianLimits(v_lin=0.05, a_lin=0.25, v_ang=0.5, a_ang=2.0)
     min_duration_s: float = Field(0.5, ge=0, allow_inf_nan=False)

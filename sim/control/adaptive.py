@@ -136,6 +136,7 @@ class AdaptiveLaw:
         self._k3 = cfg.kf3_scale
         self._k4 = cfg.kf4_scale
         self._db_f, self._db_m = cfg.deadband_force, cfg.deadband_torque
+        self._db_f2, self._db_m2 = cfg.deadband_force**2, cfg.deadband_torque**2
         self._c_f2, self._c_m2 = cfg.contact_force**2, cfg.contact_torque**2
         self._decay = 1.0 if cfg.relax_time is None else math.exp(-cfg.dt / cfg.relax_time)
         self._leak = 1.0 - self._decay  # fraction of x_q_int removed per tick without contact
@@ -253,15 +254,17 @@ class AdaptiveLaw:
         kf_B (6, 6): K_f^B of Eq. (9) (None: K_f = 0 everywhere, the cheaper path).
         """
         v_off = self._v_offset
+        moving = False  # does the human term contribute a velocity this tick?
         if self._human:  # Eq. (7)
             f0, f1, f2, m0, m1, m2 = F_H.tolist()
-            nf = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-            nm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-            if nf <= self._db_f and nm <= self._db_m:  # inside the deadband: x_d holds
+            ff = f0 * f0 + f1 * f1 + f2 * f2
+            mm = m0 * m0 + m1 * m1 + m2 * m2
+            if ff <= self._db_f2 and mm <= self._db_m2:  # inside the deadband: x_d holds
                 self._sf = self._sm = 0.0
                 x_d = self._xd_int.copy()
-                v_off.fill(0.0)
             else:
+                moving = True
+                nf, nm = math.sqrt(ff), math.sqrt(mm)
                 self._sf = sf = 1.0 - self._db_f / nf if nf > self._db_f else 0.0
                 self._sm = sm = 1.0 - self._db_m / nm if nm > self._db_m else 0.0
                 S = self._S
@@ -275,7 +278,6 @@ class AdaptiveLaw:
                 mujoco.mju_scl(v_off, self._O_inc, self._inv_dt)  # ẋ_d = F_H / (K_f1 dt)
         else:
             x_d = np.zeros(6)
-            v_off.fill(0.0)
         xq_int = self._xq_int
         if self._tool and kf_B is not None:  # Eq. (8)
             kF = self._kF
@@ -293,11 +295,16 @@ class AdaptiveLaw:
             else:
                 x_q = kF * self._k4
                 x_q += xq_int
-            mujoco.mju_addToScl(v_off, kF, self._k3)  # ẋ_q = K_f3 F
+            if moving:
+                mujoco.mju_addToScl(v_off, kF, self._k3)  # + ẋ_q = K_f3 F
+            else:
+                mujoco.mju_scl(v_off, kF, self._k3)
         else:  # K_f = 0 everywhere (or tool term off): only the relaxation of the integral
             self.in_contact = False
             if self._leak != 0.0:
                 self._relax()
             x_q = xq_int.copy()
+            if not moving:
+                v_off.fill(0.0)
         self._x_d, self._x_q = x_d, x_q
         return x_d, x_q, np.add(x_d, x_q)

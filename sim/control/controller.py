@@ -162,7 +162,7 @@ class ContactAdaptiveController:
         self.wrench_map.reset(state.J_E)
         self.tool.reset()
         self.tool.bind_points(state.X_T, state.X_E.p, state.X_C.p)
-        self._tick = 1
+        self._tick = 1 + self._bind_every // 4  # off the refresh ticks of the other caches
         self._ft_filter.reset()
         self._tool_filter.reset()
         self.law.reset()

@@ -17,7 +17,7 @@ joint torque, never the simulator's contact forces.
 
 Wrench from τ_ext: least squares F_ext^E = (J_E J_Eᵀ)⁻¹ J_E τ_ext (a solve, never a pinv), the
 flange wrench about X_E in X_B. :class:`WrenchMap` caches the (6, 7) map and refreshes it every
-N ticks (default 10). Mapping with J_C instead gives the same wrench about X_C (J_C = T J_E with
+N ticks (default 20). Mapping with J_C instead gives the same wrench about X_C (J_C = T J_E with
 T invertible, so the least-squares solutions satisfy F_E = Tᵀ F_C exactly).
 
 Tool compensation, sign convention (constructor argument ``reading``):
@@ -114,6 +114,7 @@ class MomentumObserver:
             raise ValueError(f"observer gain K_O must be in (0, 1/dt), got {K_O}")
         self.K_O = K
         self.dt = dt
+        self._mdt = -dt
         self._scalar = bool(np.all(K[0] == K))
         self._c0 = float(1.0 - K[0] * dt)
         self._c = 1.0 - K * dt
@@ -145,7 +146,7 @@ class MomentumObserver:
             y *= self._c
             t += y
         _sub(tau_J, bias, d)
-        mujoco.mju_addToScl(t, d, -self.dt)  # − dt (τ_J − bias)
+        mujoco.mju_addToScl(t, d, self._mdt)  # − dt (τ_J − bias)
         self._y, self._y_next = t, y
         _copyto(self._M_prev, M)
         _copyto(self._dq_prev, dq)
@@ -170,7 +171,7 @@ class WrenchMap:
 
     def __init__(
         self,
-        refresh_every: int = 10,
+        refresh_every: int = 20,
         reg: float = 1e-12,
         phase: int = 0,
         scale: float | Vec = 1.0,

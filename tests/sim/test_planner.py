@@ -195,7 +195,7 @@ def test_min_duration_floor_and_closed_form() -> None:
 
 def test_planner_config_validation() -> None:
     cfg = PlannerConfig()
-    assert cfg.limits.v_lin == 0.25 and cfg.stroke_m == 0.15 and cfg.kf_S[2] == 0.003
+    assert cfg.limits.v_lin == 0.2 and cfg.stroke_m == 0.15 and cfg.kf_S[2] == 0.003
     assert cfg.min_duration_s == 0.5
     with pytest.raises(ValidationError, match="exceeds the Panda"):
         PlannerConfig(limits=CartesianLimits(v_lin=2.0))

@@ -1,0 +1,69 @@
+"""Issue 3's claims on the real twin: Fig. 5 (controller check) and Fig. 6 (insert, compare)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.config import apply_overrides, load_config
+from sim.control.state import Pose
+from sim.scenarios.compare import run_compare
+from sim.scenarios.controller_check import run as controller_check
+from sim.twin import Twin
+
+
+@pytest.fixture(scope="module")
+def check() -> dict:
+    return controller_check()
+
+
+def test_free_space_move_tracked_within_2mm() -> None:
+    tw = Twin(apply_overrides(load_config(), {"vision.enabled": False}))
+    tw.advance(100)
+    start = tw.command_pose()
+    goal = Pose(start.p + np.array([0.0, 0.2, 0.0]), start.R)
+    tw.run_plan(tw.planner.plan_to(start, goal, label="20 cm"))
+    worst = 0.0
+    for _ in range(int((tw.plan.trajectory.duration + 0.5) / tw.dt)):  # type: ignore[union-attr]
+        tw.advance()
+        out = tw.last_output
+        assert out is not None
+        worst = max(worst, float(np.linalg.norm(tw.world.pose(tw.world.site_C).p - out.x_c.p)))
+    assert worst < 0.002
+    assert np.linalg.norm(tw.world.pose(tw.world.site_C).p - goal.p) < 0.001
+
+
+def test_forces_on_the_tool_leave_x_d_alone(check: dict) -> None:
+    for name in ("A", "B1", "B2"):
+        ph = check["phases"][name]
+        assert ph["x_d_change_m"] < 1e-4, name
+        assert ph["F_H_norm_max"] < 1.5, name  # below the deadband: F^E = F^T
+
+
+def test_compliant_along_the_axis_stiff_across(check: dict) -> None:
+    assert check["z_over_x_compliance"] >= 3.0
+    assert check["z_over_y_compliance"] >= 3.0
+    # stiff across: ~ 1/K_d = 1 mm/N, nothing from x_q
+    assert check["phases"]["A"]["deflection_per_newton_m"][0] < 1.5e-3
+    assert check["phases"]["A"]["x_q_max"] < 5e-3
+
+
+def test_human_push_moves_the_robot_and_it_stays(check: dict) -> None:
+    c = check["phases"]["C"]
+    assert c["displacement_m"] >= 0.02
+    assert c["drift_after_release_m"] < 1e-3
+    d = check["phases"]["D"]
+    assert d["displacement_rad"] > 0.05
+    assert d["drift_after_release_rad"] < 0.25 * d["displacement_rad"]
+
+
+def test_fig6_adaptive_keeps_the_force_low() -> None:
+    r = run_compare(kf_values=[0.003])
+    imp, ada = r["runs"]
+    assert imp["controller"] == "impedance" and ada["controller"] == "adaptive"
+    assert imp["screw_seated"] and ada["screw_seated"]
+    assert ada["peak_force_z_n"] <= 0.25 * imp["peak_force_z_n"]
+    assert imp["over_damage_limit"] and not ada["over_damage_limit"]
+    # at the end of the stroke: the impedance keeps pushing, the adaptive only keeps contact
+    assert imp["final_force_z_n"] > 80.0
+    assert ada["final_force_z_n"] < 3.0
