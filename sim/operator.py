@@ -30,9 +30,13 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim.vision.buttons import palm_centre
+from sim.vision.skeleton import HandTruth, hand_keypoints, wrist_for_pinch
 from sim.world import World
 
 HAND_HOME = np.array([0.95, -0.3, 0.25])
+FACING = np.array([-1.0, 0.0, 0.0])  # the operator stands at +x and faces the robot
+PALM_DOWN = np.array([0.0, 0.0, -1.0])
 
 
 class OperatorConfig(BaseModel):
@@ -48,6 +52,7 @@ class OperatorConfig(BaseModel):
     couple_press_n: float = Field(4.0, ge=0, le=30, description="axial press to seat the bit")
     couple_tolerance_m: float = Field(0.0004, gt=0, le=0.005)
     couple_timeout_s: float = Field(8.0, gt=0, le=60)
+    settle_s: float = Field(0.6, ge=0, le=5, description="hold still before letting go [s]")
     push_ramp_s: float = Field(0.1, ge=0, le=1.0, description="rise/fall of a hand's push")
 
 
@@ -71,6 +76,8 @@ class Couple:
     phase: str = "push"
     t0: float = -1.0
     start_tip: np.ndarray | None = None
+    hold_p: np.ndarray | None = None
+    t_hold: float = 0.0
 
 
 @dataclass
@@ -102,7 +109,15 @@ class Operator:
         self.cfg = config or OperatorConfig()
         self.rng = np.random.default_rng(seed + 7919)
         self.queue: deque[Action] = deque()
+        #: the hand's reference point: the pinch point (closed hand) or the palm centre (open)
         self.hand = HAND_HOME.copy()
+        self.hand_open = 1.0
+        self.palm_normal = PALM_DOWN.copy()
+        self.fingers = FACING.copy()
+        self.facing = FACING.copy()
+        self.root = world.data.mocap_pos[world.torso_mocap].copy() - np.array([0.0, 0.0, 0.2])
+        kp = hand_keypoints(HandTruth(np.zeros(3), self.palm_normal, 1.0, self.fingers))
+        self._palm_offset = palm_centre(kp)  # wrist → palm centre of the open hand
         self.hand_target = HAND_HOME.copy()
         self.log = OperatorLog()
         self.detection_ack = False  # set by the twin when vision says "remove your hand"
@@ -190,8 +205,16 @@ class Operator:
         self.hand = self.hand_target.copy() if n <= step else self.hand + d * (step / n)
         self._set_hand(self.hand)
 
+    @property
+    def wrist(self) -> np.ndarray:
+        """Wrist position (ground truth for the skeleton tracker) from the reference point."""
+        if self.hand_open < 0.5:
+            return wrist_for_pinch(self.hand, self.palm_normal, self.fingers)
+        return np.asarray(self.hand - self._palm_offset)
+
     def _set_hand(self, p: np.ndarray) -> None:
-        self.world.data.mocap_pos[self.world.hand_mocap] = p
+        del p
+        self.world.data.mocap_pos[self.world.hand_mocap] = self.wrist
 
     def hand_at_target(self) -> bool:
         return bool(np.linalg.norm(self.hand_target - self.hand) < 1e-4)
@@ -202,6 +225,7 @@ class Operator:
         over = hole.p + hole.R[:, 2] * 0.04
         if a.phase == "reach":
             self.hand_target = over
+            self.hand_open = 0.0  # the screw between thumb and index
             if self.hand_at_target():
                 self.world.place_screw(a.hole)
                 self.log.events.append((t, f"placed screw in hole {a.hole}"))
@@ -209,22 +233,23 @@ class Operator:
                 self.detection_ack = False
         elif a.phase == "hold":
             head = self.world.screw_frame(a.hole).p
-            # fingertips on the head; a little tremor, like a real hand held still
+            # thumb and index on the head's sides; a little tremor, like a real hand held still
             tremor = self.rng.normal(0.0, self.cfg.hold_tremor_m / 4.0, 3)
-            self.hand_target = head + hole.R[:, 2] * 0.012 + tremor
+            self.hand_target = head - hole.R[:, 2] * 0.003 + tremor
             self.hand = self.hand_target.copy()
             if self.detection_ack or t - a.t0 > self.cfg.hold_timeout_s:
                 a.phase = "withdraw"
         elif a.phase == "withdraw":
             self.hand_target = HAND_HOME
             if self.hand_at_target():
+                self.hand_open = 1.0
                 return True
         return False
 
     def _press(self, a: PressButton, t: float) -> bool:
         marker = self.markers[a.button]
         if a.phase == "reach":
-            self.hand_target = marker + np.array([0.0, 0.0, 0.015])
+            self.hand_target = marker + np.array([0.0, 0.0, 0.02])  # palm flat on the marker
             if self.hand_at_target():
                 a.phase, a.t0 = "dwell", t
         elif a.phase == "dwell":
@@ -252,13 +277,28 @@ class Operator:
         state = w.drive.screw_state(w.data, a.hole)
         self.hand_target = w.pose(w.touch_site["flange"]).p + np.array([0.1, 0.0, 0.0])
         in_socket = lat_err < c.couple_tolerance_m and state.engaged
-        if in_socket or t - a.t0 > c.couple_timeout_s:
+        if a.phase == "push" and in_socket:
+            # the bit is in: hold the robot still there until the controller's human term has
+            # taken the push over (F_H falls below its deadband), then let go (no spring-back)
+            a.phase, a.hold_p, a.t_hold = "settle", tip.copy(), t
+        if a.phase == "settle":
+            assert a.hold_p is not None
+            v = w.robot_state().v_C[:3]
+            force = c.couple_stiffness_n_m * 4 * (a.hold_p - tip) - 40.0 * v - c.couple_press_n * z
+            n = float(np.linalg.norm(force))
+            if n > c.max_force_n:
+                force *= c.max_force_n / n
+            w.set_human_wrench("flange", force)
+            if t - a.t_hold < c.settle_s:
+                return False
+        if a.phase == "settle" or t - a.t0 > c.couple_timeout_s:
             w.clear_human_wrench()
-            if not in_socket:
+            ok = a.phase == "settle" and state.engaged
+            if not ok:
                 self.log.couple_failures.append(a.hole)
             assert a.start_tip is not None
             self.log.corrections[a.hole] = float(np.linalg.norm(tip - a.start_tip))
-            self.log.events.append((t, f"coupled hole {a.hole}: {in_socket}"))
+            self.log.events.append((t, f"coupled hole {a.hole}: {ok}"))
             return True
         # Lateral: spring toward the axis with a minimum effort; axial: down to the head, then
         # a gentle press so the bit seats in the socket.
@@ -277,11 +317,6 @@ class Operator:
             force *= c.max_force_n / n
         w.set_human_wrench("flange", force)
         return False
-
-
-def hand_keypoint_truth(op: Operator) -> tuple[np.ndarray, np.ndarray]:
-    """Ground truth for the skeleton tracker: wrist position and palm normal (X_B)."""
-    return op.hand.copy(), np.array([0.0, 0.0, -1.0])
 
 
 def angle_between(a: np.ndarray, b: np.ndarray) -> float:

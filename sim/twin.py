@@ -47,6 +47,7 @@ from sim.fsm import (
 from sim.operator import Operator
 from sim.perception import Perception
 from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
+from sim.screw import SeatDetector
 from sim.world import World
 
 
@@ -155,7 +156,7 @@ class Twin:
         self.fault: str | None = None
         self._pending: list[Event] = []
         self._last: ControlOutput | None = None
-        self._seat_ticks = 0
+        self.seat_detector = SeatDetector(self.dt)
         self._hole_of: dict[str, int] = {}
         self._last_good = (self.world.data.qpos.copy(), self.world.data.qvel.copy())
         self._tick = 0
@@ -380,15 +381,17 @@ class Twin:
     def _check_seated(self) -> None:
         out = self.fsm.outputs
         if out.state is not FsmState.S2 or out.phase is not Phase.DRIVING or out.screw_id is None:
-            self._seat_ticks = 0
+            self.seat_detector.reset()
             return
         hole = self._hole_of.get(out.screw_id)
+        if hole is None:
+            return
         drive = self.world.drive
-        engaged = hole is not None and drive.screws[hole].engaged
-        # The drill tells: clutch slipping on an engaged screw that no longer advances.
-        self._seat_ticks = self._seat_ticks + 1 if (drive.clutch_slipping and engaged) else 0
-        if self._seat_ticks >= 50:
-            self._seat_ticks = 0
+        sc = drive.screws[hole]
+        # From the drill and screw state: clutch slipping, or the screw stalled under the drill.
+        depth = float(self.world.data.qpos[sc.depth_q])
+        if self.seat_detector.update(depth, drive.on, sc.engaged, drive.clutch_slipping):
+            self.seat_detector.reset()
             self._pending.append(ScrewSeated(out.screw_id))
 
     def _safe_stop(self, reason: str) -> None:

@@ -32,11 +32,17 @@ export class Connection {
     this.lastMessageAt = 0;
     this.rateCount = 0;
     this.rate = 0;
+    this.lastCheck = performance.now();
     setInterval(() => {
       this.rate = this.rateCount;
       this.rateCount = 0;
-      // No telemetry for 3 s on an "open" socket: treat it as dead and reconnect.
-      if (this.status === "open" && performance.now() - this.lastMessageAt > 3000) {
+      const now = performance.now();
+      // This timer itself ran late: the page was busy (e.g. the 3D view loading), so the
+      // silence says nothing about the socket.
+      const busy = now - this.lastCheck > 1500;
+      this.lastCheck = now;
+      // No telemetry for 4 s on an "open" socket: treat it as dead and reconnect.
+      if (!busy && this.status === "open" && now - this.lastMessageAt > 4000) {
         this.ws?.close();
       }
     }, 1000);

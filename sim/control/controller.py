@@ -10,10 +10,11 @@ One :meth:`ContactAdaptiveController.update` per 1 ms tick:
    (bandwidth K_O) that the observer puts on F_ext^E, so that a contact on the tool (which both
    see) cancels in F_H during transients too; without it a step of F_ext^T would leak into x_d
    (≈ F/(K_O·K_f1·dt) of permanent drift per step). ``match_observer_filter=False`` disables it.
-   Timing: τ_J and q̇ at tick k carry the external force of the step k−1 → k, while an F/T
-   sample read after mj_forward at the new state already holds the force of step k. With
-   ``ft_one_tick_ahead`` (default) F_H uses the filtered F/T of the previous tick, so that the
-   two cancel exactly; set it False if the world hands over sensor data of the previous step.
+   Timing: τ_J and q̇ at tick k carry the external force of the step k−1 → k, and so does an F/T
+   sample computed in mj_step2 and read after mj_step1 (sim.world; checked with MuJoCo 4.0),
+   hence ``ft_one_tick_ahead=False`` by default. A world that reads the sensor after mj_forward
+   at the new state is one tick ahead: set it True, F_H then uses the filtered F/T of the
+   previous tick so that the two still cancel exactly.
 4. x_c = x_p ⊕ (x_d + x_q), ẋ_c = ẋ_p + ẋ_d + ẋ_q  (Eqs. (5), (6), (7), (8)), see adaptive.py.
 5. τ of the Cartesian impedance at X_C towards (x_c, ẋ_c), Eq. (4), see impedance.py.
 
@@ -69,8 +70,10 @@ class ControllerConfig(BaseModel):
         True, description="low-pass F_ext^T like the observer before forming F_H (Eq. (7))"
     )
     ft_one_tick_ahead: bool = Field(
-        True,
-        description="the F/T sample of tick k belongs to the step the observer sees at k+1",
+        False,
+        description="True if the F/T sample of tick k already holds the force of the coming step"
+        " (state read after mj_forward); False for sim.world (mj_step1/mj_step2: force sensors"
+        " are computed in mj_step2, so F/T and τ_J of a tick describe the same, last step)",
     )
     tool_inertial: bool = Field(False, description="also remove the drill's m·a from F_ext^T")
     tool_filter_hz: float = Field(

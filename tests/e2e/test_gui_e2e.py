@@ -61,8 +61,9 @@ def test_force_chart_updates(page: Any) -> None:
 
 
 def test_reconnects_by_itself(page: Any) -> None:
-    page.evaluate("window.__cotwinConn.ws.close()")
     pill = "[data-testid=connection]"
+    page.wait_for_selector(f"{pill}[data-state=open]", timeout=10_000)
+    page.evaluate("window.__cotwinConn.ws.close()")
     _until(lambda: page.locator(pill).get_attribute("data-state") != "open", 3, "the drop")
     page.wait_for_selector(f"{pill}[data-state=open]", timeout=10_000)
     n0 = page.evaluate("window.__cotwin.count")

@@ -45,6 +45,7 @@ class LinearArm:
         self.wall = wall
         self.wall_z = float(P0[2])  # screw head at the tip's start
         self.weight = ToolCompensator(TOOL)  # the sensor reads the tool's weight (tool on sensor)
+        self.F_tip_last = np.zeros(6)
         self._frames()
 
     def _frames(self) -> None:
@@ -64,11 +65,16 @@ class LinearArm:
         f = max(0.0, 2e4 * pen - 50.0 * self.v_C[2]) if pen > 0.0 else 0.0
         return np.array([0.0, 0.0, f, 0.0, 0.0, 0.0])
 
-    def state(self, F_tip: np.ndarray, t: float) -> RobotState:
+    def _ft(self, F_tip: np.ndarray) -> np.ndarray:
         X_C, X_T = self.X_C, self.X_T
         f_T = X_T.R.T @ F_tip[:3]
         m_T = X_T.R.T @ (F_tip[3:] + np.cross(X_C.p - X_T.p, F_tip[:3]))
-        ft = self.weight.weight_wrench_T(X_T.R) + np.concatenate((f_T, m_T))
+        return self.weight.weight_wrench_T(X_T.R) + np.concatenate((f_T, m_T))
+
+    def state(self, F_tip: np.ndarray, t: float) -> RobotState:
+        """Like sim.world (mj_step1/mj_step2): τ_J and the F/T sample belong to the last step."""
+        X_T = self.X_T
+        ft = self._ft(self.F_tip_last)  # (resolved with the current frames)
         return RobotState(
             q=self.q,
             dq=self.dq,
@@ -79,7 +85,7 @@ class LinearArm:
             gravity=G0,
             X_E=self.X_E,
             X_T=X_T,
-            X_C=X_C,
+            X_C=self.X_C,
             J_E=self.J_E,
             J_C=J0,
             v_C=self.v_C,
@@ -88,6 +94,7 @@ class LinearArm:
         )
 
     def step(self, tau: np.ndarray, F_tip: np.ndarray, F_hand: np.ndarray) -> None:
+        self.F_tip_last = F_tip  # what the F/T sensor reads for this step, at the next tick
         tau_ext = J0.T @ F_tip + self.J_E.T @ F_hand
         self.dq = self.dq + DT * (M0_INV @ (tau + tau_ext - G0))
         self.q = self.q + DT * self.dq
@@ -105,7 +112,7 @@ def simulate(ctrl, T, plan, hand=None, tip=None, kf=None, arm=None):
     """Closed loop; plan(t) -> Pose, hand(t)/tip(t) -> external wrenches. Returns the log."""
     arm = LinearArm() if arm is None else arm
     log = []
-    for k in range(int(round(T / DT))):
+    for k in range(round(T / DT)):
         t = k * DT
         F_tip = arm.tip_force() if tip is None else tip(t)
         F_hand = np.zeros(6) if hand is None else hand(t)
@@ -190,7 +197,7 @@ def press_tool(t: float) -> np.ndarray:
 def test_force_on_tool_moves_only_x_q(matched: bool) -> None:
     ctrl = ContactAdaptiveController(ControllerConfig(match_observer_filter=matched))
     log = simulate(ctrl, 0.7, rest, tip=press_tool, kf=KF_SCREW)
-    t, s, out, _ = log[-1]
+    _, s, out, _ = log[-1]
     np.testing.assert_allclose(out.F_ext_T[:3], press_tool(0.5)[:3], atol=1e-6)
     x_d = np.array([o.x_d for _, _, o, _ in log])
     if not matched:  # F_ext^E lags F_ext^T: a step leaks into x_d without the matched filter

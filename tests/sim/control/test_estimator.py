@@ -96,7 +96,7 @@ def _run_arm(F_ext: np.ndarray, t_on: float, t_end: float, amp: float = 0.3, hz:
     tau_prev = np.zeros(7)
     applied_prev = np.zeros(6)
     first = True
-    for k in range(int(round(t_end / DT))):
+    for k in range(round(t_end / DT)):
         t = k * DT
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, M)
@@ -259,7 +259,7 @@ def _pose(d: mujoco.MjData, site: int) -> Pose:
 
 @pytest.mark.parametrize("quat", ["1 0 0 0", "0 1 0 0", "0.3 0.8 -0.2 0.4", "0.7 0 0.7 0.1"])
 def test_tool_at_rest_reads_zero_and_sign_is_inferred(quat: str) -> None:
-    m, d = _tool_model(quat)
+    _, d = _tool_model(quat)
     X_T = _pose(d, 0)
     raw = d.sensordata.copy()  # MuJoCo: the sensor (parent) acting on the tool (child)
     assert infer_reading(raw, X_T.R, TOOL) == "sensor_on_tool"

@@ -1,0 +1,174 @@
+"""``cotwin run two-screws``: the paper's Fig. 7, the whole framework, headless.
+
+The simulated operator follows the GUI as a person would: places screw 1 (mating + 3 s hold),
+waits for "remove your hand", presses BUTTON_GO on the virtual button board; while the robot goes
+to the screw (S1) places screw 2; when the robot waits at the screw, couples the bit with the
+screw by pushing the robot (the controller's human term), presses GO (S2: drill, stroke along
+the axis, compliant K_f); when the screw is in and the robot has backed off, presses GO for the
+next screw, and so on; the last screw sends the robot to rest (S3).
+
+``--set rest_in=S1`` or ``rest_in=S2`` also presses REST once while the robot is in that state
+on screw 1 (moving to it / driving it); once at rest the operator presses GO again and the cell
+resumes (S1 to the same screw, coupling, S2 drives it on).
+
+Summary: ``success``, ``seed``, ``fsm_trace``, ``screws`` (per screw: ``seated``,
+``peak_force_z_n`` (F_ext^T along the screw axis in S2, 50 Hz low-passed), ``final_force_z_n``,
+``detection_error_mm``, ``normal_error_deg``, ``skeleton_error_mm``, ``human_correction_mm``),
+``force_curve_similarity`` (0..1: Pearson correlation of the two S2 force curves, resampled on
+the normalised S2 time, clipped at 0), ``over_damage_limit``, ``failure`` (why, if not success),
+``rest_at_rest`` (the REST trial reached the rest pose), ``min_clearance_m``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from sim.config import load_config
+from sim.fsm import FsmState, Phase
+from sim.operator import Couple, PlaceScrew, PressButton
+from sim.twin import Twin
+
+HOLES = (1, 4)
+FT_FILTER_HZ = 50.0
+TIME_LIMIT_S = 90.0
+
+
+def _similarity(a: np.ndarray, b: np.ndarray) -> float:
+    if len(a) < 10 or len(b) < 10:
+        return 0.0
+    x = np.linspace(0.0, 1.0, 200)
+    fa = np.interp(x, np.linspace(0.0, 1.0, len(a)), a)
+    fb = np.interp(x, np.linspace(0.0, 1.0, len(b)), b)
+    if fa.std() < 1e-9 or fb.std() < 1e-9:
+        return 0.0
+    return max(0.0, float(np.corrcoef(fa, fb)[0, 1]))
+
+
+def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
+    wall0 = time.perf_counter()
+    ov = dict(overrides or {})
+    rest_in = ov.pop("rest_in", None)
+    if rest_in not in (None, "S1", "S2"):
+        raise ValueError(f"rest_in must be S1 or S2, got {rest_in!r}")
+    cfg = load_config(ov)
+    tw = Twin(cfg, seed)
+    w, op = tw.world, tw.operator
+    dt = tw.dt
+    alpha = dt / (dt + 1.0 / (2 * np.pi * FT_FILTER_HZ))
+    curves: dict[int, list[float]] = {h: [] for h in HOLES}
+    f_filt = 0.0
+    coupled: set[int] = set()
+    detected: dict[int, dict[str, Any]] = {}
+    placed_second = False
+    rest_done = rest_in is None
+    rest_reached = False
+    failure: str | None = None
+    min_clear = np.inf
+    hole_of = {f"screw-{h}": h for h in HOLES}
+
+    op.place_screw(HOLES[0])
+    n_max = int(TIME_LIMIT_S / dt)
+    for _ in range(n_max):
+        tw.advance()
+        fo = tw.fsm.outputs
+        for det in tw.perception.detections:
+            detected.setdefault(det["hole"], det)
+        cur = hole_of.get(fo.screw_id or "")
+        # S2 force curve of the current screw
+        out = tw.last_output
+        if out is not None and fo.state is FsmState.S2 and fo.phase is Phase.DRIVING:
+            z = w.screw_frame(cur).R[:, 2] if cur is not None else np.array([0, 0, 1.0])
+            f_filt += alpha * (float(out.F_ext_T[:3] @ z) - f_filt)
+            if cur is not None:
+                curves[cur].append(f_filt)
+        # clearance of the bit tip above the plate outside S2 (no collision on the way)
+        if fo.state is not FsmState.S2:
+            tip = w.pose(w.site_C).p
+            hole_frame = w.hole_frame(HOLES[0])
+            min_clear = min(min_clear, float((tip - hole_frame.p) @ hole_frame.R[:, 2]))
+        if tw.fault:
+            failure = f"fault: {tw.fault}"
+            break
+        if op.busy:
+            continue
+        # -- the operator reads the GUI and acts --------------------------------------------
+        if not rest_done and fo.state.value == rest_in and cur == HOLES[0] and (
+            fo.phase in (Phase.MOVING, Phase.DRIVING)
+        ):
+            if rest_in == "S1" or tw.world.drive.screws[HOLES[0]].engaged:
+                op.press("REST")
+                rest_done = True
+                continue
+        if fo.state is FsmState.IDLE and fo.at_rest and rest_done and rest_in and not rest_reached:
+            rest_reached = True
+            coupled.discard(HOLES[0])
+        if fo.state is FsmState.IDLE and fo.queue:
+            op.press("GO")
+            if not placed_second:
+                placed_second = True
+                op.place_screw(HOLES[1])
+            continue
+        if fo.state is FsmState.S1 and fo.phase is Phase.COUPLING and cur is not None:
+            if cur not in coupled:
+                coupled.add(cur)
+                op.couple(cur)
+            else:
+                op.press("GO")
+            continue
+        if fo.state is FsmState.IDLE and fo.at_rest and not fo.queue and len(tw.fsm.seated) == 2:
+            break
+    else:
+        failure = failure or f"not finished within {TIME_LIMIT_S} s of simulated time"
+
+    seated = [bool(w.drive.seated(w.data, h)) for h in HOLES]
+    screws = []
+    for h in HOLES:
+        c = np.asarray(curves[h])
+        det = detected.get(h, {})
+        screws.append(
+            {
+                "hole": h,
+                "seated": bool(w.drive.seated(w.data, h)),
+                "peak_force_z_n": float(c.max()) if c.size else None,
+                "final_force_z_n": float(c[-200:].mean()) if c.size else None,
+                "detection_error_mm": det.get("detection_error_mm"),
+                "normal_error_deg": det.get("normal_error_deg"),
+                "skeleton_error_mm": det.get("skeleton_error_mm"),
+                "human_correction_mm": 1e3 * op.log.corrections[h]
+                if h in op.log.corrections
+                else None,
+            }
+        )
+    peaks = [s["peak_force_z_n"] or 0.0 for s in screws]
+    over = any(p > cfg.damage_limit_n for p in peaks)
+    if failure is None and not all(seated):
+        failure = f"screws not seated: {[h for h, s in zip(HOLES, seated, strict=True) if not s]}"
+    if failure is None and over:
+        failure = "axial force over the damage limit"
+    if failure is None and op.log.couple_failures:
+        failure = f"coupling failed on holes {op.log.couple_failures}"
+    if failure is None and rest_in and not rest_reached:
+        failure = "REST did not reach the rest pose"
+    return {
+        "success": failure is None,
+        "seed": seed,
+        "failure": failure,
+        "fsm_trace": tw.fsm.trace,
+        "screws": screws,
+        "force_curve_similarity": _similarity(np.asarray(curves[HOLES[0]]),
+                                              np.asarray(curves[HOLES[1]])),
+        "over_damage_limit": over,
+        "rest_in": rest_in,
+        "rest_at_rest": rest_reached if rest_in else None,
+        "min_clearance_m": float(min_clear),
+        "cam_outs": w.drive.cam_out_count,
+        "events": [e.message for e in tw.events if e.kind in ("fsm", "ignored", "fault")][-40:],
+        "sim_time_s": w.t,
+        "wall_time_s": time.perf_counter() - wall0,
+    }
+
+
+__all__ = ["Couple", "PlaceScrew", "PressButton", "run"]
