@@ -2,6 +2,7 @@
 
     cotwin run SCENARIO [--json] [--seed N] [--controller adaptive|impedance] [--set KEY=VALUE ...]
     cotwin compare [--json] [--plot FILE.png] [--kf 0.001,0.003,...]
+    cotwin sweep SCENARIO [--seeds 20] [--workers N] [--json] [--set KEY=VALUE ...]
     cotwin serve [--host 127.0.0.1] [--port 8000] [--viser-port 8080] [--speed 1.0]
 
 ``run`` and ``compare`` are headless (no server, no web imports): one JSON object on stdout with
@@ -76,6 +77,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sim.scenarios.sweep import sweep
+
+    result = sweep(args.scenario, args.seeds, _parse_sets(args.set), args.workers)
+    _print(result, args.json)
+    return 0
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from server.app import serve
 
@@ -108,6 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--kf", default=None, help="comma-separated K_f z values [m/N]")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     c.set_defaults(func=_cmd_compare)
+
+    w = sub.add_parser("sweep", help="run a scenario over seeds 0..N-1 in worker processes")
+    w.add_argument("scenario", choices=sorted(REGISTRY))
+    w.add_argument("--seeds", type=int, default=20)
+    w.add_argument("--workers", type=int, default=None, help="default: one per core")
+    w.add_argument("--json", action="store_true")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    w.set_defaults(func=_cmd_sweep)
 
     s = sub.add_parser("serve", help="the live twin: GUI, REST, WebSocket, 3D view")
     s.add_argument("--host", default="127.0.0.1")

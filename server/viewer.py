@@ -74,8 +74,8 @@ class ViewerService:
 
         @server.on_client_connect
         def _(client: Any) -> None:
-            client.camera.position = (0.8, -1.1, 0.75)
-            client.camera.look_at = (0.5, 0.0, 0.12)
+            client.camera.position = (0.25, -1.05, 0.75)
+            client.camera.look_at = (0.5, 0.0, 0.1)
 
         self.overlays = Overlays(server, model, names)
         self._gizmo = server.scene.add_transform_controls(

@@ -28,7 +28,13 @@ function push(buf, t, a, b) {
   }
 }
 
-function makePlot(el, title, series, height) {
+// Auto-scale, but never narrower than ±minSpan around zero (tiny noise stays flat).
+const rangeAtLeast = (minSpan) => (_u, min, max) => [
+  Math.min(min ?? 0, -minSpan),
+  Math.max(max ?? 0, minSpan),
+];
+
+function makePlot(el, title, series, height, minSpan) {
   const width = Math.max(200, el.clientWidth || 400);
   const opts = {
     title,
@@ -36,7 +42,7 @@ function makePlot(el, title, series, height) {
     height,
     legend: { live: false },
     cursor: { show: false },
-    scales: { x: { time: false } },
+    scales: { x: { time: false }, y: { range: rangeAtLeast(minSpan) } },
     axes: [
       { stroke: "#9aa4b2", grid: { stroke: "#2a3140" }, label: "sim time [s]" },
       { stroke: "#9aa4b2", grid: { stroke: "#2a3140" } },
@@ -58,6 +64,7 @@ export class Charts {
         { label: "|F_H|", stroke: "#4da3ff", width: 2 },
       ],
       200,
+      5,
     );
     this.energyPlot = makePlot(
       energyEl,
@@ -67,6 +74,7 @@ export class Charts {
         { label: "|F_ext^E|", stroke: "#c792ea", width: 1 },
       ],
       150,
+      0.05,
     );
     this.dirty = false;
     this.points = 0;

@@ -44,20 +44,38 @@ function onTelemetry(msg) {
   window.__cotwin.chartRedraws = charts.redraws;
 }
 
-function setViewer(port) {
+// The embedded 3D view; "?view=off" (or the hide button) leaves it out: a software-rendered
+// WebGL scene is heavy for a small tablet, and the "open" link still opens it in its own tab.
+let viewerUrl = null;
+let viewerOn = new URLSearchParams(location.search).get("view") !== "off";
+
+function showViewer() {
   const frame = $("[data-testid=viewer]");
   const missing = $("[data-testid=viewer-missing]");
-  if (!port) {
+  const toggle = $("[data-testid=viewer-toggle]");
+  toggle.textContent = viewerOn ? "hide" : "show";
+  if (!viewerUrl || !viewerOn) {
     frame.hidden = true;
+    frame.removeAttribute("src");
     missing.hidden = false;
+    missing.textContent = viewerUrl ? "3D view hidden" : "3D view not running";
     return;
   }
-  const url = `${location.protocol}//${location.hostname}:${port}/`;
-  if (frame.getAttribute("src") !== url) frame.src = url;
-  $("[data-testid=viewer-link]").href = url;
+  if (frame.getAttribute("src") !== viewerUrl) frame.src = viewerUrl;
   frame.hidden = false;
   missing.hidden = true;
 }
+
+function setViewer(port) {
+  viewerUrl = port ? `${location.protocol}//${location.hostname}:${port}/` : null;
+  if (viewerUrl) $("[data-testid=viewer-link]").href = viewerUrl;
+  showViewer();
+}
+
+$("[data-testid=viewer-toggle]").addEventListener("click", () => {
+  viewerOn = !viewerOn;
+  showViewer();
+});
 
 const conn = new Connection({
   onTelemetry,
@@ -111,6 +129,12 @@ $("[data-testid=sim-speed]").addEventListener("change", async (ev) => {
 });
 
 setupPad($("[data-testid=pad]"), conn, showError);
+
+// The twin's recent events, so that a page opened mid-run shows what happened.
+fetch("/api/state")
+  .then((r) => r.json())
+  .then((st) => (st.events ?? []).forEach((ev) => panels.logEvent(ev)))
+  .catch(() => {});
 
 // The 3D view's port also comes from /api/info (in case the hello was missed).
 fetch("/api/info")

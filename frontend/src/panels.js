@@ -4,7 +4,7 @@
 // Telemetry fields used (the twin's snapshot): fsm_state ("IDLE" | "S1" | "S2" | "S3"),
 // fsm_phase, instruction, current_screw ("screw-<hole>" | null), queue (ids), screws (placed
 // screws: hole, id, depth_mm, engaged, seated), vision (hold_state "idle" | "holding" |
-// "remove_hand", hold_countdown_s, detections [{hole, position, normal, ...}], last_error,
+// "detected" | "remove_hand", hold_countdown_s, detections [{hole, position, normal, ...}], last_error,
 // buttons {GO, REST} dwell progress), drill (on, speed_rpm, clutch_slipping), F_ext_T, F_ext_E,
 // F_H, E (6-vectors, N / N·m), x, x_c (p + quat), fault (text | null).
 
@@ -44,6 +44,9 @@ export function detectionText(vision) {
   const hold = vision.hold_countdown_s;
   if (vision.hold_state === "holding" && typeof hold === "number") {
     return { text: `hold the screw still: ${hold.toFixed(1)} s`, cls: "hold" };
+  }
+  if (vision.hold_state === "detected") {
+    return { text: "hold complete: locating the screw…", cls: "hold" };
   }
   if (vision.hold_state === "remove_hand") {
     return { text: "screw detected: remove your hand", cls: "remove" };
@@ -91,6 +94,7 @@ export class Panels {
       log: $("[data-testid=event-log]"),
     };
     this.lastQueue = "";
+    this.logged = new Set();
   }
 
   render(msg) {
@@ -171,6 +175,10 @@ export class Panels {
   }
 
   logEvent(ev) {
+    const key = JSON.stringify(ev);
+    if (this.logged.has(key)) return; // the start-up history and the live stream overlap
+    this.logged.add(key);
+    if (this.logged.size > 5000) this.logged = new Set([key]);
     const li = document.createElement("li");
     const kind = ev.kind ?? "event";
     li.dataset.kind = kind;

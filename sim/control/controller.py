@@ -16,6 +16,9 @@ One :meth:`ContactAdaptiveController.update` per 1 ms tick:
    at the new state is one tick ahead: set it True, F_H then uses the filtered F/T of the
    previous tick so that the two still cancel exactly.
 4. x_c = x_p ⊕ (x_d + x_q), ẋ_c = ẋ_p + ẋ_d + ẋ_q  (Eqs. (5), (6), (7), (8)), see adaptive.py.
+   The tool term gets F_ext^T about X_C through a first-order low-pass (``tool_filter_hz``,
+   default 5 Hz): x_q = K_f4 F_ext^T closes an algebraic loop of gain ≈ K_d·K_f4 = 3 through the
+   stiff bit-screw contact, unstable on the sampled system without it.
 5. τ of the Cartesian impedance at X_C towards (x_c, ẋ_c), Eq. (4), see impedance.py.
 
 ``mode="impedance"`` is the baseline of the paper's Fig. 6: the estimators still run (their
@@ -137,6 +140,7 @@ class ContactAdaptiveController:
         self._wmap = self.wrench_map.map
         self._tool_two = self.tool.external_two
         self._law_update = self.law.update
+        self._tool_lpf = self._tool_filter.update
         self._torque = self.impedance.torque
         self._tick = 0
         self._phi_last = (0.0, 0.0, 0.0)
@@ -214,7 +218,7 @@ class ContactAdaptiveController:
         v_c: Vec | None
         if self._mode == "adaptive":
             law = self.law
-            x_d, x_q, E = law.update(F_H, self._tool_filter.update(F_TC), kf_B)
+            x_d, x_q, E = self._law_update(F_H, self._tool_lpf(F_TC), kf_B)
             p_c = x_p.p + E[:3]
             _, _, _, a, b, c = E.tolist()
             th2 = a * a + b * b + c * c

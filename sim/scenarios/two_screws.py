@@ -7,16 +7,18 @@ screw by pushing the robot (the controller's human term), presses GO (S2: drill,
 the axis, compliant K_f); when the screw is in and the robot has backed off, presses GO for the
 next screw, and so on; the last screw sends the robot to rest (S3).
 
-``--set rest_in=S1`` or ``rest_in=S2`` also presses REST once while the robot is in that state
-on screw 1 (moving to it / driving it); once at rest the operator presses GO again and the cell
-resumes (S1 to the same screw, coupling, S2 drives it on).
+``--set rest_in=S1`` or ``rest_in=S2`` also presses REST (on the GUI, instantly) once while the
+robot is in that state on screw 1 (moving to it / with the screw half-driven); once at rest the
+operator presses GO again and the cell resumes (S1 to the same screw, coupling, S2 drives it on).
+The second screw is placed after that trial.
 
 Summary: ``success``, ``seed``, ``fsm_trace``, ``screws`` (per screw: ``seated``,
 ``peak_force_z_n`` (F_ext^T along the screw axis in S2, 50 Hz low-passed), ``final_force_z_n``,
 ``detection_error_mm``, ``normal_error_deg``, ``skeleton_error_mm``, ``human_correction_mm``),
 ``force_curve_similarity`` (0..1: Pearson correlation of the two S2 force curves, resampled on
 the normalised S2 time, clipped at 0), ``over_damage_limit``, ``failure`` (why, if not success),
-``rest_at_rest`` (the REST trial reached the rest pose), ``min_clearance_m``.
+``rest_at_rest`` (the REST trial reached the rest pose), ``min_clearance_m`` (bit tip above the
+plate outside S2), ``collision_ticks`` (ticks with the robot or drill touching table or plate).
 """
 
 from __future__ import annotations
@@ -67,6 +69,9 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     rest_reached = False
     failure: str | None = None
     min_clear = np.inf
+    collisions = 0
+    m = w.model
+    env_geoms = {m.geom("table").id, m.geom("plate_g").id}
     hole_of = {f"screw-{h}": h for h in HOLES}
 
     op.place_screw(HOLES[0])
@@ -89,25 +94,33 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             tip = w.pose(w.site_C).p
             hole_frame = w.hole_frame(HOLES[0])
             min_clear = min(min_clear, float((tip - hole_frame.p) @ hole_frame.R[:, 2]))
+        for c in w.data.contact[: w.data.ncon]:  # robot or drill against the table or plate
+            if c.geom1 in env_geoms or c.geom2 in env_geoms:
+                collisions += 1
         if tw.fault:
             failure = f"fault: {tw.fault}"
             break
+        # -- an emergency REST from the GUI (instant, unlike the 1 s dwell of the marker) ------
+        if not rest_done and fo.state.value == rest_in and cur == HOLES[0]:
+            driving = fo.phase is Phase.DRIVING and w.drive.screws[HOLES[0]].engaged
+            moving = fo.phase is Phase.MOVING and fo.state is FsmState.S1
+            if (rest_in == "S1" and moving) or (rest_in == "S2" and driving):
+                # halfway: S1 some time into the move, S2 with the screw half-driven
+                depth = float(w.data.qpos[w.drive.screws[HOLES[0]].depth_q])
+                half = cfg.world.screw.length_m / 2
+                if rest_in == "S1" or depth > half:
+                    tw.press("REST", source="gui")
+                    rest_done = True
+                    continue
         if op.busy:
             continue
         # -- the operator reads the GUI and acts --------------------------------------------
-        if not rest_done and fo.state.value == rest_in and cur == HOLES[0] and (
-            fo.phase in (Phase.MOVING, Phase.DRIVING)
-        ):
-            if rest_in == "S1" or tw.world.drive.screws[HOLES[0]].engaged:
-                op.press("REST")
-                rest_done = True
-                continue
         if fo.state is FsmState.IDLE and fo.at_rest and rest_done and rest_in and not rest_reached:
             rest_reached = True
             coupled.discard(HOLES[0])
         if fo.state is FsmState.IDLE and fo.queue:
             op.press("GO")
-            if not placed_second:
+            if not placed_second and rest_done:
                 placed_second = True
                 op.place_screw(HOLES[1])
             continue
@@ -146,6 +159,8 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     over = any(p > cfg.damage_limit_n for p in peaks)
     if failure is None and not all(seated):
         failure = f"screws not seated: {[h for h, s in zip(HOLES, seated, strict=True) if not s]}"
+    if failure is None and collisions:
+        failure = f"the robot touched the table or plate ({collisions} ticks)"
     if failure is None and over:
         failure = "axial force over the damage limit"
     if failure is None and op.log.couple_failures:
@@ -164,6 +179,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "rest_in": rest_in,
         "rest_at_rest": rest_reached if rest_in else None,
         "min_clearance_m": float(min_clear),
+        "collision_ticks": collisions,
         "cam_outs": w.drive.cam_out_count,
         "events": [e.message for e in tw.events if e.kind in ("fsm", "ignored", "fault")][-40:],
         "sim_time_s": w.t,

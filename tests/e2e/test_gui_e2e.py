@@ -29,7 +29,9 @@ def page(cotwin_server: Any, browser_context: Any) -> Any:
     pg = browser_context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
-    pg.goto(cotwin_server.url + "/")
+    # The GUI's logic without the embedded 3D view (software WebGL would eat the small CI
+    # machine's CPU); test_the_3d_view_renders loads the page with it.
+    pg.goto(cotwin_server.url + "/?view=off")
     pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=20_000)
     pg.errors = errors
     return pg
@@ -43,9 +45,13 @@ def test_page_shows_live_state(page: Any) -> None:
     assert _text(page, "fsm-state") in {"IDLE", "S1", "S2", "S3"}
     t0 = float(_text(page, "sim-time"))
     _until(lambda: float(_text(page, "sim-time")) > t0 + 0.3, 5, "the sim clock to advance")
-    time.sleep(2.1)  # two full one-second counting windows
-    rate = page.evaluate("window.__cotwinConn.rate")
-    assert rate >= 40, f"{rate} telemetry messages/s in the page"
+    time.sleep(1.0)
+    n0, t0 = page.evaluate("window.__cotwin.count"), time.monotonic()
+    time.sleep(3.0)
+    rate = (page.evaluate("window.__cotwin.count") - n0) / (time.monotonic() - t0)
+    # The server sends ~60/s (≥ 40/s is asserted for WebSocket clients in tests/server); a
+    # software-rendering headless browser on a small CI box may drop stale frames.
+    assert rate >= 25, f"{rate:.0f} telemetry messages/s in the page"
     assert page.locator("[data-testid=place-hole-0]").count() == 1
     assert not page.errors, page.errors
 
@@ -71,10 +77,27 @@ def test_reconnects_by_itself(page: Any) -> None:
 
 
 def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) -> None:
+    # Record every text the detection line shows (the hold and "remove your hand" are brief).
+    page.evaluate(
+        """() => {
+        const el = document.querySelector('[data-testid=detection-status]');
+        window.__seen = [];
+        new MutationObserver(() => window.__seen.push(el.textContent)).observe(
+            el, {childList: true, characterData: true, subtree: true});
+    }"""
+    )
     page.locator("[data-testid=place-hole-1]").click()
     _until(lambda: cotwin_server.state()["screws"], 5, "the screw to be placed")
-    _until(lambda: cotwin_server.state()["queue"], 30, "the vision to detect the screw", 0.25)
+    _until(lambda: cotwin_server.state()["queue"], 30, "the vision to detect the screw", 0.2)
     _until(lambda: "queued" in _text(page, "screw-queue"), 5, "the queue to show it")
+    assert "detected at" in _text(page, "screw-queue")
+    _until(
+        lambda: any("remove your hand" in t for t in page.evaluate("window.__seen")),
+        3,
+        "the GUI to say the hand can be removed",
+    )
+    seen = page.evaluate("window.__seen")
+    assert any(t.startswith("hold the screw still") for t in seen), seen
     page.locator("[data-testid=btn-go]").click()
     _until(lambda: _text(page, "fsm-state") == "S1", 5, "GO → S1")
     assert "BUTTON_GO" in _text(page, "button-confirm")
@@ -111,32 +134,31 @@ def _canvas_is_drawn(png: bytes) -> bool:
     return max(ImageStat.Stat(img).stddev) > 8.0
 
 
-def test_the_3d_view_renders(
-    page: Any, cotwin_server: Any, browser_context: Any, artifacts: Path
-) -> None:
+def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts: Path) -> None:
+    page = browser_context.new_page()
+    page.goto(cotwin_server.url + "/")
     frame_el = page.locator("[data-testid=viewer]")
-    src = frame_el.get_attribute("src")
-    assert src == f"http://127.0.0.1:{cotwin_server.viser_port}/"
+    want = f"http://127.0.0.1:{cotwin_server.viser_port}/"
+    _until(lambda: frame_el.get_attribute("src") == want, 10, "the iframe to point at viser")
     frame = page.frame_locator("[data-testid=viewer]")
     frame.locator("canvas").first.wait_for(timeout=30_000)
-    time.sleep(3.0)  # the scene streams in
-    page.screenshot(path=str(artifacts / "e2e_gui.png"), full_page=True)
-    viser_page = browser_context.new_page()
-    viser_page.set_viewport_size({"width": 1000, "height": 750})
-    viser_page.goto(src)
-    viser_page.locator("canvas").first.wait_for(timeout=30_000)
     shot = b""
 
     def drawn() -> bool:
         nonlocal shot
-        shot = viser_page.locator("canvas").first.screenshot()
+        shot = frame.locator("canvas").first.screenshot(timeout=20_000)
         return _canvas_is_drawn(shot)
 
-    _until(drawn, 30, "the 3D view to draw the cell", 1.0)
+    _until(drawn, 45, "the embedded 3D view to draw the cell", 1.0)
     (artifacts / "e2e_viser.png").write_bytes(shot)
-    health = cotwin_server.api.get("/api/health").json()
-    assert health["viewer"] is True
-    viser_page.close()
+    page.screenshot(path=str(artifacts / "e2e_gui.png"), full_page=True)
+    # Hidden on demand (the iframe is unloaded), shown again.
+    page.locator("[data-testid=viewer-toggle]").click()
+    assert frame_el.get_attribute("src") is None
+    page.locator("[data-testid=viewer-toggle]").click()
+    assert frame_el.get_attribute("src") == want
+    assert cotwin_server.api.get("/api/health").json()["viewer"] is True
+    page.close()
 
 
 @pytest.mark.parametrize("size", [(820, 1180), (390, 844)], ids=["tablet", "phone"])
@@ -146,7 +168,7 @@ def test_layout_fits_small_screens(
     pg = browser_context.new_page()
     try:
         pg.set_viewport_size({"width": size[0], "height": size[1]})
-        pg.goto(cotwin_server.url + "/")
+        pg.goto(cotwin_server.url + "/?view=off")
         pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=20_000)
         overflow = pg.evaluate("document.documentElement.scrollWidth - window.innerWidth")
         assert overflow <= 1, f"{overflow} px of horizontal scroll at {size}"

@@ -62,7 +62,7 @@ class LinearArm:
         if not self.wall:
             return np.zeros(6)
         pen = self.wall_z - self.X_C.p[2]
-        f = max(0.0, 2e4 * pen - 50.0 * self.v_C[2]) if pen > 0.0 else 0.0
+        f = max(0.0, 2e4 * pen - 150.0 * self.v_C[2]) if pen > 0.0 else 0.0  # ζ ≈ 0.3
         return np.array([0.0, 0.0, f, 0.0, 0.0, 0.0])
 
     def _ft(self, F_tip: np.ndarray) -> np.ndarray:
