@@ -151,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `cotwin run ... | head`
+        return 0
 
 
 if __name__ == "__main__":

@@ -118,6 +118,7 @@ class Operator:
         self.root = world.data.mocap_pos[world.torso_mocap].copy() - np.array([0.0, 0.0, 0.2])
         kp = hand_keypoints(HandTruth(np.zeros(3), self.palm_normal, 1.0, self.fingers))
         self._palm_offset = palm_centre(kp)  # wrist → palm centre of the open hand
+        self._shown_open = -1.0
         self.hand_target = HAND_HOME.copy()
         self.log = OperatorLog()
         self.detection_ack = False  # set by the twin when vision says "remove your hand"
@@ -200,7 +201,9 @@ class Operator:
 
     def _move_hand(self, dt: float) -> None:
         d = self.hand_target - self.hand
-        n = float(np.linalg.norm(d))
+        n = math.sqrt(float(d @ d))
+        if n == 0.0 and self._shown_open == self.hand_open:
+            return  # nothing moved: the mocap body is where it was
         step = self.cfg.hand_speed_m_s * dt
         self.hand = self.hand_target.copy() if n <= step else self.hand + d * (step / n)
         self._set_hand(self.hand)
@@ -214,6 +217,7 @@ class Operator:
 
     def _set_hand(self, p: np.ndarray) -> None:
         del p
+        self._shown_open = self.hand_open
         self.world.data.mocap_pos[self.world.hand_mocap] = self.wrist
 
     def hand_at_target(self) -> bool:

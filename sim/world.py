@@ -185,6 +185,8 @@ class World:
         self._tau_J = np.zeros(N_ARM)
         self._ft = np.zeros(6)
         self._grav = np.zeros(m.nv)
+        self._qvel_buf = np.zeros(m.nv)
+        self._A_diag = np.diag(self.armature)
         self.human: HumanWrench | None = None
         self.reset()
 
@@ -234,19 +236,22 @@ class World:
         """What the controller measures this tick (valid after mj_step1, i.e. between steps)."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
-        M = self._M[self.vs, self.vs] - np.diag(self.armature)
+        M = self._M[self.vs, self.vs] - self._A_diag  # link side: rotor inertia removed
         bias = d.qfrc_bias[self.vs].copy()
         # g(q): bias at zero velocity (mj_rne with the velocities zeroed for one call).
-        qvel = d.qvel.copy()
+        qvel = self._qvel_buf
+        np.copyto(qvel, d.qvel)
         d.qvel[:] = 0.0
         mujoco.mj_rne(m, d, 0, self._grav)
-        d.qvel[:] = qvel
-        JE = self.jacobian(self.site_E, self._JE).copy()
-        JC = self.jacobian(self.site_C, self._JC).copy()
-        dq = d.qvel[self.vs].copy()
+        np.copyto(d.qvel, qvel)
+        JE = self.jacobian(self.site_E, np.empty((6, N_ARM)))
+        JC = self.jacobian(self.site_C, np.empty((6, N_ARM)))
+        dq = qvel[self.vs].copy()
         # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
         # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
-        ft = -np.concatenate((d.sensordata[self.ft_f], d.sensordata[self.ft_t]))
+        ft = np.empty(6)
+        np.negative(d.sensordata[self.ft_f], out=ft[:3])
+        np.negative(d.sensordata[self.ft_t], out=ft[3:])
         if self.config.ft_noise_n > 0:
             ft[:3] += self.rng.normal(0.0, self.config.ft_noise_n, 3)
             ft[3:] += self.rng.normal(0.0, self.config.ft_noise_n * 0.01, 3)
