@@ -8,11 +8,13 @@ connects the clients from this process (asyncio), measures for ``duration_s`` an
 * ``ws_msgs_per_s_per_client``: mean telemetry messages per second and client (``_min`` too);
 * ``ws_latency_p50_ms`` / ``ws_latency_p99_ms``: from the tick that produced a frame
   (``t_wall_tick``) to its arrival in a client, all clients pooled (same host, same clock);
-* ``go_latency_ms``: from sending GO (WebSocket command) to the first telemetry frame showing
-  the FSM's answer: a screw is placed and detected first, so GO starts S1
+* ``go_latency_ms``: median over ``go_repeats`` presses (``_max_ms`` too) of the time from
+  sending GO (WebSocket command) to the first telemetry frame showing the FSM's new state: a
+  screw is placed and detected first, then GO (IDLE → S1) and REST (back home) alternate
   (``go_latency_kind = "fsm_state"``); if the vision finds no screw within the wait, GO is
-  pressed anyway and the FSM's reaction event ("ignored: no screw detected") is timed instead
-  (``go_latency_kind = "fsm_event"``).
+  pressed once anyway and the FSM's reaction event ("ignored: no screw detected") is timed
+  instead (``go_latency_kind = "fsm_event"``). Expect about one tick plus up to one frame
+  period (1/60 s) plus the loopback.
 
 The viser clients are raw WebSocket clients speaking viser's subprotocol: they receive (and
 count) every scene update the server sends, which is the server-side cost of a viewer; the
@@ -148,23 +150,39 @@ async def _until(cond: Any, timeout: float, every: float = 0.01) -> bool:
     return False
 
 
-async def _go_latency(srv: _Server, probe: _WsClient, ws: ClientConnection) -> tuple[float, str]:
-    """Place a screw, wait for its detection, press GO; time GO → the FSM's answer."""
+async def _press(probe: _WsClient, ws: ClientConnection, button: str, cid: str) -> float:
+    """Send a button press; ms until a telemetry frame shows another FSM state (nan if none)."""
+    before = probe.last.get("fsm_state")
+    t0 = time.time()
+    await ws.send(json.dumps({"type": "command", "id": cid, "name": button, "args": {}}))
+    ok = await _until(lambda: probe.last.get("fsm_state") != before, 5.0, 0.0005)
+    return (time.time() - t0) * 1e3 if ok else float("nan")
+
+
+async def _go_latency(
+    srv: _Server, probe: _WsClient, ws: ClientConnection, repeats: int
+) -> tuple[list[float], str]:
+    """Place a screw, wait for its detection, then ``repeats`` × (GO → S1, REST → home)."""
     await asyncio.to_thread(srv.api.post, "/api/screws", json={"hole": 1})
     detected = await _until(lambda: bool(probe.last.get("queue")), 20.0, 0.05)
-    before = probe.last.get("fsm_state")
-    n_events = len(probe.events)
-    t0 = time.time()
-    await ws.send(json.dumps({"type": "command", "id": "go", "name": "go", "args": {}}))
-    if detected:
-        ok = await _until(lambda: probe.last.get("fsm_state") != before, 5.0, 0.0005)
-        return ((time.time() - t0) * 1e3 if ok else float("nan")), "fsm_state"
-    ok = await _until(lambda: len(probe.events) > n_events, 5.0, 0.0005)
-    t1 = probe.events[n_events][0] if ok else float("nan")
-    return (t1 - t0) * 1e3, "fsm_event"
+    if not detected:
+        n_events = len(probe.events)
+        t0 = time.time()
+        await ws.send(json.dumps({"type": "command", "id": "go", "name": "go", "args": {}}))
+        ok = await _until(lambda: len(probe.events) > n_events, 5.0, 0.0005)
+        return [(probe.events[n_events][0] - t0) * 1e3 if ok else float("nan")], "fsm_event"
+    out: list[float] = []
+    for i in range(repeats):
+        await _until(lambda: probe.last.get("fsm_state") == "IDLE", 20.0, 0.01)
+        out.append(await _press(probe, ws, "go", f"go{i}"))
+        await asyncio.sleep(0.2)
+        await _press(probe, ws, "rest", f"rest{i}")
+    return out, "fsm_state"
 
 
-async def _bench(srv: _Server, duration_s: float, n_ws: int, n_viser: int) -> dict[str, Any]:
+async def _bench(
+    srv: _Server, duration_s: float, n_ws: int, n_viser: int, go_repeats: int
+) -> dict[str, Any]:
     stop = asyncio.Event()
     clients = [_WsClient() for _ in range(n_ws)]
     sockets: list[ClientConnection] = []
@@ -189,7 +207,7 @@ async def _bench(srv: _Server, duration_s: float, n_ws: int, n_viser: int) -> di
         v0 = list(viser_counts)
         await asyncio.sleep(1.0)
         viser_rate = [b - a for a, b in zip(v0, viser_counts, strict=True)]
-        go_ms, go_kind = await _go_latency(srv, clients[0], sockets[0])
+        go_ms, go_kind = await _go_latency(srv, clients[0], sockets[0], go_repeats)
     finally:
         stop.set()
         await asyncio.gather(*tasks, return_exceptions=True)
@@ -208,19 +226,23 @@ async def _bench(srv: _Server, duration_s: float, n_ws: int, n_viser: int) -> di
         "ws_latency_p50_ms": round(_percentile(lat, 50), 3),
         "ws_latency_p99_ms": round(_percentile(lat, 99), 3),
         "viser_msgs_per_s_per_client": round(statistics.fmean(viser_rate), 1) if n_viser else 0,
-        "go_latency_ms": round(go_ms, 2),
+        "go_latency_ms": round(statistics.median(go_ms), 2),
+        "go_latency_max_ms": round(max(go_ms), 2),
+        "go_latency_samples": len(go_ms),
         "go_latency_kind": go_kind,
         "live_window_s": round(window, 2),
     }
 
 
-def run_live_bench(duration_s: float = 10.0, n_ws: int = 10, n_viser: int = 2) -> dict[str, Any]:
-    """Run the live benchmark (about ``duration_s`` + 15 s) and return its figures."""
+def run_live_bench(
+    duration_s: float = 10.0, n_ws: int = 10, n_viser: int = 2, go_repeats: int = 5
+) -> dict[str, Any]:
+    """Run the live benchmark (about ``duration_s`` + 30 s) and return its figures."""
     with tempfile.TemporaryDirectory(prefix="cotwin-bench-") as tmp:
         srv = _Server(Path(tmp))
         try:
             srv.wait_ready()
-            return asyncio.run(_bench(srv, duration_s, n_ws, n_viser))
+            return asyncio.run(_bench(srv, duration_s, n_ws, n_viser, go_repeats))
         finally:
             srv.stop()
 

@@ -74,7 +74,7 @@ class ViewerService:
 
         @server.on_client_connect
         def _(client: Any) -> None:
-            client.camera.position = (0.25, -1.05, 0.75)
+            client.camera.position = (0.55, -1.15, 0.8)
             client.camera.look_at = (0.5, 0.0, 0.1)
 
         self.overlays = Overlays(server, model, names)

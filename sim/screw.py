@@ -376,9 +376,10 @@ class SeatDetector:
     """Tells that the screw has seated from what the cell can sense, not from a timer.
 
     Either the drill's clutch slips while the bit is engaged for ``slip_s``, or the screw has
-    stalled (advanced less than ``stall_m`` over ``window_s``) with the drill running, after the
-    bit has driven it (engaged, and 0.5 mm of advance since the drill started) (a seated screw that makes the bit ratchet out of the socket
-    stalls too). Feed it once a tick with the screw's depth.
+    stalled (advanced less than ``stall_m`` over ``window_s``) with the drill running after the
+    bit has driven it (engaged, and 0.5 mm of advance since the drill started): a seated screw
+    that makes the bit ratchet out of the socket stalls too. Feed it once a tick with the
+    screw's depth.
     """
 
     def __init__(

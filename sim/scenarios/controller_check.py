@@ -1,6 +1,7 @@
 """``cotwin run controller-check``: the paper's Fig. 5 controller validation with a simulated hand.
 
-The robot first moves to a check pose (bit tip at CHECK_POSITION), then holds it (x_p fixed) under the contact-adaptive controller, K_f compliant along
+The robot first moves to a check pose (bit tip at CHECK_POSITION), then holds it (x_p fixed)
+under the contact-adaptive controller, K_f compliant along
 the bit axis only (the screw axis of S2, Eq. 9). The operator's hand then, phase by phase:
 
 - A, B1, B2: pushes on the drill (touch point beyond the F/T sensor, seen by both sensors) along

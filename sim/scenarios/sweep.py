@@ -47,8 +47,11 @@ def sweep(
         "scenario": name,
         "seeds": seeds,
         "success_rate": (sum(ok) / len(ok)) if ok else None,
-        "failures": [{"seed": r["seed"], "cause": r.get("failure")} for r in runs
-                     if r.get("success") is False],  # fmt: skip
+        "failures": [
+            {"seed": r["seed"], "cause": r.get("failure")}
+            for r in runs
+            if r.get("success") is False
+        ],
         "runs": runs,
         "workers": n,
         "wall_time_s": time.perf_counter() - wall0,

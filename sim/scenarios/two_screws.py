@@ -173,8 +173,9 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "failure": failure,
         "fsm_trace": tw.fsm.trace,
         "screws": screws,
-        "force_curve_similarity": _similarity(np.asarray(curves[HOLES[0]]),
-                                              np.asarray(curves[HOLES[1]])),
+        "force_curve_similarity": _similarity(
+            np.asarray(curves[HOLES[0]]), np.asarray(curves[HOLES[1]])
+        ),
         "over_damage_limit": over,
         "rest_in": rest_in,
         "rest_at_rest": rest_reached if rest_in else None,

@@ -40,3 +40,11 @@ def test_sweep_over_vision_noise() -> None:
     r = sweep("two-screws", 20)
     assert r["success_rate"] >= 0.95, r["failures"]
     assert all(f["cause"] for f in r["failures"])
+
+
+def test_two_screws_on_a_plate_tilted_15_degrees() -> None:
+    r = two_screws({"table.tilt_deg": "15"}, seed=2)
+    assert r["success"], r["failure"]
+    for s in r["screws"]:
+        assert s["normal_error_deg"] < 2.0
+        assert s["detection_error_mm"] < 2.0
