@@ -38,6 +38,9 @@ from server.events import EventTracker
 T = TypeVar("T")
 
 
+LAZY = object()  # _advance's marker: build the snapshot on publication
+
+
 class TwinLike(Protocol):
     """What the runner needs of ``sim.twin.Twin``."""
 
@@ -263,7 +266,7 @@ class SimRunner:
             now = time.perf_counter()
             if now >= next_pub:
                 try:
-                    self._publish(twin, snap)
+                    self._publish(twin, twin.snapshot() if snap is LAZY else snap)
                 except Exception as exc:  # a snapshot that cannot be published: stop, serve
                     self._error = f"publish: {type(exc).__name__}: {exc}"
                 next_pub += self._publish_period
@@ -271,9 +274,14 @@ class SimRunner:
                     next_pub = now + self._publish_period
 
     def _advance(self, twin: TwinLike, n: int) -> Any:
+        """Advance n ticks; returns the snapshot, or LAZY when the twin can skip building it
+        (``Twin.advance``): the snapshot is then built only when a frame is published."""
         t0 = time.perf_counter()
         try:
-            snap = twin.step(n)
+            advance = getattr(twin, "advance", None)
+            snap = LAZY if advance is not None else twin.step(n)
+            if advance is not None:
+                advance(n)
         except Exception as exc:  # the twin broke: stop stepping, keep serving
             self._error = f"{type(exc).__name__}: {exc}"
             with contextlib.suppress(Exception):  # the last good frame stays if this fails too
@@ -353,7 +361,7 @@ class SimRunner:
             if snap is None:
                 return
             left -= k
-            self._publish(twin, snap)
+            self._publish(twin, twin.snapshot() if snap is LAZY else snap)
 
     def _reset(self, twin: TwinLike, seed: int | None) -> None:
         twin.reset(seed)

@@ -52,7 +52,13 @@ from sim.world import World
 
 
 class CommandError(ValueError):
-    """A command the twin cannot take (bad argument or wrong moment); says why."""
+    """A command the twin cannot take; says why. ``field``: the argument at fault (None: none);
+    ``conflict``: True when the request is valid but clashes with the cell's state (HTTP 409)."""
+
+    def __init__(self, message: str, field: str | None = None, conflict: bool = False) -> None:
+        super().__init__(message)
+        self.field = field
+        self.conflict = conflict
 
 
 @dataclass(frozen=True)
@@ -61,9 +67,11 @@ class TwinEvent:
     kind: str
     message: str
     data: dict[str, Any] = field(default_factory=dict)
+    seq: int = 0  # increasing per twin (since the last reset): clients de-duplicate on it
 
     def to_dict(self) -> dict[str, Any]:
-        return {"t": self.t, "kind": self.kind, "message": self.message, **self.data}
+        return {"seq": self.seq, "t": self.t, "kind": self.kind, "message": self.message,
+                **self.data}  # fmt: skip
 
 
 def _vec(x: np.ndarray) -> list[float]:
@@ -173,15 +181,15 @@ class Twin:
     def press(self, button: str, source: str = "api") -> None:
         b = button.upper()
         if b not in ("GO", "REST"):
-            raise CommandError(f"button must be GO or REST, got {button!r}")
+            raise CommandError(f"button must be GO or REST, got {button!r}", "button")
         if source not in ("vision", "gui", "api"):
-            raise CommandError(f"source must be vision, gui or api, got {source!r}")
+            raise CommandError(f"source must be vision, gui or api, got {source!r}", "source")
         self._pending.append(ButtonPressed(Button(b), source))
 
     def place_screw(self, hole: int | None = None, xy: tuple[float, float] | None = None) -> int:
         """The simulated operator places (and mates, and holds) a screw; returns the hole."""
         if (hole is None) == (xy is None):
-            raise CommandError("give exactly one of hole or xy")
+            raise CommandError("give exactly one of hole or xy", "hole")
         if hole is None:
             assert xy is not None
             d = [
@@ -190,13 +198,13 @@ class Twin:
             ]
             hole = int(np.argmin(d))
             if d[hole] > 0.01:
-                raise CommandError(f"no threaded hole within 10 mm of {tuple(xy)}")
+                raise CommandError(f"no threaded hole within 10 mm of {tuple(xy)}", "xy")
         if not 0 <= hole < self.world.n_holes:
-            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}")
+            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
         if self.world.drive.screws[hole].placed or any(
             getattr(a, "hole", None) == hole for a in self.operator.queue
         ):
-            raise CommandError(f"hole {hole} already has a screw")
+            raise CommandError(f"hole {hole} already has a screw", "hole", conflict=True)
         self.operator.place_screw(hole)
         return hole
 
@@ -208,7 +216,7 @@ class Twin:
         duration_s: float = 1.0,
     ) -> None:
         if point not in ("flange", "tool"):
-            raise CommandError(f"point must be 'flange' or 'tool', got {point!r}")
+            raise CommandError(f"point must be 'flange' or 'tool', got {point!r}", "point")
         f = np.asarray(force, float)
         tq = np.zeros(3) if torque is None else np.asarray(torque, float)
         if (
@@ -216,11 +224,11 @@ class Twin:
             or tq.shape != (3,)
             or not (np.isfinite(f).all() and np.isfinite(tq).all())
         ):
-            raise CommandError("force and torque must be 3 finite numbers each")
+            raise CommandError("force and torque must be 3 finite numbers each", "force")
         if np.linalg.norm(f) > 150 or np.linalg.norm(tq) > 20:
-            raise CommandError("a human pushes with at most 150 N and 20 N·m")
+            raise CommandError("a human pushes with at most 150 N and 20 N·m", "force")
         if not 0 < duration_s <= 30:
-            raise CommandError("duration_s must be in (0, 30]")
+            raise CommandError("duration_s must be in (0, 30]", "duration_s")
         pt: Literal["flange", "tool"] = "flange" if point == "flange" else "tool"
         self.operator.push(pt, f, tq, duration_s, now=True)
 
@@ -274,13 +282,15 @@ class Twin:
 
     def set_mode(self, mode: str) -> None:
         if mode not in ("adaptive", "impedance"):
-            raise CommandError(f"controller mode must be adaptive or impedance, got {mode!r}")
+            raise CommandError(
+                f"controller mode must be adaptive or impedance, got {mode!r}", "mode"
+            )
         self.controller.mode = mode  # type: ignore[assignment]
 
     # ------------------------------------------------------------------ helpers
     def _event(self, kind: str, message: str, data: dict[str, Any] | None = None) -> None:
-        self.events.append(TwinEvent(self.world.t, kind, message, data or {}))
         self._event_seq += 1
+        self.events.append(TwinEvent(self.world.t, kind, message, data or {}, self._event_seq))
         if len(self.events) > self.MAX_EVENTS:
             del self.events[: -self.MAX_EVENTS]
 
