@@ -32,7 +32,9 @@ moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (t
     x_q     = x_q_int + K_f4 F_ext^T          (m/N)
     ẋ_q     = K_f3 F_ext^T
 
-  K_f (6, 6) is K_f^B of Eq. (9), compliant only where it is > 0. The integral only ever backs
+  K_f (6, 6) is K_f^B of Eq. (9), compliant only where it is > 0. (The controller hands this
+  law a low-passed F_ext^T, see controller.py: the proportional term would otherwise close a fast
+  loop of gain K_d·K_f4 through the stiff contact.) The integral only ever backs
   the command off while the tool is pushed; it comes back through a relaxation: while
   |f_T| < contact_force and |m_T| < contact_torque (no contact) x_q_int decays as
   exp(−t/relax_time), at most relax_speed [m/s] / relax_rate [rad/s]. The paper says x_q

@@ -127,20 +127,23 @@ class ContactAdaptiveController:
         self.tool = ToolCompensator(cfg.tool, reading=cfg.ft_reading, dt=dt)
         self.law = AdaptiveLaw(cfg.adaptive)
         self.impedance = CartesianImpedance(cfg.impedance)
-        self._ft_filter = FirstOrderFilter(6, cfg.observer_gain, dt)
-        self._tool_filter = FirstOrderFilter(6, 2.0 * math.pi * cfg.tool_filter_hz, dt)
+        # one filter for the 12-vector [F_ext^T about X_E ; about X_C]: the first half with the
+        # observer's bandwidth (for F_H), the second with tool_filter_hz (for the tool term)
+        bw = np.r_[np.full(6, cfg.observer_gain), np.full(6, 2.0 * math.pi * cfg.tool_filter_hz)]
+        self._ft_filter = FirstOrderFilter(12, bw, dt)
+        self._lpf_E = self._ft_filter.y[:6]
+        self._lpf_C = self._ft_filter.y[6:]
         self._match = cfg.match_observer_filter
         self._ft_delay = cfg.ft_one_tick_ahead
         self._inertial = cfg.tool_inertial
         self._mode: Mode = cfg.mode
-        self._F12B_E = self.tool._F12B[:6]  # F_ext^T about X_E (views of the tool's buffer)
-        self._F12B_C = self.tool._F12B[6:]  # F_ext^T about X_C
+        self._F12B_E = self.tool._F12B[:6]  # F_ext^T about X_E (a view of the tool's buffer)
         self._bind_every = cfg.impedance.refresh_every
         self._obs_step = self.observer.step  # bound once: the per-tick path
         self._wmap = self.wrench_map.map
         self._tool_two = self.tool.external_two
         self._law_update = self.law.update
-        self._tool_lpf = self._tool_filter.update
+        self._ft_lpf = self._ft_filter.update
         self._torque = self.impedance.torque
         self._tick = 0
         self._phi_last = (0.0, 0.0, 0.0)
@@ -171,7 +174,6 @@ class ContactAdaptiveController:
         self.tool.bind_points(state.X_T, state.X_E.p, state.X_C.p)
         self._tick = 1 + self._bind_every // 4  # off the refresh ticks of the other caches
         self._ft_filter.reset()
-        self._tool_filter.reset()
         self.law.reset()
         self.impedance.reset(state)
         self._ready = True
@@ -204,21 +206,23 @@ class ContactAdaptiveController:
         if self._tick % self._bind_every == 0:
             self.tool.bind_points(state.X_T, X_E.p, X_C.p)
         self._tick += 1
-        self._tool_two(state.ft_T, state.X_T.R, a_com)
-        F_T, F_TC = self._F12B_E.copy(), self._F12B_C
+        F12 = self._tool_two(state.ft_T, state.X_T.R, a_com)
+        F_T = self._F12B_E.copy()
         # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)
         if not self._match:
+            self._ft_lpf(F12)
             F_H = np.subtract(F_E, F_T)
         elif self._ft_delay:  # the F/T sample is one tick ahead of the observer's estimate
-            F_H = np.subtract(F_E, self._ft_filter.y)
-            self._ft_filter.update(F_T)
+            F_H = np.subtract(F_E, self._lpf_E)
+            self._ft_lpf(F12)
         else:
-            F_H = np.subtract(F_E, self._ft_filter.update(F_T))
+            self._ft_lpf(F12)
+            F_H = np.subtract(F_E, self._lpf_E)
         # 4. x_c = x_p + x_d + x_q,  ẋ_c = ẋ_p + ẋ_d + ẋ_q                      # Eqs. (5)-(8)
         v_c: Vec | None
         if self._mode == "adaptive":
             law = self.law
-            x_d, x_q, E = self._law_update(F_H, self._tool_lpf(F_TC), kf_B)
+            x_d, x_q, E = self._law_update(F_H, self._lpf_C, kf_B)  # low-passed F_ext^T @ X_C
             p_c = x_p.p + E[:3]
             _, _, _, a, b, c = E.tolist()
             th2 = a * a + b * b + c * c

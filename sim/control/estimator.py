@@ -206,12 +206,17 @@ class WrenchMap:
 
 
 class FirstOrderFilter:
-    """y ← y + α (x − y), α = K·dt: the discrete response of the momentum observer."""
+    """y ← y + α (x − y), α = K·dt: the discrete response of the momentum observer.
 
-    def __init__(self, n: int, bandwidth: float, dt: float) -> None:
-        self.alpha = float(bandwidth * dt)
-        if not 0.0 < self.alpha <= 1.0:
+    ``bandwidth`` K [rad/s] is a scalar or one value per element (n,).
+    """
+
+    def __init__(self, n: int, bandwidth: float | Vec, dt: float) -> None:
+        a = np.broadcast_to(np.asarray(bandwidth, dtype=float) * dt, (n,)).copy()
+        if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError("bandwidth·dt must be in (0, 1]")
+        self._scalar = bool(np.all(a[0] == a))
+        self.alpha: float | Vec = float(a[0]) if self._scalar else a
         self.y = np.zeros(n)
         self._tmp = np.zeros(n)
 
@@ -221,7 +226,11 @@ class FirstOrderFilter:
     def update(self, x: Vec) -> Vec:
         """Returns the filtered value (internal buffer)."""
         _sub(x, self.y, self._tmp)
-        mujoco.mju_addToScl(self.y, self._tmp, self.alpha)
+        if self._scalar:
+            mujoco.mju_addToScl(self.y, self._tmp, self.alpha)
+        else:
+            self._tmp *= self.alpha
+            self.y += self._tmp
         return self.y
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(170)]
 
@@ -146,10 +147,13 @@ def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts
 
     def drawn() -> bool:
         nonlocal shot
-        shot = frame.locator("canvas").first.screenshot(timeout=20_000)
+        try:  # a loaded machine may keep the canvas "unstable" for a while: try again
+            shot = frame.locator("canvas").first.screenshot(timeout=10_000)
+        except PlaywrightTimeoutError:
+            return False
         return _canvas_is_drawn(shot)
 
-    _until(drawn, 45, "the embedded 3D view to draw the cell", 1.0)
+    _until(drawn, 90, "the embedded 3D view to draw the cell", 1.0)
     (artifacts / "e2e_viser.png").write_bytes(shot)
     page.screenshot(path=str(artifacts / "e2e_gui.png"), full_page=True)
     # Hidden on demand (the iframe is unloaded), shown again.

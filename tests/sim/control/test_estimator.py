@@ -293,6 +293,21 @@ def test_force_pushing_on_tool_gives_plus_f(reading: str) -> None:
     np.testing.assert_allclose(out, truth_C, atol=1e-9)
 
 
+def test_two_point_fast_path_matches_external_at() -> None:
+    m, d = _tool_model()
+    tool_body = m.body("tool").id
+    d.xfrc_applied[tool_body] = [3.0, -1.0, 12.0, 0.1, -0.2, 0.05]
+    mujoco.mj_forward(m, d)
+    raw = -d.sensordata.copy()  # tool on sensor
+    X_T, X_C = _pose(d, 0), _pose(d, 1)
+    p_E = X_T.p + X_T.R @ np.array([0.0, 0.0, -0.03])  # a point up the flange
+    comp = ToolCompensator(TOOL)
+    comp.bind_points(X_T, p_E, X_C.p)
+    F12 = comp.external_two(raw, X_T.R)
+    np.testing.assert_allclose(F12[:6], comp.external_at(raw, X_T, p_E), atol=1e-12)
+    np.testing.assert_allclose(F12[6:], comp.external_at(raw, X_T, X_C.p), atol=1e-12)
+
+
 def test_human_wrench_cancels_tool_contact_seen_by_both() -> None:
     F_tool = np.array([0.0, 0.0, 20.0, 0.1, 0.0, 0.0])
     F_hand = np.array([5.0, 0.0, 0.0, 0.0, 0.3, 0.0])
