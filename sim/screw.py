@@ -196,7 +196,7 @@ class ScrewDrive:
         self.events: list[tuple[str, int]] = []  # (kind, screw index), drained by the caller
         self._f6 = np.zeros(6)
         self._axial: dict[int, float] = {}
-        self._any_placed = False
+        self.any_placed = False
 
     # ------------------------------------------------------------------ set-up
     def place(self, data: mujoco.MjData, index: int, depth_m: float | None = None) -> None:
@@ -208,13 +208,13 @@ class ScrewDrive:
         data.qvel[s.depth_v] = 0.0
         data.qvel[s.turn_v] = 0.0
         s.placed, s.engaged, s.slipped, s.torque = True, False, False, 0.0
-        self._any_placed = True
+        self.any_placed = True
         self._set_visible(index, True)
 
     def remove(self, data: mujoco.MjData, index: int) -> None:
         s = self.screws[index]
         s.placed = s.engaged = False
-        self._any_placed = any(x.placed for x in self.screws)
+        self.any_placed = any(x.placed for x in self.screws)
         data.qpos[s.depth_q] = 0.0
         data.qpos[s.turn_q] = 0.0
         self._set_visible(index, False)
@@ -259,7 +259,7 @@ class ScrewDrive:
         self.clutch_slipping = self.on and demand > dc.clutch_torque_nm
         self.motor_torque = min(max(demand, -dc.clutch_torque_nm), dc.clutch_torque_nm)
 
-        if not self._any_placed:
+        if not self.any_placed:
             return
         axial = self._axial
         tip = data.site_xpos[self.tcp]

@@ -151,6 +151,7 @@ class Twin:
         )
         self.planner = InteractionPlanner(pcfg)
         self.fsm = ScrewingFsm(cfg.fsm, at_rest=True)
+        self.fsm_out = self.fsm.outputs
         self.operator = Operator(self.world, cfg.operator, seed)
         self.perception = Perception(self.world, self.operator, cfg.vision, seed)
         self.controller.reset(state)
@@ -310,7 +311,7 @@ class Twin:
             self._event("ignored", f"{type(ev).__name__} ignored: {rec.cause}")
         if rec.request is not None:
             self._start_plan(rec.request)
-        out = self.fsm.outputs
+        out = self.fsm_out = self.fsm.outputs  # cached: the FSM changes only on events
         self.world.set_drill(out.drill_on)
 
     def _start_plan(self, req: PlanRequest) -> None:
@@ -361,7 +362,7 @@ class Twin:
         if plan is not None:
             s = plan.trajectory.sample(t - self.plan_t0)
             self.x_p, self.v_p = s.pose, s.v
-            if self._manual_compliant if self.manual else self.fsm.outputs.compliant_axis:
+            if self._manual_compliant if self.manual else self.fsm_out.compliant_axis:
                 kf_B = plan.kf_B
             if not self._plan_done_sent and plan.trajectory.done(t - self.plan_t0):
                 self._plan_done_sent = True
@@ -389,7 +390,7 @@ class Twin:
                 self._safe_stop("physics diverged (non-finite state)")
 
     def _check_seated(self) -> None:
-        out = self.fsm.outputs
+        out = self.fsm_out
         if out.state is not FsmState.S2 or out.phase is not Phase.DRIVING or out.screw_id is None:
             self.seat_detector.reset()
             return

@@ -186,8 +186,10 @@ class World:
         self._ft = np.zeros(6)
         self._grav = np.zeros(m.nv)
         self._qvel_buf = np.zeros(m.nv)
+        self._friction = np.zeros(N_ARM)
         self._A_diag = np.diag(self.armature)
         self.human: HumanWrench | None = None
+        self._dirty_applied = True
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -305,10 +307,12 @@ class World:
         """Finish this tick with the commanded torque, then start the next (mj_step2, mj_step1)."""
         m, d = self.model, self.data
         qfrc = d.qfrc_applied
-        qfrc[:] = 0.0
         xfrc = d.xfrc_applied
-        xfrc[:] = 0.0
+        if self._dirty_applied:  # only what was written last tick needs clearing
+            qfrc[:] = 0.0
+            xfrc[:] = 0.0
         h = self.human
+        self._dirty_applied = h is not None or self.drive.any_placed
         if h is not None:
             # Cartesian (at the body's COM), so that the F/T sensor sees a hand on the drill:
             # MuJoCo's force sensors ignore generalized forces.
@@ -317,9 +321,12 @@ class World:
             xfrc[b, :3] = h.force
             xfrc[b, 3:] = h.torque + np.cross(lever, h.force)
         self.drive.apply(d, qfrc)
-        dq = d.qvel[self.vs]
-        friction = self.coulomb * np.tanh(dq / 0.02)
-        d.ctrl[self.acts] = self._tau_cmd - friction
+        # residual Coulomb friction on the motor side (smoothed over 0.02 rad/s)
+        friction = self._friction
+        np.multiply(d.qvel[self.vs], 50.0, out=friction)
+        np.tanh(friction, out=friction)
+        friction *= self.coulomb
+        np.subtract(self._tau_cmd, friction, out=d.ctrl[self.acts])
         mujoco.mj_step2(m, d)
         self.drive.measure(d)
         # Link-side torque the joint sensors read for this step.
