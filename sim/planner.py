@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
+from sim.control.adaptive import kf_to_base  # Eq. (9): one implementation, the controller's
 from sim.control.state import Pose
 
 Vec = NDArray[np.float64]
@@ -299,23 +300,6 @@ def T_rest(config: PlannerConfig) -> Pose:
     w, x, y, z = config.rest_quat_wxyz
     R = Rotation.from_quat([x, y, z, w]).as_matrix()
     return Pose(p=np.array(config.rest_position, dtype=np.float64), R=np.asarray(R))
-
-
-def kf_to_base(kf_S: ArrayLike, R_S_B: ArrayLike) -> Vec:
-    """Eq. (9): K_f^B = R K_f^S R^T, R = blockdiag(R_S^B, R_S^B). ``kf_S``: the diagonal (6,)
-    [m/N x3, rad/(N m) x3] or a full (6, 6) in X_S. Returns (6, 6) in X_B."""
-    R3 = np.asarray(R_S_B, dtype=np.float64)
-    k = np.asarray(kf_S, dtype=np.float64)
-    if R3.shape != (3, 3):
-        raise ValueError(f"R_S_B must be (3, 3), got {R3.shape}")
-    if k.shape == (6,):
-        k = np.diag(k)
-    elif k.shape != (6, 6):
-        raise ValueError(f"kf_S must be (6,) or (6, 6), got {k.shape}")
-    R = np.zeros((6, 6))
-    R[:3, :3] = R3
-    R[3:, 3:] = R3
-    return R @ k @ R.T
 
 
 # --- plans ---------------------------------------------------------------------------------------

@@ -28,21 +28,13 @@ from typing import Any
 import numpy as np
 
 from sim.config import apply_overrides, load_config
+from sim.control.impedance import so3_log
 from sim.control.state import Pose
 from sim.twin import Twin
 from sim.world import World
 
 FLIP = np.diag([1.0, -1.0, -1.0])
 CHECK_POSITION = (0.36, 0.0, 0.55)  # bit tip [m], in front of the robot, above the table
-
-
-def _rotvec(R: np.ndarray) -> np.ndarray:
-    c = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
-    th = float(np.arccos(c))
-    if th < 1e-9:
-        return np.zeros(3)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w * (th / (2.0 * np.sin(th)))
 
 
 def _phase(
@@ -84,7 +76,7 @@ def _phase(
     xd_end = tw.last_output.x_d.copy() if tw.last_output else xd_rel
 
     def delta(a: Pose, b: Pose) -> np.ndarray:
-        return _rotvec(b.R @ a.R.T) if rotational else b.p - a.p
+        return so3_log(b.R @ a.R.T) if rotational else b.p - a.p
 
     direction = torque if rotational else force
     u = direction / np.linalg.norm(direction)

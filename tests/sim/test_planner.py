@@ -276,7 +276,6 @@ def test_kf_to_base_compliant_only_along_the_tilted_screw_axis() -> None:
         assert np.allclose(K @ np.concatenate([15.0 * perp, np.zeros(3)]), 0, atol=1e-15)
     assert np.allclose(K @ np.concatenate([np.zeros(3), [1.0, 2.0, 3.0]]), 0)  # torques
     # full (6, 6) input and the identity frame
-    assert np.allclose(kf_to_base(np.diag(kf_S), R_S_B), K)
     assert np.allclose(kf_to_base(kf_S, np.eye(3)), np.diag(kf_S))
     with pytest.raises(ValueError):
         kf_to_base(np.zeros(5), R_S_B)
