@@ -238,14 +238,16 @@ class Twin:
         self.operator.couple(hole)
 
     def set_gains(self, changes: dict[str, Any]) -> dict[str, Any]:
-        """Change controller gains live (dotted keys under ``controller.``, validated)."""
-        new = apply_overrides(
-            self.config,
-            {
-                f"controller.{k}" if not k.startswith(("controller.", "planner.")) else k: v
-                for k, v in changes.items()
-            },
-        )
+        """Change controller (and planner) gains live: dotted keys under ``controller.`` (the
+        prefix may be left out), ``planner.*`` or an alias (``kf_z``); validated, all or nothing."""
+        from sim.config import ALIASES
+
+        def full(key: str) -> str:  # bare keys are the controller's; aliases and planner as is
+            if key in ALIASES or key.startswith(("controller.", "planner.")):
+                return key
+            return f"controller.{key}"
+
+        new = apply_overrides(self.config, {full(k): v for k, v in changes.items()})
         self.config = new
         state = self.world.robot_state()
         tool = self.controller.config.tool

@@ -1,0 +1,73 @@
+"""sim.twin: commands, snapshots, the safe stop."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sim.config import apply_overrides, load_config
+from sim.twin import CommandError, Twin
+
+
+@pytest.fixture()
+def twin() -> Twin:
+    return Twin(apply_overrides(load_config(), {"vision.enabled": False}))
+
+
+def test_snapshot_is_json_and_has_the_contract_keys(twin: Twin) -> None:
+    snap = twin.step(10).to_dict()
+    text = json.dumps(snap)
+    assert json.loads(text)["fsm_state"] == "IDLE"
+    for key in ("sim_time_s", "fsm_state", "screws", "F_ext_T", "F_ext_E", "F_H", "E", "x",
+                "x_c", "drill", "vision", "events", "fault"):  # fmt: skip
+        assert key in snap
+    assert snap["sim_time_s"] == pytest.approx(0.010, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda tw: tw.press("MAYBE"), "button"),
+        (lambda tw: tw.place_screw(hole=17), "hole"),
+        (lambda tw: tw.place_screw(xy=(2.0, 2.0)), "xy"),
+        (lambda tw: tw.push("elbow", [1, 0, 0], None, 1.0), "point"),
+        (lambda tw: tw.push("tool", [1e4, 0, 0], None, 1.0), "force"),
+        (lambda tw: tw.push("tool", [1, 0, 0], None, 0.0), "duration_s"),
+    ],
+)
+def test_bad_commands_say_which_field(twin: Twin, call, field: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(CommandError) as exc:
+        call(twin)
+    assert exc.value.field == field
+
+
+def test_a_second_screw_in_the_same_hole_is_a_conflict(twin: Twin) -> None:
+    twin.place_screw(hole=2)
+    with pytest.raises(CommandError) as exc:
+        twin.place_screw(hole=2)
+    assert exc.value.conflict
+
+
+def test_divergence_stops_the_robot_safely_and_is_reported(twin: Twin) -> None:
+    twin.advance(150)
+    q_before = twin.world.robot_state().q.copy()
+    twin.world.data.qvel[twin.world.vs] = np.nan  # the physics blows up
+    twin.advance(200)
+    snap = twin.snapshot()
+    assert snap.fault is not None and "non-finite" in snap.fault
+    assert any(e["kind"] == "fault" for e in snap.events)
+    assert twin.world.is_finite()
+    assert not snap.drill["on"]
+    twin.advance(500)  # it keeps running, holding still near where it was
+    assert np.abs(twin.world.robot_state().q - q_before).max() < 0.05
+
+
+def test_gains_change_live_and_are_validated(twin: Twin) -> None:
+    cfg = twin.set_gains({"impedance.K_trans": 800.0, "kf_z": 0.002})
+    assert cfg["impedance"]["K_trans"] == 800.0
+    assert twin.config.planner.kf_S[2] == 0.002
+    with pytest.raises(ValueError):
+        twin.set_gains({"impedance.K_trans": -1.0})
+    assert twin.config.controller.impedance.K_trans == 800.0  # nothing lost on a bad change
