@@ -321,8 +321,3 @@ class Operator:
             force *= c.max_force_n / n
         w.set_human_wrench("flange", force)
         return False
-
-
-def angle_between(a: np.ndarray, b: np.ndarray) -> float:
-    c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))

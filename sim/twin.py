@@ -21,14 +21,12 @@ the detected screw origin, which carries the vision error.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
 from sim.config import CellConfig, apply_overrides
-from sim.control.adaptive import compose
 from sim.control.controller import ContactAdaptiveController, ControllerConfig, ControlOutput
 from sim.control.estimator import ToolParams
 from sim.control.state import Pose
@@ -501,10 +499,3 @@ class Twin:
         rel = self.world.pose(self.world.site_C).p - X_S.p
         z = X_S.R[:, 2]
         return float(np.linalg.norm(rel - (rel @ z) * z))
-
-
-def x_c_of(x_p: Pose, offset: np.ndarray) -> Pose:
-    return compose(x_p, offset)
-
-
-__all__ = ["CommandError", "Snapshot", "Twin", "TwinEvent", "math"]

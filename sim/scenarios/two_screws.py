@@ -30,7 +30,6 @@ import numpy as np
 
 from sim.config import load_config
 from sim.fsm import FsmState, Phase
-from sim.operator import Couple, PlaceScrew, PressButton
 from sim.twin import Twin
 
 HOLES = (1, 4)
@@ -186,6 +185,3 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "sim_time_s": w.t,
         "wall_time_s": time.perf_counter() - wall0,
     }
-
-
-__all__ = ["Couple", "PlaceScrew", "PressButton", "run"]
