@@ -21,6 +21,7 @@ from server.runner import SimRunner
 from server.schemas import (
     ButtonRequest,
     CommandResult,
+    CoupleRequest,
     EmptyRequest,
     HumanForceRequest,
     PlaceScrewRequest,
@@ -145,6 +146,11 @@ async def _push(runner: SimRunner, args: HumanForceRequest) -> CommandResult:
     return _result("push", runner, out)
 
 
+async def _couple(runner: SimRunner, args: CoupleRequest) -> CommandResult:
+    out = await _twin_call(runner, lambda twin: twin.couple(args.hole))
+    return _result("couple", runner, out)
+
+
 async def _set_gains(runner: SimRunner, args: GainChanges) -> CommandResult:
     changes = args.changes()
     if not changes:
@@ -204,6 +210,7 @@ COMMANDS: dict[str, CommandSpec] = {
         CommandSpec("rest", ButtonRequest, _rest, doc="press REST"),
         CommandSpec("place_screw", PlaceScrewRequest, _place_screw, doc="place a screw"),
         CommandSpec("push", HumanForceRequest, _push, doc="apply a human wrench"),
+        CommandSpec("couple", CoupleRequest, _couple, doc="the simulated hand couples the bit"),
         CommandSpec("set_gains", GainChanges, _set_gains, doc="change controller gains"),
         CommandSpec("get_gains", EmptyRequest, _get_gains, role="viewer", doc="read gains"),
         CommandSpec("pause", EmptyRequest, _pause, doc="pause the clock"),

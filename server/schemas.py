@@ -55,6 +55,13 @@ class PlaceScrewRequest(_Strict):
         return self
 
 
+class CoupleRequest(_Strict):
+    """The simulated operator couples the bit with the screw in ``hole`` by touch (pushing the
+    robot at X_E until the bit is in the socket); ``hole`` None: the screw the robot waits at."""
+
+    hole: int | None = Field(None, ge=0, le=1000)
+
+
 class HumanForceRequest(_Strict):
     """A wrench the (simulated) human applies for ``duration_s`` seconds, in X_B.
 

@@ -231,9 +231,23 @@ class Twin:
         pt: Literal["flange", "tool"] = "flange" if point == "flange" else "tool"
         self.operator.push(pt, f, tq, duration_s, now=True)
 
-    def couple(self, hole: int) -> None:
-        """The operator couples the bit with the screw in ``hole`` by pushing the robot."""
+    def couple(self, hole: int | None = None) -> int:
+        """The simulated operator couples the bit with a screw by touch (paper, step 4): pushes
+        the robot at X_E until the bit sits in the socket, then lets go. ``hole`` None: the
+        screw the FSM waits at. Returns the hole."""
+        if hole is None:
+            sid = self.fsm_out.screw_id
+            if sid is None or sid not in self._hole_of:
+                raise CommandError("no screw to couple with: give a hole", "hole", conflict=True)
+            hole = self._hole_of[sid]
+        if not 0 <= hole < self.world.n_holes:
+            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
+        if not self.world.drive.screws[hole].placed:
+            raise CommandError(f"hole {hole} has no screw", "hole", conflict=True)
+        if self.operator.busy:
+            raise CommandError("the operator is busy (placing, pressing or pushing)", conflict=True)
         self.operator.couple(hole)
+        return hole
 
     def set_gains(self, changes: dict[str, Any]) -> dict[str, Any]:
         """Change controller (and planner) gains live: dotted keys under ``controller.`` (the

@@ -115,6 +115,12 @@ async function press(name, btn) {
 
 $("[data-testid=btn-go]").addEventListener("click", (e) => press("go", e.currentTarget));
 $("[data-testid=btn-rest]").addEventListener("click", (e) => press("rest", e.currentTarget));
+// The paper's step 4, done by the simulated operator's hand (a remote user can also couple with
+// the pad or the 3D drag handle).
+$("[data-testid=btn-couple]").addEventListener("click", async () => {
+  const ack = await conn.command("couple", {}).catch((e) => ({ ok: false, error: e }));
+  if (!ack.ok) showError(ack);
+});
 
 for (const btn of document.querySelectorAll(".sim-controls [data-cmd]")) {
   btn.addEventListener("click", async () => {

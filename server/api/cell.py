@@ -10,6 +10,7 @@ from server.bus import CommandBus
 from server.schemas import (
     ButtonRequest,
     CommandResult,
+    CoupleRequest,
     ErrorResponse,
     HumanForceRequest,
     PlaceScrewRequest,
@@ -46,6 +47,12 @@ async def place_screw(body: PlaceScrewRequest, bus: CommandBus = Depends(get_bus
     """Place a screw, hand-mated, in hole ``hole`` or at table point (``x``, ``y``) [m]; the
     simulated operator holds it until the vision detects it. ``result`` is the screw's id."""
     return await bus.run("place_screw", body, source="rest")
+
+
+@router.post("/human/couple", response_model=CommandResult)
+async def human_couple(body: CoupleRequest, bus: CommandBus = Depends(get_bus)) -> CommandResult:
+    """The simulated operator couples the bit with the screw by touch (paper, step 4)."""
+    return await bus.run("couple", body, source="rest")
 
 
 @router.post("/human/force", response_model=CommandResult)

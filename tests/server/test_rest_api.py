@@ -89,6 +89,18 @@ def test_human_force(client: TestClient) -> None:
     assert ["body", "force", 0] in _loc(r)
 
 
+def test_human_couple(client: TestClient) -> None:
+    """The simulated hand couples the bit: refused with the field when it cannot."""
+    r = client.post("/api/human/couple", json={"hole": 5})  # no screw there
+    assert r.status_code == 409, r.text
+    assert r.json()["detail"][0]["loc"] == ["body", "hole"]
+    assert "no screw" in r.json()["detail"][0]["msg"]
+    assert _loc(client.post("/api/human/couple", json={"hole": -1})) == [["body", "hole"]]
+    assert _loc(client.post("/api/human/couple", json={"hole": 0, "extra": 1})) == [
+        ["body", "extra"]
+    ]
+
+
 def test_gains_read_and_validated(client: TestClient) -> None:
     g = client.get("/api/config/gains")
     assert g.status_code == 200, g.text
