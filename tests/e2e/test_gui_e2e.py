@@ -110,28 +110,27 @@ def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) 
 
 
 def test_a_screw_driven_from_the_gui(page: Any, cotwin_server: Any) -> None:
-    """The operator's journey: place, GO, couple by touch, GO, the screw seats, the robot rests."""
+    """The operator's journey: place, GO, couple by touch, GO, the screw seats, the robot waits.
+
+    Earlier tests may have left a screw in the queue: the FSM takes the queue's head, so the
+    test follows whichever screw the robot goes to."""
     page.locator("[data-testid=place-hole-4]").click()
     _until(lambda: "screw-4" in cotwin_server.state()["queue"], 30, "screw 4 detected", 0.2)
     page.locator("[data-testid=btn-go]").click()
     _until(lambda: cotwin_server.state()["fsm_phase"] == "coupling", 20, "S1: at the screw", 0.2)
     assert "Couple" in _text(page, "instruction")
+    hole = int(cotwin_server.state()["current_screw"].split("-")[1])
     page.locator("[data-testid=btn-couple]").click()
 
-    def coupled() -> bool:
-        return any(sc["hole"] == 4 and sc["engaged"] for sc in cotwin_server.state()["screws"])
+    def screw(key: str) -> bool:
+        return any(sc["hole"] == hole and sc[key] for sc in cotwin_server.state()["screws"])
 
-    _until(coupled, 20, "the bit in the socket", 0.2)
+    _until(lambda: screw("engaged"), 20, "the bit in the socket", 0.2)
     time.sleep(1.0)  # the hand holds still, then lets go
     page.locator("[data-testid=btn-go]").click()
     _until(lambda: cotwin_server.state()["fsm_state"] == "S2", 5, "GO → S2", 0.1)
-    _until(
-        lambda: any(sc["hole"] == 4 and sc["seated"] for sc in cotwin_server.state()["screws"]),
-        30,
-        "the screw to seat",
-        0.2,
-    )
-    _until(lambda: cotwin_server.state()["fsm_state"] == "IDLE", 30, "back at rest", 0.2)
+    _until(lambda: screw("seated"), 30, "the screw to seat", 0.2)
+    _until(lambda: cotwin_server.state()["fsm_state"] == "IDLE", 30, "backed off, waiting", 0.2)
     assert "S2" in _text(page, "event-log")
 
 
