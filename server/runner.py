@@ -279,9 +279,11 @@ class SimRunner:
         t0 = time.perf_counter()
         try:
             advance = getattr(twin, "advance", None)
-            snap = LAZY if advance is not None else twin.step(n)
-            if advance is not None:
+            if advance is None:
+                snap = twin.step(n)
+            else:
                 advance(n)
+                snap = LAZY
         except Exception as exc:  # the twin broke: stop stepping, keep serving
             self._error = f"{type(exc).__name__}: {exc}"
             with contextlib.suppress(Exception):  # the last good frame stays if this fails too

@@ -66,35 +66,31 @@ def _parse(value: str) -> Any:
         return value
 
 
+def _has(node: Any, part: str) -> bool:
+    if isinstance(node, dict):
+        return part in node
+    return isinstance(node, list) and part.isdigit() and int(part) < len(node)
+
+
 def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:
-    """A new config with ``overrides`` (dotted keys, str or typed values) applied and validated."""
-    data = cfg.model_dump()
+    """A new config with ``overrides`` (dotted keys, str or typed values) applied and validated.
+
+    A key walks the dumped config: names into objects, indices into tuples (``planner.kf_S.2``).
+    """
+    data = cfg.model_dump(mode="json")  # tuples as lists, so that an index can be assigned
     for raw_key, raw in overrides.items():
         key = _resolve(raw_key)
         value = _parse(raw) if isinstance(raw, str) else raw
-        node: Any = data
         parts = key.split(".")
+        node: Any = data
         for i, part in enumerate(parts):
-            last = i == len(parts) - 1
-            if isinstance(node, dict):
-                if part not in node:
-                    raise ValueError(f"unknown config key {raw_key!r} (no {part!r} in {key!r})")
-                if last:
-                    node[part] = value
-                else:
-                    node = node[part]
-            elif isinstance(node, list | tuple) and part.isdigit() and int(part) < len(node):
-                if not last:
-                    node = node[int(part)]
-                    continue
-                as_list = list(node)
-                as_list[int(part)] = value
-                parent: Any = data
-                for p in parts[:-2]:
-                    parent = parent[p] if isinstance(parent, dict) else parent[int(p)]
-                parent[parts[-2]] = as_list
+            if not _has(node, part):
+                raise ValueError(f"unknown config key {raw_key!r} (no {part!r} in {key!r})")
+            index: str | int = part if isinstance(node, dict) else int(part)
+            if i == len(parts) - 1:
+                node[index] = value
             else:
-                raise ValueError(f"unknown config key {raw_key!r}")
+                node = node[index]
     return CellConfig.model_validate(data)
 
 

@@ -35,6 +35,7 @@ What this module adds each tick (all in SI units, frames named in each function)
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import mujoco
@@ -193,7 +194,9 @@ class ScrewDrive:
         self.clutch_slipping = False
         self.cam_out_count = 0
         self.peak_torque = 0.0
-        self.events: list[tuple[str, int]] = []  # (kind, screw index), drained by the caller
+        # (kind, screw index) of the latest engagements and cam-outs, for read-out; bounded, as
+        # nothing drains it and a ratcheting bit adds one every few ms
+        self.events: deque[tuple[str, int]] = deque(maxlen=64)
         self._f6 = np.zeros(6)
         self._axial: dict[int, float] = {}
         self.any_placed = False

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import mujoco
 import numpy as np
 
 from sim.config import CellConfig, apply_overrides
@@ -110,8 +111,6 @@ class Snapshot:
 
 
 def _pose7(p: Pose) -> tuple[float, ...]:
-    import mujoco
-
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(p.R).ravel())
     return (*_vec(p.p), *_vec(q))
@@ -132,22 +131,14 @@ class Twin:
         cfg = self.config
         self.world = World(cfg.world, seed)
         self.dt = self.world.dt
-        tool = ToolParams(mass_kg=self.world.tool_mass, com_T=tuple(self.world.tool_com_T()))
-        ccfg = cfg.controller.model_copy(update={"tool": tool})
-        self.controller = ContactAdaptiveController(
-            ControllerConfig.model_validate(ccfg.model_dump())
-        )
+        self.tool = ToolParams(mass_kg=self.world.tool_mass, com_T=tuple(self.world.tool_com_T()))
+        self.controller = self._make_controller()
         state = self.world.robot_state()
         home = state.X_C
-        pcfg = cfg.planner
         rest_q = np.zeros(4)
-        import mujoco
-
         mujoco.mju_mat2Quat(rest_q, np.ascontiguousarray(home.R).ravel())
-        pcfg = PlannerConfig.model_validate(
-            {**pcfg.model_dump(), "rest_position": tuple(home.p), "rest_quat_wxyz": tuple(rest_q)}
-        )
-        self.planner = InteractionPlanner(pcfg)
+        self._rest = {"rest_position": tuple(home.p), "rest_quat_wxyz": tuple(rest_q)}
+        self.planner = self._make_planner()
         self.fsm = ScrewingFsm(cfg.fsm, at_rest=True)
         self.fsm_out = self.fsm.outputs
         self.operator = Operator(self.world, cfg.operator, seed)
@@ -162,15 +153,28 @@ class Twin:
         self._event_seq = 0
         self.fault: str | None = None
         self._pending: list[Event] = []
-        self._last: ControlOutput | None = None
         self.seat_detector = SeatDetector(self.dt)
         self._hole_of: dict[str, int] = {}
-        self._last_good = (self.world.data.qpos.copy(), self.world.data.qvel.copy())
+        self._last_good_qpos = self.world.data.qpos.copy()
         self._tick = 0
         self._snapshot: Snapshot | None = None
         self.manual = False  # scenarios: the plan is theirs, K_f^B applies without the FSM
         self._manual_compliant = False
         self.last_output: ControlOutput | None = None
+
+    def _make_controller(self) -> ContactAdaptiveController:
+        """The configured controller, with the drill's mass properties from the model."""
+        data = {**self.config.controller.model_dump(), "tool": self.tool.model_dump()}
+        return ContactAdaptiveController(ControllerConfig.model_validate(data))
+
+    def _make_planner(self) -> InteractionPlanner:
+        """The configured planner; T_rest is the robot's start pose (its home)."""
+        data = {**self.config.planner.model_dump(), **self._rest}
+        return InteractionPlanner(PlannerConfig.model_validate(data))
+
+    def _check_hole(self, hole: int) -> None:
+        if not 0 <= hole < self.world.n_holes:
+            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
 
     def reset(self, seed: int | None = None) -> None:
         self.seed = self.seed if seed is None else seed
@@ -198,8 +202,7 @@ class Twin:
             hole = int(np.argmin(d))
             if d[hole] > 0.01:
                 raise CommandError(f"no threaded hole within 10 mm of {tuple(xy)}", "xy")
-        if not 0 <= hole < self.world.n_holes:
-            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
+        self._check_hole(hole)
         if self.world.drive.screws[hole].placed or any(
             getattr(a, "hole", None) == hole for a in self.operator.queue
         ):
@@ -240,8 +243,7 @@ class Twin:
             if sid is None or sid not in self._hole_of:
                 raise CommandError("no screw to couple with: give a hole", "hole", conflict=True)
             hole = self._hole_of[sid]
-        if not 0 <= hole < self.world.n_holes:
-            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
+        self._check_hole(hole)
         if not self.world.drive.screws[hole].placed:
             raise CommandError(f"hole {hole} has no screw", "hole", conflict=True)
         if self.operator.busy:
@@ -261,23 +263,10 @@ class Twin:
 
         new = apply_overrides(self.config, {full(k): v for k, v in changes.items()})
         self.config = new
-        state = self.world.robot_state()
-        tool = self.controller.config.tool
-        ccfg = new.controller.model_copy(update={"tool": tool})
-        self.controller = ContactAdaptiveController(
-            ControllerConfig.model_validate(ccfg.model_dump())
-        )
-        self.controller.reset(state)
+        self.controller = self._make_controller()
+        self.controller.reset(self.world.robot_state())
         self.x_p = self._x_c_now()
-        self.planner = InteractionPlanner(
-            PlannerConfig.model_validate(
-                {
-                    **new.planner.model_dump(),
-                    "rest_position": self.planner.config.rest_position,
-                    "rest_quat_wxyz": self.planner.config.rest_quat_wxyz,
-                }
-            )
-        )
+        self.planner = self._make_planner()
         self._event("config", "controller gains changed", {"changes": changes})
         return new.controller.model_dump(mode="json")
 
@@ -310,7 +299,7 @@ class Twin:
             del self.events[: -self.MAX_EVENTS]
 
     def _x_c_now(self) -> Pose:
-        out = self._last
+        out = self.last_output
         return Pose(out.x_c.p.copy(), out.x_c.R.copy()) if out is not None else self.x_p
 
     def _fsm(self, ev: Event) -> None:
@@ -382,7 +371,7 @@ class Twin:
                 self._plan_done_sent = True
                 self._pending.append(TrajectoryDone(plan.seq))
         out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
-        self._last = self.last_output = out
+        self.last_output = out
         if not np.isfinite(out.tau).all():
             self._safe_stop("controller produced a non-finite torque")
             return
@@ -399,7 +388,7 @@ class Twin:
         self._tick += 1
         if self._tick % 100 == 0:
             if w.is_finite():
-                self._last_good = (w.data.qpos.copy(), w.data.qvel.copy())
+                self._last_good_qpos = w.data.qpos.copy()
             else:
                 self._safe_stop("physics diverged (non-finite state)")
 
@@ -421,13 +410,9 @@ class Twin:
 
     def _safe_stop(self, reason: str) -> None:
         """Restore the last finite state, stop the drill and the human, hold still, report."""
-        import mujoco
-
         w = self.world
-        qpos, qvel = self._last_good
-        w.data.qpos[:] = qpos
+        w.data.qpos[:] = self._last_good_qpos
         w.data.qvel[:] = 0.0
-        del qvel
         w.set_drill(False)
         w.clear_human_wrench()
         self.operator.queue.clear()
@@ -437,7 +422,7 @@ class Twin:
         self.controller.reset(state)
         self.x_p = Pose(state.X_C.p.copy(), state.X_C.R.copy())
         self.plan = None
-        self._last = None
+        self.last_output = None
         self.fault = reason
         self._event("fault", reason)
         self._fsm(Fault(reason))
@@ -448,7 +433,7 @@ class Twin:
             return self._snapshot
         w = self.world
         st = w.robot_state()
-        out = self._last
+        out = self.last_output
         fo = self.fsm.outputs
         zeros = (0.0,) * 6
         dr = w.drill_state()

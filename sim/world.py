@@ -170,17 +170,14 @@ class World:
         self.armature = m.dof_armature[self.vs].copy()
         self.coulomb = np.asarray(self.config.joint_coulomb_nm, dtype=float)
         drill_body = name(m, mujoco.mjtObj.mjOBJ_BODY, "drill")
-        spindle_body = name(m, mujoco.mjtObj.mjOBJ_BODY, "spindle")
         #: what lies beyond the F/T sensor (drill housing + spindle): mass and COM in X_T
         self.tool_mass = float(m.body_subtreemass[drill_body])
         self.drive = ScrewDrive(m, self.n_holes, self.config.screw, self.config.drill)
-        self._drill_body, self._spindle_body = drill_body, spindle_body
+        self._drill_body = drill_body
         # Preallocated work arrays.
         self._M = np.zeros((m.nv, m.nv))
         self._J = np.zeros((3, m.nv))
         self._Jr = np.zeros((3, m.nv))
-        self._JE = np.zeros((6, N_ARM))
-        self._JC = np.zeros((6, N_ARM))
         self._tau_cmd = np.zeros(N_ARM)
         self._tau_J = np.zeros(N_ARM)
         self._ft = np.zeros(6)

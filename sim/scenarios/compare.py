@@ -14,6 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from sim.scenarios.insert import run as run_insert
+from sim.scenarios.signals import FT_FILTER_HZ, lowpass
 
 DEFAULT_KF = (0.001, 0.002, 0.003, 0.005)
 
@@ -75,11 +76,8 @@ def _plot(runs: list[dict[str, Any]], path: str) -> None:
         if c.size == 0:
             continue
         label = "impedance" if r["controller"] == "impedance" else f"adaptive K_f z={r['kf_z']}"
-        # same 50 Hz first-order filter as the summary's peak, on the 100 Hz curve
-        f = c[:, 1].copy()
-        a = 0.01 / (0.01 + 1.0 / (2 * np.pi * 50.0))
-        for i in range(1, len(f)):
-            f[i] = f[i - 1] + a * (c[i, 1] - f[i - 1])
+        # the summary's F/T filter, on the 100 Hz curve
+        f = lowpass(c[:, 1], 0.01, FT_FILTER_HZ, y0=float(c[0, 1]))
         ax_f.plot(c[:, 0], f, label=label, lw=1.2)
         ax_e.plot(c[:, 0], c[:, 2] * 1e3, lw=1.2)
     ax_f.set_ylabel("F_ext^T along screw axis [N]")

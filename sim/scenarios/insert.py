@@ -21,11 +21,11 @@ import numpy as np
 
 from sim.config import apply_overrides, load_config
 from sim.planner import T_screw_above, T_screw_bottom, Target
+from sim.scenarios.signals import FT_FILTER_HZ, lowpass
 from sim.screw import SeatDetector
 from sim.twin import Twin
 
 HOLE = 1
-FT_FILTER_HZ = 50.0
 
 
 def _settle(tw: Twin, seconds: float) -> None:
@@ -98,14 +98,9 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             raise RuntimeError(f"simulation fault during the insert trial: {tw.fault}")
     w.set_drill(False)
     final = float(np.mean(forces[-500:]))
-    # The F/T signal as a force plot shows it: low-passed at 50 Hz (first order), as the Mini45's
-    # acquisition filter would; the raw 1 kHz peak (bit impacts of a few ms) is reported too.
-    alpha = tw.dt / (tw.dt + 1.0 / (2 * np.pi * FT_FILTER_HZ))
-    filt = np.empty_like(forces)
-    acc = 0.0
-    for k, f in enumerate(forces):
-        acc += alpha * (f - acc)
-        filt[k] = acc
+    # The F/T signal as a force plot shows it (see sim.scenarios.signals); the raw 1 kHz peak
+    # (bit impacts of a few ms) is reported too.
+    filt = lowpass(forces, tw.dt, FT_FILTER_HZ)
     st = w.drive.screw_state(w.data, HOLE)
     return {
         "controller": mode,

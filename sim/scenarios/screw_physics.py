@@ -21,7 +21,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from sim.screw import DrillConfig, ScrewConfig, ScrewDrive
+from sim.screw import DrillConfig, ScrewConfig, ScrewDrive, ScrewState
 from sim.world import MODELS, add_screw, quiet_compile
 
 
@@ -58,7 +58,7 @@ class ScrewRig:
             self.drive.measure(d)
 
     @property
-    def state(self):  # type: ignore[no-untyped-def]
+    def state(self) -> ScrewState:
         return self.drive.screw_state(self.data, 0)
 
 

@@ -30,10 +30,10 @@ import numpy as np
 
 from sim.config import load_config
 from sim.fsm import FsmState, Phase
+from sim.scenarios.signals import FT_FILTER_HZ, lowpass_alpha
 from sim.twin import Twin
 
 HOLES = (1, 4)
-FT_FILTER_HZ = 50.0
 TIME_LIMIT_S = 90.0
 
 
@@ -58,7 +58,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     tw = Twin(cfg, seed)
     w, op = tw.world, tw.operator
     dt = tw.dt
-    alpha = dt / (dt + 1.0 / (2 * np.pi * FT_FILTER_HZ))
+    alpha = lowpass_alpha(dt, FT_FILTER_HZ)
     curves: dict[int, list[float]] = {h: [] for h in HOLES}
     f_filt = 0.0
     coupled: set[int] = set()
