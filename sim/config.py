@@ -18,9 +18,12 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.controller import ControllerConfig
 from sim.fsm import FsmConfig
+from sim.gains import check_gains
 from sim.operator import OperatorConfig
+from sim.outcome import DriveConfig
 from sim.perception import VisionConfig
 from sim.planner import PlannerConfig
+from sim.safety import ReflexConfig
 from sim.world import WorldConfig
 
 
@@ -35,6 +38,8 @@ class CellConfig(BaseModel):
     fsm: FsmConfig = FsmConfig()
     operator: OperatorConfig = OperatorConfig()
     vision: VisionConfig = VisionConfig()
+    safety: ReflexConfig = ReflexConfig()
+    drive: DriveConfig = DriveConfig()
     damage_limit_n: float = Field(
         100.0, gt=0, description="axial force above which the thread may be damaged [N]"
     )
@@ -91,7 +96,9 @@ def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:
                 node[index] = value
             else:
                 node = node[index]
-    return CellConfig.model_validate(data)
+    new = CellConfig.model_validate(data)
+    check_gains(new.controller, new.planner.kf_S, {_resolve(k) for k in overrides})
+    return new
 
 
 def override_keys(cfg: CellConfig | None = None) -> list[str]:
@@ -118,4 +125,5 @@ def load_config(overrides: dict[str, Any] | None = None) -> CellConfig:
         cfg = apply_overrides(cfg, pairs)
     if overrides:
         cfg = apply_overrides(cfg, overrides)
+    check_gains(cfg.controller, cfg.planner.kf_S)
     return cfg

@@ -13,8 +13,8 @@ Each state has a phase: IDLE/waiting, S1/moving, S1/coupling (arrived; the human
 bit with the screw by pushing the drill, the controller's human term), S2/driving (drill on, K_f
 compliant on the screw axis), S2/retracting (screw seated, drill off, backing off along the
 axis), S3/retracting (REST while the bit may sit in the screw: back off along the axis first),
-S3/moving. The screw queue is FIFO; the head is the screw worked on, and it leaves the queue only
-when seated.
+S3/moving, FAULT/stopped (a reflex tripped: latched). The screw queue is FIFO; the head is the
+screw worked on, and it leaves the queue only when seated.
 
 Transitions ("-" = unchanged; every other (state, event) pair is ignored with a reason):
 
@@ -25,26 +25,37 @@ Transitions ("-" = unchanged; every other (state, event) pair is ignored with a 
 | S1/moving     | TrajectoryDone        | seq is the active one    | S1/coupling     |         |
 | S1/coupling   | GO                    |                          | S2/driving      | BOTTOM  |
 | S2/driving    | ScrewSeated(head)     |                          | S2/retracting   | RETRACT |
+| S2/driving    | DriveFailed(head)     | (cause: not coupled, cam | S2/retracting   | RETRACT |
+|               |                       | out, stalled)            | (head kept)     |         |
 | S2/driving    | TrajectoryDone        | not seated yet           | - (drill keeps driving)      |
 | S2/retracting | TrajectoryDone        | queue non-empty          | IDLE (at screw) |         |
 |               |                       | + auto_next_screw        | S1/moving       | ABOVE   |
 |               |                       | queue empty, "rest"      | S3/moving       | REST    |
 |               |                       | queue empty, "stay"      | IDLE (at screw) |         |
-| S1/coupling,  | REST or Fault         | retract_before_rest      | S3/retracting   | RETRACT |
+| S1/coupling,  | REST                  | retract_before_rest      | S3/retracting   | RETRACT |
 | S2/driving,   |                       | (else)                   | S3/moving       | REST    |
 | S2/retracting |                       |                          |                 |         |
-| S1/moving     | REST or Fault         |                          | S3/moving       | REST    |
-| IDLE          | REST or Fault         | not at rest              | S3/moving       | REST    |
+| S1/moving     | REST                  |                          | S3/moving       | REST    |
+| IDLE          | REST                  | not at rest              | S3/moving       | REST    |
+| IDLE          | LeftRest              | at rest                  | - (not at rest any more)     |
+| any but FAULT | Fault                 |                          | FAULT/stopped   |         |
+| FAULT         | Recover               |                          | IDLE (not at rest)           |
 | S3/retracting | TrajectoryDone        |                          | S3/moving       | REST    |
 | S3/moving     | TrajectoryDone        |                          | IDLE (at rest)  |         |
 | any           | ScrewDetected(new id) |                          | - (queued at the back)       |
 
 REST in S2/driving leaves the screw at the head of the queue marked ``partially_driven``; the
-next GO goes to S1 (its above pose) and S2 drives it on. GO is ignored while anything moves or
-drives; REST/Fault are ignored at rest or already going there; ScrewSeated is ignored unless S2
-drives that screw; ScrewDetected is ignored for a queued or seated id; TrajectoryDone is
-ignored for a stale seq or when no trajectory runs. A Fault acts as REST (drill off, go rest) and
-is kept in ``faults``; it does not latch.
+next GO goes to S1 (its above pose) and S2 drives it on; so does a DriveFailed (the screw was not
+seated: it stays at the head of the queue and its hole stays in use). GO is ignored while
+anything moves or drives; REST is ignored at rest or already going there; ScrewSeated and
+DriveFailed are ignored unless S2 drives that screw; ScrewDetected is ignored for a queued or
+seated id; TrajectoryDone is ignored for a stale seq or when no trajectory runs.
+
+A Fault (a reflex of sim.safety) latches: drill off, no motion request, every GO, REST,
+TrajectoryDone, ScrewSeated and DriveFailed ignored ("recover first") until Recover, which
+returns to IDLE where the robot is (not at rest: REST then plans home). Screws keep being
+detected while latched. A screw being driven when the fault came is kept, partially driven.
+Faults are kept in ``faults``.
 
 Paper ambiguity: "When the screw is inserted, the FSM triggers S1 for processing the next screw
 ... Then the worker presses again GO". Default (auto_next_screw=False): after the retract the
@@ -70,6 +81,7 @@ class FsmState(StrEnum):
     S1 = "S1"  # go_to_screw
     S2 = "S2"  # insert_screw
     S3 = "S3"  # go_rest
+    FAULT = "FAULT"  # a reflex tripped: latched until Recover
 
 
 class Phase(StrEnum):
@@ -78,6 +90,7 @@ class Phase(StrEnum):
     COUPLING = "coupling"
     DRIVING = "driving"
     RETRACTING = "retracting"
+    STOPPED = "stopped"
 
 
 class Button(StrEnum):
@@ -125,11 +138,38 @@ class ScrewSeated:
 
 
 @dataclass(frozen=True, slots=True)
+class DriveFailed:
+    """The S2 drive of ``screw_id`` ended without seating it; ``cause`` says why."""
+
+    screw_id: str
+    cause: str
+
+
+@dataclass(frozen=True, slots=True)
 class Fault:
     reason: str
 
 
-Event = ButtonPressed | ScrewDetected | TrajectoryDone | ScrewSeated | Fault
+@dataclass(frozen=True, slots=True)
+class Recover:
+    """Clear a latched fault (the operator's explicit recovery)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LeftRest:
+    """The robot was moved away from T_rest while idle (hand guiding): REST must plan home."""
+
+
+Event = (
+    ButtonPressed
+    | ScrewDetected
+    | TrajectoryDone
+    | ScrewSeated
+    | DriveFailed
+    | Fault
+    | Recover
+    | LeftRest
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,6 +310,8 @@ class ScrewingFsm:
     def _instruction(self) -> str:
         st, ph, cur = self._state, self._phase, self._current
         sid = cur.screw_id if cur else ""
+        if st is FsmState.FAULT:
+            return "Reflex stop: clear the cause, then press Recover"
         if st is FsmState.IDLE:
             if not self._queue:
                 return "Place a screw and hold it still for detection"
@@ -283,6 +325,8 @@ class ScrewingFsm:
         if st is FsmState.S2:
             if ph is Phase.DRIVING:
                 return f"Screwing {sid}: keep clear"
+            if cur is not None and cur.partially_driven:
+                return f"Screw {sid} not seated: backing off"
             return f"Screw {sid} seated: backing off"
         if ph is Phase.RETRACTING:
             return "Backing off the screw, then going to rest"
@@ -296,14 +340,26 @@ class ScrewingFsm:
         self._t = t
         before = (self._state, self._phase)
         cur_before = self._current
-        if isinstance(event, ButtonPressed):
-            fn = self._on_go if event.button is Button.GO else self._on_rest
-            accepted, cause, req = fn(f"{event.button} ({event.source})")
-        elif isinstance(event, Fault):
+        latched = self._state is FsmState.FAULT
+        if isinstance(event, Fault):
             self.faults.append((t, event.reason))
-            accepted, cause, req = self._on_rest(f"fault: {event.reason}")
+            accepted, cause, req = self._on_fault(event.reason)
+        elif isinstance(event, Recover):
+            accepted, cause, req = self._on_recover()
         elif isinstance(event, ScrewDetected):
             accepted, cause, req = self._on_detected(event)
+        elif latched:
+            accepted, cause, req = False, f"{type(event).__name__} ignored: recover first", None
+        elif isinstance(event, LeftRest):
+            accepted = self._state is FsmState.IDLE and self._at_rest
+            self._at_rest = self._at_rest and not accepted
+            cause = "moved away from rest" if accepted else "left rest ignored: not at rest"
+            req = None
+        elif isinstance(event, ButtonPressed):
+            fn = self._on_go if event.button is Button.GO else self._on_rest
+            accepted, cause, req = fn(f"{event.button} ({event.source})")
+        elif isinstance(event, DriveFailed):
+            accepted, cause, req = self._on_drive_failed(event)
         elif isinstance(event, TrajectoryDone):
             accepted, cause, req = self._on_trajectory_done(event)
         elif isinstance(event, ScrewSeated):
@@ -314,7 +370,7 @@ class ScrewingFsm:
             self._full_trace.append(self._state.value)
         cur = self._current or cur_before
         sid = cur.screw_id if cur else None
-        if isinstance(event, ScrewDetected | ScrewSeated):
+        if isinstance(event, ScrewDetected | ScrewSeated | DriveFailed):
             sid = event.screw_id
         record = FsmRecord(t, event, *before, self._state, self._phase, sid, accepted, cause, req)
         self.history.append(record)
@@ -361,17 +417,51 @@ class ScrewingFsm:
             return False, f"{cause} ignored: already going to rest", None
         if st is FsmState.IDLE and self._at_rest:
             return False, f"{cause} ignored: already at rest", None
-        note = ""
-        if (st, ph) == (FsmState.S2, Phase.DRIVING):
-            assert self._current is not None
-            self._current = replace(self._current, partially_driven=True)
-            self._queue[0] = self._current
-            note = f"; screw {self._current.screw_id} kept in the queue, partially driven"
+        note = self._keep_partial()
         if (st, ph) in _ENGAGED and self.config.retract_before_rest:
             self._go(FsmState.S3, Phase.RETRACTING)
             return True, f"{cause}: drill off, back off, go rest{note}", self._retract("S3")
         self._go(FsmState.S3, Phase.MOVING)
         return True, f"{cause}: drill off, go rest{note}", self._move(Target.REST, "S3 go_rest")
+
+    def _keep_partial(self) -> str:
+        """S2 driving is interrupted: the head screw stays queued, partially driven."""
+        if (self._state, self._phase) != (FsmState.S2, Phase.DRIVING) or self._current is None:
+            return ""
+        self._current = replace(self._current, partially_driven=True)
+        self._queue[0] = self._current
+        return f"; screw {self._current.screw_id} kept in the queue, partially driven"
+
+    def _on_fault(self, reason: str) -> _Result:
+        if self._state is FsmState.FAULT:
+            return False, f"fault ignored: already latched ({reason})", None
+        note = self._keep_partial()
+        self._go(FsmState.FAULT, Phase.STOPPED)
+        self._current = None
+        self._request = None
+        self._moving = False
+        self._at_rest = False
+        return True, f"fault: {reason}: drill off, arm braked, latched{note}", None
+
+    def _on_recover(self) -> _Result:
+        if self._state is not FsmState.FAULT:
+            return False, "recover ignored: no fault latched", None
+        self._go(FsmState.IDLE, Phase.WAITING)
+        return True, "recovered: waiting where the robot is", None
+
+    def _on_drive_failed(self, ev: DriveFailed) -> _Result:
+        st, ph, cur = self._state, self._phase, self._current
+        if (st, ph) != (FsmState.S2, Phase.DRIVING) or cur is None:
+            return False, f"drive failure of {ev.screw_id} ignored: not screwing", None
+        if ev.screw_id != cur.screw_id:
+            return False, f"drive failure of {ev.screw_id} ignored: not the current screw", None
+        note = self._keep_partial()
+        self._go(FsmState.S2, Phase.RETRACTING)
+        return (
+            True,
+            f"screw {cur.screw_id} not seated ({ev.cause}): back off{note}",
+            self._retract("S2"),
+        )
 
     def _retract(self, state: str) -> PlanRequest:
         assert self._current is not None

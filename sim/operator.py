@@ -13,9 +13,19 @@ queued and run one after the other, each a small state machine advanced every ti
   moves the robot) toward the screw the human *sees* (true position), with a bounded, human-like
   force (spring + minimum effort, capped at ``max_force_n``), until the bit sits in the socket
   and presses the head; then let go. Records the correction it had to make.
-- ``Push(point, force, torque, duration)``: a plain wrench for a while (API, GUI pad, tests),
-  ramped up and down over ``push_ramp_s`` (a hand's force never steps); it is held at its full
-  value for ``duration``.
+- ``Push(point, force, torque, duration)``: a plain wrench for a while (API, GUI pad, 3D drag,
+  tests), ramped over ``push_ramp_s`` (a hand's force never steps) from what that hand applied
+  before to the new wrench, held for ``duration``, then ramped down. Pushes do not queue: at
+  most one per touch point, and a new one replaces the old (a hand pushes one way at a time);
+  pushes run beside the queued actions. A push replaces, for its touch point, the coupling's
+  wrench while both act.
+- The 3D view's hand-guide drag is a spring from the flange to the dragged target
+  (:func:`drag_spring_force`: ``DRAG_SPRING_N_PER_M``, capped at ``DRAG_SPRING_MAX_N``), sent
+  as short pushes that the next one replaces.
+
+Limits of what a hand may apply through :meth:`Operator.push` (``PUSH_MAX_N``, ``PUSH_MAX_NM``,
+``PUSH_MAX_S``) are defined here once: a hard human shove is a few hundred newtons (ISO/TS 15066
+gives 140-280 N as transient contact limits for hands and arms).
 
 Units SI, vectors in X_B. The hand's rest pose is beside the table on the operator's side.
 """
@@ -35,6 +45,24 @@ from sim.vision.skeleton import HandTruth, hand_keypoints, wrist_for_pinch
 from sim.world import World
 
 HAND_HOME = np.array([0.95, -0.3, 0.25])
+PUSH_MAX_N = 300.0  # |force| of one push [N]
+PUSH_MAX_NM = 30.0  # |torque| of one push [N·m]
+PUSH_MAX_S = 10.0  # duration of one push [s]
+DRAG_SPRING_N_PER_M = 400.0  # the 3D view's drag spring [N/m]
+DRAG_SPRING_MAX_N = 60.0  # its cap [N]
+
+
+def drag_spring_force(target: np.ndarray, flange: np.ndarray) -> np.ndarray:
+    """The 3D drag: k·(target − flange) [N] in X_B, its magnitude capped at DRAG_SPRING_MAX_N."""
+    f = DRAG_SPRING_N_PER_M * (np.asarray(target, float) - np.asarray(flange, float))
+    n = float(np.linalg.norm(f))
+    if not np.isfinite(n):
+        raise ValueError("drag target must be finite")
+    if n > DRAG_SPRING_MAX_N:
+        f *= DRAG_SPRING_MAX_N / n
+    return f
+
+
 FACING = np.array([-1.0, 0.0, 0.0])  # the operator stands at +x and faces the robot
 PALM_DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -87,9 +115,13 @@ class Push:
     torque: np.ndarray
     duration_s: float
     t0: float = -1.0
+    f0: np.ndarray = field(default_factory=lambda: np.zeros(3))  # applied when it began
+    m0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    applied_f: np.ndarray = field(default_factory=lambda: np.zeros(3))  # applied now
+    applied_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
-Action = PlaceScrew | PressButton | Couple | Push
+Action = PlaceScrew | PressButton | Couple
 
 
 @dataclass
@@ -109,6 +141,8 @@ class Operator:
         self.cfg = config or OperatorConfig()
         self.rng = np.random.default_rng(seed + 7919)
         self.queue: deque[Action] = deque()
+        #: the active push per touch point (at most one each; a new one replaces it)
+        self.pushes: dict[str, Push] = {}
         #: the hand's reference point: the pinch point (closed hand) or the palm centre (open)
         self.hand = HAND_HOME.copy()
         self.hand_open = 1.0
@@ -148,24 +182,33 @@ class Operator:
         force: np.ndarray,
         torque: np.ndarray | None,
         duration_s: float,
-        now: bool = False,
     ) -> None:
-        """Apply a wrench (X_B) at a touch point for ``duration_s``; ``now`` skips the queue."""
+        """Apply a wrench (X_B) at a touch point for ``duration_s``, replacing the push that
+        point had (the new one ramps from what was applied). Unchecked: callers bound it (the
+        twin refuses more than PUSH_MAX_N / PUSH_MAX_NM / PUSH_MAX_S); scenarios may inject an
+        impact beyond a hand's force on purpose."""
         if point not in ("flange", "tool"):
             raise ValueError(f"point must be 'flange' or 'tool', got {point!r}")
+        old = self.pushes.get(point)
         act = Push(
             point,
             np.asarray(force, float),
             np.zeros(3) if torque is None else np.asarray(torque, float),
             float(duration_s),
         )
-        if now:
-            self.queue.appendleft(act)
-        else:
-            self.queue.append(act)
+        if old is not None:
+            act.f0, act.m0 = old.applied_f.copy(), old.applied_m.copy()
+        self.pushes[point] = act
+
+    def release(self) -> None:
+        """Let go everywhere: no push, no queued action (a reflex, a reset)."""
+        self.queue.clear()
+        self.pushes.clear()
+        self.world.clear_human_wrench()
 
     @property
     def busy(self) -> bool:
+        """A queued action (placing, pressing, coupling) is running; pushes do not count."""
         return bool(self.queue)
 
     @property
@@ -182,22 +225,37 @@ class Operator:
             done = self._press(act, t)
         elif isinstance(act, Couple):
             done = self._couple(act, t)
-        elif isinstance(act, Push):
-            if act.t0 < 0:
-                act.t0 = t
-            # a hand's force rises and falls over ~0.1 s (never a step)
-            ramp = self.cfg.push_ramp_s
-            el = t - act.t0
-            k = min(1.0, el / ramp, max(0.0, (act.duration_s + ramp - el) / ramp)) if ramp else 1.0
-            self.world.set_human_wrench(act.point, act.force * k, act.torque * k)
-            if el >= act.duration_s + ramp:
-                self.world.clear_human_wrench()
-                done = True
         else:
             self.hand_target = HAND_HOME
         if done:
             self.queue.popleft()
+        if self.pushes:
+            self._apply_pushes(t)
         self._move_hand(dt)
+
+    def _apply_pushes(self, t: float) -> None:
+        """Each push: ramp from what it began with to its wrench, hold, ramp down to zero."""
+        ramp = self.cfg.push_ramp_s
+        for point, p in list(self.pushes.items()):
+            if p.t0 < 0:
+                p.t0 = t
+            el = t - p.t0
+            up = min(1.0, el / ramp) if ramp else 1.0
+            down = max(0.0, min(1.0, (p.duration_s + ramp - el) / ramp)) if ramp else 1.0
+            if el < p.duration_s:
+                f = p.f0 + (p.force - p.f0) * up
+                m = p.m0 + (p.torque - p.m0) * up
+            else:  # down from what was reached at the end of the hold (short pushes too)
+                top = min(1.0, p.duration_s / ramp) if ramp else 1.0
+                f = (p.f0 + (p.force - p.f0) * top) * down
+                m = (p.m0 + (p.torque - p.m0) * top) * down
+            p.applied_f, p.applied_m = f, m
+            pt: Literal["flange", "tool"] = "flange" if point == "flange" else "tool"
+            if el >= p.duration_s + ramp:
+                self.world.clear_human_wrench(pt)
+                del self.pushes[point]
+            else:
+                self.world.set_human_wrench(pt, f, m)
 
     def _move_hand(self, dt: float) -> None:
         d = self.hand_target - self.hand
@@ -296,7 +354,7 @@ class Operator:
             if t - a.t_hold < c.settle_s:
                 return False
         if a.phase == "settle" or t - a.t0 > c.couple_timeout_s:
-            w.clear_human_wrench()
+            w.clear_human_wrench("flange")
             ok = a.phase == "settle" and state.engaged
             if not ok:
                 self.log.couple_failures.append(a.hole)

@@ -11,7 +11,15 @@ Per tick (order matters, documented once here):
    skeleton tracker see into FSM events (screw detected, virtual button pressed);
 5. FSM bookkeeping: trajectory ends, screw seated (drill clutch slipping on an engaged screw,
    from the drill and screw state), button presses from GUI/API queued by ``press``;
-6. physics: ``World.step()``; then the safety check (non-finite state or torque → safe stop).
+   The S2 attempt's outcome (``sim.outcome``): seated only at depth; else not coupled, cam out
+   or stalled, and the screw stays queued;
+6. reflexes (``sim.safety``, one place): the tick's measurement and commanded torque are
+   checked against every threshold; a reflex latches a fault (drill off, operator lets go, FSM
+   ``FAULT``, one event) and from then on the arm is braked in joint space with gravity
+   compensation until :meth:`Twin.recover`; then physics: ``World.step()``.
+
+Before the limits, a soft joint-limit torque (``sim.safety.joint_limit_torque``) is projected
+into the impedance's nullspace. The F/T reading saturates at the sensor's range.
 
 New plans start from the current command x_c = x_p ⊕ x_d ⊕ x_q (the adaptive integrals are
 folded into the new plan's start, so nothing jumps and nothing is counted twice). The S2 stroke
@@ -34,20 +42,26 @@ from sim.control.state import Pose
 from sim.fsm import (
     Button,
     ButtonPressed,
+    DriveFailed,
     Event,
     Fault,
     FsmState,
+    LeftRest,
     Phase,
+    Recover,
     ScrewDetected,
     ScrewingFsm,
     ScrewSeated,
     TrajectoryDone,
 )
-from sim.operator import Operator
+from sim.gains import check_gains
+from sim.operator import PUSH_MAX_N, PUSH_MAX_NM, PUSH_MAX_S, Operator
+from sim.outcome import DriveMonitor
 from sim.perception import Perception
 from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
+from sim.safety import Reflex, ReflexMonitor, joint_limit_torque
 from sim.screw import SeatDetector
-from sim.world import World
+from sim.world import TAU_MAX, World
 
 
 class CommandError(ValueError):
@@ -102,7 +116,7 @@ class Snapshot:
     screws: tuple[dict[str, Any], ...]
     vision: dict[str, Any]
     events: tuple[dict[str, Any], ...]
-    fault: str | None
+    fault: dict[str, Any] | None  # the latched reflex: cause, message, t, values
     controller_mode: str
     planned_path: tuple[tuple[float, ...], ...]
 
@@ -121,8 +135,13 @@ class Twin:
 
     MAX_EVENTS = 200
 
+    #: distance from T_rest beyond which the robot no longer counts as at rest [m, rad]
+    REST_TOL_M, REST_TOL_RAD = 0.005, 0.02
+
     def __init__(self, config: CellConfig | None = None, seed: int = 0) -> None:
         self.config = config or CellConfig()
+        check_gains(self.config.controller, self.config.planner.kf_S)
+        self._configured = self.config  # what reset() returns to (live gain changes undone)
         self.seed = seed
         self._build(seed)
 
@@ -151,9 +170,14 @@ class Twin:
         self._plan_done_sent = True
         self.events: list[TwinEvent] = []
         self._event_seq = 0
-        self.fault: str | None = None
+        self.fault: Reflex | None = None
+        w = self.world
+        self.reflexes = ReflexMonitor(cfg.safety, w.q_min, w.q_max, TAU_MAX, self.dt)
+        self._brake_q = np.zeros(7)
         self._pending: list[Event] = []
         self.seat_detector = SeatDetector(self.dt)
+        self.drive_monitor = DriveMonitor(cfg.drive, self.dt)
+        self._drive_screw: str | None = None
         self._hole_of: dict[str, int] = {}
         self._last_good_qpos = self.world.data.qpos.copy()
         self._tick = 0
@@ -177,8 +201,40 @@ class Twin:
             raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
 
     def reset(self, seed: int | None = None) -> None:
+        """A fresh cell with the configured gains (live changes undone); every fault cleared."""
         self.seed = self.seed if seed is None else seed
+        self.config = self._configured
         self._build(self.seed)
+
+    def _refuse_if_latched(self) -> None:
+        if self.fault is not None:
+            raise CommandError(
+                f"reflex stop ({self.fault.cause}: {self.fault.message}): recover first",
+                conflict=True,
+            )
+
+    def recover(self) -> None:
+        """Clear a latched reflex: the controller restarts from where the robot is (x_p = x),
+        the FSM waits in IDLE (not at rest: REST plans home). Refused when nothing is latched."""
+        if self.fault is None:
+            raise CommandError("no reflex to recover from", conflict=True)
+        state = self.world.robot_state()
+        cause = self.fault.cause
+        self.fault = None
+        self.reflexes.reset(state.q)
+        self.controller.reset(state)
+        self.x_p = Pose(state.X_C.p.copy(), state.X_C.R.copy())
+        self.v_p = np.zeros(6)
+        self.plan = None
+        self.last_output = None
+        self._event("recover", f"recovered from {cause}", {"cause": cause})
+        self._fsm(Recover())
+
+    def estop(self, source: str = "api") -> None:
+        """The emergency stop: trips the ``estop`` reflex at once (drill off, arm braked)."""
+        if self.fault is not None:
+            return  # already stopped: the first cause stays
+        self._trip(Reflex("estop", f"emergency stop ({source})", self.world.t))
 
     # ------------------------------------------------------------------ commands
     def press(self, button: str, source: str = "api") -> None:
@@ -187,7 +243,19 @@ class Twin:
             raise CommandError(f"button must be GO or REST, got {button!r}", "button")
         if source not in ("vision", "gui", "api"):
             raise CommandError(f"source must be vision, gui or api, got {source!r}", "source")
+        self._refuse_if_latched()
+        if b == "REST" and self.fsm.at_rest and not self._near_rest():
+            self._pending.append(LeftRest())  # hand-guided away: REST must plan home
         self._pending.append(ButtonPressed(Button(b), source))
+
+    def _near_rest(self) -> bool:
+        X = self.world.pose(self.world.site_C)
+        p_r = np.asarray(self._rest["rest_position"])
+        q_r = np.asarray(self._rest["rest_quat_wxyz"])
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(X.R).ravel())
+        ang = 2.0 * float(np.arccos(min(1.0, abs(float(q @ q_r)))))
+        return bool(np.linalg.norm(X.p - p_r) <= self.REST_TOL_M and ang <= self.REST_TOL_RAD)
 
     def place_screw(self, hole: int | None = None, xy: tuple[float, float] | None = None) -> int:
         """The simulated operator places (and mates, and holds) a screw; returns the hole."""
@@ -227,12 +295,15 @@ class Twin:
             or not (np.isfinite(f).all() and np.isfinite(tq).all())
         ):
             raise CommandError("force and torque must be 3 finite numbers each", "force")
-        if np.linalg.norm(f) > 150 or np.linalg.norm(tq) > 20:
-            raise CommandError("a human pushes with at most 150 N and 20 N·m", "force")
-        if not 0 < duration_s <= 30:
-            raise CommandError("duration_s must be in (0, 30]", "duration_s")
+        if np.linalg.norm(f) > PUSH_MAX_N:
+            raise CommandError(f"a hand pushes with at most {PUSH_MAX_N:g} N", "force")
+        if np.linalg.norm(tq) > PUSH_MAX_NM:
+            raise CommandError(f"a hand twists with at most {PUSH_MAX_NM:g} N·m", "torque")
+        if not 0 < duration_s <= PUSH_MAX_S:
+            raise CommandError(f"duration_s must be in (0, {PUSH_MAX_S:g}]", "duration_s")
+        self._refuse_if_latched()
         pt: Literal["flange", "tool"] = "flange" if point == "flange" else "tool"
-        self.operator.push(pt, f, tq, duration_s, now=True)
+        self.operator.push(pt, f, tq, duration_s)  # replaces that point's push: no queue
 
     def couple(self, hole: int | None = None) -> int:
         """The simulated operator couples the bit with a screw by touch (paper, step 4): pushes
@@ -248,6 +319,7 @@ class Twin:
             raise CommandError(f"hole {hole} has no screw", "hole", conflict=True)
         if self.operator.busy:
             raise CommandError("the operator is busy (placing, pressing or pushing)", conflict=True)
+        self._refuse_if_latched()
         self.operator.couple(hole)
         return hole
 
@@ -261,7 +333,10 @@ class Twin:
                 return key
             return f"controller.{key}"
 
-        new = apply_overrides(self.config, {full(k): v for k, v in changes.items()})
+        try:
+            new = apply_overrides(self.config, {full(k): v for k, v in changes.items()})
+        except ValueError as exc:  # GainRangeError names its key; pydantic's errors their loc
+            raise CommandError(str(exc), getattr(exc, "field", None)) from exc
         self.config = new
         self.controller = self._make_controller()
         self.controller.reset(self.world.robot_state())
@@ -360,6 +435,13 @@ class Twin:
         w = self.world
         t = w.t
         state = w.robot_state()
+        ft_sat = self.reflexes.saturate_ft(state.ft_T)
+        if self.fault is None and not w.is_finite():
+            self._trip(Reflex("non_finite", "physics diverged (non-finite state)", t))
+            state = w.robot_state()
+        if self.fault is not None:
+            self._brake(state)
+            return
         plan = self.plan
         kf_B = None
         if plan is not None:
@@ -372,60 +454,122 @@ class Twin:
                 self._pending.append(TrajectoryDone(plan.seq))
         out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
         self.last_output = out
-        if not np.isfinite(out.tau).all():
-            self._safe_stop("controller produced a non-finite torque")
+        tau = out.tau
+        rep = joint_limit_torque(state.q, state.dq, w.q_min, w.q_max, self.reflexes.cfg)
+        if rep is not None:  # soft joint limits, in the nullspace of the task
+            tau = tau + self.controller.impedance.N @ rep
+        w.set_arm_torque(tau)
+        reflex = self.reflexes.check(
+            t,
+            state.q,
+            state.dq,
+            w.tau_cmd,
+            float(np.linalg.norm(state.v_C[:3])),
+            w.flange_speed(),
+            ft_sat,
+            state.ft_T,
+            w.cell_contact(),
+        )
+        if reflex is not None:
+            self._trip(reflex)
+            self._brake(w.robot_state())
             return
-        w.set_arm_torque(out.tau)
-        self.operator.update(t, self.dt)
-        for ev in self.perception.update(t):
-            self._pending.append(ev) if not isinstance(ev, tuple) else self.register_detection(*ev)
-        self._check_seated()
-        if self._pending:
-            pending, self._pending = self._pending, []
-            for ev in pending:
-                self._fsm(ev)
+        self._sense_and_decide(t)
+        self._physics_step()
+
+    def _physics_step(self) -> None:
+        w = self.world
         w.step()
         self._tick += 1
-        if self._tick % 100 == 0:
-            if w.is_finite():
-                self._last_good_qpos = w.data.qpos.copy()
-            else:
-                self._safe_stop("physics diverged (non-finite state)")
+        if self._tick % 100 == 0 and w.is_finite():
+            self._last_good_qpos = w.data.qpos.copy()
 
     def _check_seated(self) -> None:
         out = self.fsm_out
         if out.state is not FsmState.S2 or out.phase is not Phase.DRIVING or out.screw_id is None:
             self.seat_detector.reset()
+            self._drive_screw = None
             return
         hole = self._hole_of.get(out.screw_id)
         if hole is None:
             return
         drive = self.world.drive
         sc = drive.screws[hole]
-        # From the drill and screw state: clutch slipping, or the screw stalled under the drill.
+        if self._drive_screw != out.screw_id:  # a new S2 attempt
+            self._drive_screw = out.screw_id
+            self.drive_monitor.start(drive.cam_out_count)
+        # From the drill and screw state: clutch slipping, or the screw stalled under the drill;
+        # seated only at depth, else the attempt ends with its cause (sim.outcome).
         depth = float(self.world.data.qpos[sc.depth_q])
-        if self.seat_detector.update(depth, drive.on, sc.engaged, drive.clutch_slipping):
-            self.seat_detector.reset()
+        fired = self.seat_detector.update(depth, drive.on, sc.engaged, drive.clutch_slipping)
+        verdict = self.drive_monitor.update(
+            depth,
+            drive.cfg.length_m,
+            drive.seated(self.world.data, hole),
+            sc.engaged,
+            drive.cam_out_count,
+            self._plan_done_sent and self.plan is not None,
+            fired,
+        )
+        if verdict is None:
+            return
+        self.seat_detector.reset()
+        self._drive_screw = None
+        if verdict.seated:
             self._pending.append(ScrewSeated(out.screw_id))
+        else:
+            self._event(
+                "drive", f"{out.screw_id}: {verdict.cause}: {verdict.message}",
+                {"screw": out.screw_id, "cause": verdict.cause},
+            )  # fmt: skip
+            self._pending.append(DriveFailed(out.screw_id, verdict.cause))
 
-    def _safe_stop(self, reason: str) -> None:
-        """Restore the last finite state, stop the drill and the human, hold still, report."""
+    def _trip(self, reflex: Reflex) -> None:
+        """Latch a reflex: (state restored if it went non-finite), drill off, the operator lets
+        go, no plan, FSM FAULT, one event. The arm is braked from the next tick on."""
         w = self.world
-        w.data.qpos[:] = self._last_good_qpos
-        w.data.qvel[:] = 0.0
+        if reflex.cause == "non_finite" or not w.is_finite():
+            w.data.qpos[:] = self._last_good_qpos
+            w.data.qvel[:] = 0.0
+            mujoco.mj_forward(w.model, w.data)
+            mujoco.mj_step1(w.model, w.data)
         w.set_drill(False)
-        w.clear_human_wrench()
-        self.operator.queue.clear()
-        mujoco.mj_forward(w.model, w.data)
-        mujoco.mj_step1(w.model, w.data)
-        state = w.robot_state()
-        self.controller.reset(state)
-        self.x_p = Pose(state.X_C.p.copy(), state.X_C.R.copy())
+        self.operator.release()
         self.plan = None
-        self.last_output = None
-        self.fault = reason
-        self._event("fault", reason)
-        self._fsm(Fault(reason))
+        self.fault = reflex
+        self._brake_q[:] = w.data.qpos[w.qs]
+        self._event("fault", f"reflex: {reflex.message}", {"cause": reflex.cause,
+                    "values": reflex.values})  # fmt: skip
+        self._fsm(Fault(f"{reflex.cause}: {reflex.message}"))
+
+    def _brake(self, state: Any) -> None:
+        """The stopped arm: joint-space damping with gravity compensation, then a hold where it
+        came to rest: τ = g(q) − M (2ω q̇ + ω² (q − q_hold)), ω = brake_omega (ωT ≪ 1). q_hold
+        follows q while the arm still moves (no spring-back), then stays."""
+        cfg = self.reflexes.cfg
+        w = self.world
+        if not (np.isfinite(state.q).all() and np.isfinite(state.dq).all()):
+            w.set_arm_torque(np.zeros(7))
+            self._physics_step()
+            return
+        if np.abs(state.dq).max() > 0.05:
+            self._brake_q[:] = state.q
+        om = cfg.brake_omega
+        acc = 2.0 * om * state.dq + om * om * (state.q - self._brake_q)
+        w.set_arm_torque(state.gravity - state.M @ acc)
+        self._sense_and_decide(w.t)
+        self._physics_step()
+
+    def _sense_and_decide(self, t: float) -> None:
+        """The operator acts, vision reports, the S2 outcome is judged, the FSM takes it all."""
+        self.operator.update(t, self.dt)
+        for ev in self.perception.update(t):
+            self._pending.append(ev) if not isinstance(ev, tuple) else self.register_detection(*ev)
+        self._check_seated()
+        if self._pending:
+            pending, self._pending = self._pending, []
+            for e in pending:
+                self._fsm(e)
 
     # ------------------------------------------------------------------ read-out
     def snapshot(self) -> Snapshot:
@@ -485,7 +629,7 @@ class Twin:
             screws=screws,
             vision=self.perception.status(),
             events=tuple(e.to_dict() for e in self.events[-20:]),
-            fault=self.fault,
+            fault=None if self.fault is None else self.fault.to_dict(),
             controller_mode=self.controller.mode,
             planned_path=path,
         )

@@ -31,6 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.state import Pose, RobotState
+from sim.safety import NO_CONTACT, CellContact
 from sim.screw import DrillConfig, DrillState, ScrewConfig, ScrewDrive, ScrewState
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -158,6 +159,9 @@ class World:
         self.site_E, self.site_T, self.site_C = site("X_E"), site("X_T"), site("tcp")
         self.touch_site = {"flange": site("touch_flange"), "tool": site("touch_tool")}
         self.touch_body = {k: int(m.site_bodyid[v]) for k, v in self.touch_site.items()}
+        #: joint ranges of the model (panda.xml) [rad]: the one source of the position limits
+        self.q_min = m.jnt_range[jids, 0].copy()
+        self.q_max = m.jnt_range[jids, 1].copy()
         self.hole_sites = [site(f"hole_{i}") for i in range(self.n_holes)]
         self.screw_sites = [site(f"s{i}_head_site") for i in range(self.n_holes)]
         self.camera_id = name(m, mujoco.mjtObj.mjOBJ_CAMERA, "d435i")
@@ -174,6 +178,21 @@ class World:
         self.tool_mass = float(m.body_subtreemass[drill_body])
         self.drive = ScrewDrive(m, self.n_holes, self.config.screw, self.config.drill)
         self._drill_body = drill_body
+        # Collision classes for the reflex: robot/tool geoms = the subtree of link0 (arm, F/T,
+        # drill, bit); cell geoms = every other colliding geom but the screws' own.
+        link0 = name(m, mujoco.mjtObj.mjOBJ_BODY, "link0")
+        in_robot = np.zeros(m.nbody, dtype=bool)
+        for b in range(m.nbody):
+            a = b
+            while a > 0 and a != link0:
+                a = int(m.body_parentid[a])
+            in_robot[b] = a == link0
+        screw_geoms = {g for s in self.drive.screws for g in s.geoms}
+        self._robot_geom = in_robot[m.geom_bodyid]
+        self._cell_geom = ~self._robot_geom
+        for g in screw_geoms:
+            self._cell_geom[g] = False
+        self._cforce = np.zeros(6)
         # Preallocated work arrays.
         self._M = np.zeros((m.nv, m.nv))
         self._J = np.zeros((3, m.nv))
@@ -185,7 +204,7 @@ class World:
         self._qvel_buf = np.zeros(m.nv)
         self._friction = np.zeros(N_ARM)
         self._A_diag = np.diag(self.armature)
-        self.human: HumanWrench | None = None
+        self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True
         self.reset()
 
@@ -196,12 +215,17 @@ class World:
         for i in range(self.n_holes):
             self.drive.remove(self.data, i)
         self.drive.on = False
-        self.human = None
+        self.human = {}
         self._tau_cmd[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._tau_cmd[:] = self.data.qfrc_bias[self.vs]
         self._tau_J[:] = self._tau_cmd
         mujoco.mj_step1(self.model, self.data)
+
+    @property
+    def tau_cmd(self) -> np.ndarray:
+        """The commanded link-side torque of this tick after the limits (7,) [N m] (a view)."""
+        return self._tau_cmd
 
     @property
     def t(self) -> float:
@@ -283,12 +307,17 @@ class World:
     def set_human_wrench(
         self, point: TouchPoint, force: np.ndarray, torque: np.ndarray | None = None
     ) -> None:
-        self.human = HumanWrench(
+        """The wrench a hand applies at ``point`` (X_B): replaces that point's previous one."""
+        self.human[point] = HumanWrench(
             point, np.asarray(force, float), np.zeros(3) if torque is None else np.asarray(torque)
         )
 
-    def clear_human_wrench(self) -> None:
-        self.human = None
+    def clear_human_wrench(self, point: TouchPoint | None = None) -> None:
+        """Let go at ``point`` (None: everywhere)."""
+        if point is None:
+            self.human.clear()
+        else:
+            self.human.pop(point, None)
 
     def place_screw(self, index: int, depth_m: float | None = None) -> None:
         if not 0 <= index < self.n_holes:
@@ -308,15 +337,14 @@ class World:
         if self._dirty_applied:  # only what was written last tick needs clearing
             qfrc[:] = 0.0
             xfrc[:] = 0.0
-        h = self.human
-        self._dirty_applied = h is not None or self.drive.any_placed
-        if h is not None:
+        self._dirty_applied = bool(self.human) or self.drive.any_placed
+        for h in self.human.values():
             # Cartesian (at the body's COM), so that the F/T sensor sees a hand on the drill:
             # MuJoCo's force sensors ignore generalized forces.
             b = self.touch_body[h.point]
             lever = d.site_xpos[self.touch_site[h.point]] - d.xipos[b]
-            xfrc[b, :3] = h.force
-            xfrc[b, 3:] = h.torque + np.cross(lever, h.force)
+            xfrc[b, :3] += h.force
+            xfrc[b, 3:] += h.torque + np.cross(lever, h.force)
         self.drive.apply(d, qfrc)
         # residual Coulomb friction on the motor side (smoothed over 0.02 rad/s)
         friction = self._friction
@@ -345,6 +373,36 @@ class World:
 
     def hole_frame(self, index: int) -> Pose:
         return self.pose(self.hole_sites[index])
+
+    def cell_contact(self) -> CellContact:
+        """The hardest robot/tool-on-cell contact now (normal force from mj_contactForce) and
+        the deepest such penetration; :data:`~sim.safety.NO_CONTACT` when there is none."""
+        m, d = self.model, self.data
+        n = d.ncon
+        if n == 0:
+            return NO_CONTACT
+        con = d.contact
+        g1, g2 = con.geom1[:n], con.geom2[:n]
+        rob, cel = self._robot_geom, self._cell_geom
+        hit = (rob[g1] & cel[g2]) | (rob[g2] & cel[g1])
+        if not hit.any():
+            return NO_CONTACT
+        best, depth, pair = 0.0, 0.0, (0, 0)
+        for i in np.flatnonzero(hit):
+            mujoco.mj_contactForce(m, d, int(i), self._cforce)
+            f = abs(float(self._cforce[0]))
+            depth = max(depth, -float(con.dist[i]))
+            if f >= best:
+                best, pair = f, (int(g1[i]), int(g2[i]))
+        a, b = pair if rob[pair[0]] else (pair[1], pair[0])
+        gname = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"  # noqa: E731
+        return CellContact(best, gname(a), gname(b), max(depth, 0.0))
+
+    def flange_speed(self) -> float:
+        """|v| of X_E [m/s] (from the body's velocity: mj_objectVelocity at the site)."""
+        v = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self.site_E, v, 0)
+        return float(np.linalg.norm(v[3:]))
 
     def is_finite(self) -> bool:
         d = self.data

@@ -25,6 +25,13 @@ PAPER_NOTES: K_f1 acts as a damping read per control tick and K_f2 as a stiffnes
   (≈ 1 N, 0.1 N·m on a Panda) must not make the robot creep, since any constant bias would be
   integrated into x_d for ever.
 
+  Bounded hand guiding (cotwin, not in the paper): above the deadband the force magnitude
+  that enters Eq. (7) is saturated at ``guide_force_max`` / ``guide_torque_max`` (a push harder
+  than that, or an estimate blown up near a singularity, is not integrated beyond it), and the
+  speed at which x_d_int follows the human is capped at ``guide_speed_max`` [m/s] and
+  ``guide_rate_max`` [rad/s]: 0.25 m/s is ISO 10218-1's reduced speed for hand guiding and
+  teaching. With K_f1 = 1e5 the cap is reached at 25 N (25 N / 100 N·s/m).
+
 Tool term, Eq. (8), driven by F_ext^T (force ON the tool, so the screw pushing the bit back
 moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (the paper: both 1):
 
@@ -91,6 +98,18 @@ class AdaptiveConfig(BaseModel):
     )
     relax_speed: float = Field(0.02, gt=0, description="speed cap of the leak [m/s]")
     relax_rate: float = Field(0.2, gt=0, description="angular-rate cap of the leak [rad/s]")
+    guide_force_max: float = Field(
+        60.0, gt=0, le=300, description="|f_H| saturation for Eq. (7) [N] (above the deadband)"
+    )
+    guide_torque_max: float = Field(
+        6.0, gt=0, le=30, description="|m_H| saturation for Eq. (7) [N·m] (above the deadband)"
+    )
+    guide_speed_max: float = Field(
+        0.25, gt=0, le=1.0, description="cap on |ẋ_d| of the integrated human term [m/s]"
+    )
+    guide_rate_max: float = Field(
+        1.0, gt=0, le=2.5, description="cap on the angular rate of the human term [rad/s]"
+    )
     human_enabled: bool = True
     tool_enabled: bool = True
     dt: float = Field(0.001, gt=0, description="control period [s]")
@@ -144,6 +163,9 @@ class AdaptiveLaw:
         self._leak = 1.0 - self._decay  # fraction of x_q_int removed per tick without contact
         self._leak_lin = cfg.relax_speed * cfg.dt  # [m per tick]
         self._leak_ang = cfg.relax_rate * cfg.dt  # [rad per tick]
+        self._gf, self._gm = cfg.guide_force_max, cfg.guide_torque_max
+        self._cap_f = cfg.guide_speed_max * cfg.dt * cfg.K_f1_trans  # force at the speed cap
+        self._cap_m = cfg.guide_rate_max * cfg.dt * cfg.K_f1_rot
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
         # state
@@ -267,11 +289,17 @@ class AdaptiveLaw:
             else:
                 moving = True
                 nf, nm = math.sqrt(ff), math.sqrt(mm)
-                self._sf = sf = 1.0 - self._db_f / nf if nf > self._db_f else 0.0
-                self._sm = sm = 1.0 - self._db_m / nm if nm > self._db_m else 0.0
+                # deadband, then saturation: the effective magnitude min(|f| − db, f_max)
+                ef = min(nf - self._db_f, self._gf) if nf > self._db_f else 0.0
+                em = min(nm - self._db_m, self._gm) if nm > self._db_m else 0.0
+                self._sf = sf = ef / nf if nf > 0.0 else 0.0
+                self._sm = sm = em / nm if nm > 0.0 else 0.0
+                # the integral follows at most guide_speed_max / guide_rate_max
+                si_f = min(ef, self._cap_f) / nf if nf > 0.0 else 0.0
+                si_m = min(em, self._cap_m) / nm if nm > 0.0 else 0.0
                 S = self._S
-                S[0, 0] = S[0, 1] = S[0, 2] = sf * self._ik1_t
-                S[0, 3] = S[0, 4] = S[0, 5] = sm * self._ik1_r
+                S[0, 0] = S[0, 1] = S[0, 2] = si_f * self._ik1_t
+                S[0, 3] = S[0, 4] = S[0, 5] = si_m * self._ik1_r
                 S[1, 0] = S[1, 1] = S[1, 2] = sf * self._ik2_t
                 S[1, 3] = S[1, 4] = S[1, 5] = sm * self._ik2_r
                 np.multiply(F_H, S, self._O)  # [F_H / K_f1 ; F_H / K_f2]

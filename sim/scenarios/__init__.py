@@ -16,6 +16,7 @@ REGISTRY: dict[str, str] = {
     "controller-check": "sim.scenarios.controller_check:run",
     "insert": "sim.scenarios.insert:run",
     "two-screws": "sim.scenarios.two_screws:run",
+    "abuse": "sim.scenarios.abuse:run",
 }
 
 Scenario = Callable[..., dict[str, Any]]

@@ -10,12 +10,15 @@ from sim.control.state import Pose
 from sim.fsm import (
     Button,
     ButtonPressed,
+    DriveFailed,
     Event,
     Fault,
     FsmConfig,
     FsmRecord,
     FsmState,
+    LeftRest,
     Phase,
+    Recover,
     ScrewDetected,
     ScrewingFsm,
     ScrewSeated,
@@ -82,11 +85,10 @@ def test_initial_state_and_idle_ignores() -> None:
     assert "detection" in out.instruction
     ignored(d(GO), "no screw detected")
     ignored(d(REST), "already at rest")
-    ignored(d(Fault("estop")), "already at rest")
     ignored(d(DONE), "no trajectory in progress")
     ignored(d(ScrewSeated("a")), "not screwing")
     assert d.fsm.trace == [] and d.fsm.full_trace == ["IDLE"]
-    assert d.fsm.faults == [(pytest.approx(0.3), "estop")]
+    assert d.fsm.faults == []
 
 
 def test_queue_is_fifo_and_rejects_duplicates() -> None:
@@ -281,17 +283,59 @@ def test_rest_while_retracting_uses_the_seated_screw_axis() -> None:
     assert d.fsm.queue[0].screw_id == "b" and not d.fsm.queue[0].partially_driven
 
 
-def test_rest_without_retract_option_and_fault() -> None:
+def test_a_fault_latches_until_recover() -> None:
     d = Driver(ScrewingFsm(FsmConfig(retract_before_rest=False)))
     d(A)
     to_coupling(d)
     d(GO)
     rec = d(Fault("joint torque limit"))
-    assert rec.to_state is FsmState.S3 and rec.to_phase is Phase.MOVING
-    assert rec.request is not None and rec.request.target is Target.REST
+    assert (rec.to_state, rec.to_phase) == (FsmState.FAULT, Phase.STOPPED) and rec.request is None
+    out = d.fsm.outputs
+    assert not (out.drill_on or out.moving or out.compliant_axis) and not out.at_rest
     assert "fault: joint torque limit" in rec.cause and d.fsm.faults[-1][1] == "joint torque limit"
-    ignored(d(Fault("again")), "already going to rest")
-    assert len(d.fsm.faults) == 2
+    # the screw being driven stays at the head of the queue, partially driven
+    assert d.fsm.queue[0].screw_id == "a" and d.fsm.queue[0].partially_driven
+    ignored(d(Fault("again")), "already latched")
+    for ev in (GO, REST, DONE, ScrewSeated("a"), DriveFailed("a", "cam out"), LeftRest()):
+        ignored(d(ev), "recover first")
+    assert d.at == (FsmState.FAULT, Phase.STOPPED)
+    assert d(B).accepted and [q.screw_id for q in d.fsm.queue] == ["a", "b"]  # vision goes on
+    assert len(d.fsm.faults) == 2 and "Recover" in d.fsm.outputs.instruction
+    rec = d(Recover())
+    assert rec.accepted and d.at == (FsmState.IDLE, Phase.WAITING) and not d.fsm.at_rest
+    ignored(d(Recover()), "no fault latched")
+    # after a recover REST plans home (the robot is where the reflex left it)
+    rec = d(REST)
+    assert rec.request is not None and rec.request.target is Target.REST
+    # and GO resumes the partially driven screw
+    d(DONE)
+    assert "resume screw a" in d.fsm.outputs.instruction
+
+
+def test_a_failed_drive_keeps_the_screw_and_backs_off() -> None:
+    d = Driver()
+    d(A)
+    to_coupling(d)
+    d(GO)
+    ignored(d(DriveFailed("b", "stalled")), "not the current screw")
+    rec = d(DriveFailed("a", "not coupled"))
+    assert (rec.to_state, rec.to_phase) == (FsmState.S2, Phase.RETRACTING)
+    assert rec.request is not None and rec.request.target is Target.RETRACT
+    assert "not coupled" in rec.cause and not d.fsm.outputs.drill_on
+    assert "not seated" in d.fsm.outputs.instruction
+    d(DONE)
+    assert d.at == (FsmState.IDLE, Phase.WAITING)
+    assert d.fsm.seated == () and d.fsm.queue[0].screw_id == "a"
+    assert d.fsm.queue[0].partially_driven
+    ignored(d(DriveFailed("a", "stalled")), "not screwing")
+
+
+def test_left_rest_makes_rest_plan_home() -> None:
+    d = Driver()
+    ignored(d(REST), "already at rest")
+    assert d(LeftRest()).accepted and not d.fsm.at_rest
+    rec = d(REST)
+    assert rec.accepted and rec.request is not None and rec.request.target is Target.REST
 
 
 def test_event_validation() -> None:

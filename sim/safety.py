@@ -1,0 +1,267 @@
+"""Reflexes of the Panda, as libfranka has them: every limit the twin enforces, in one place.
+
+:class:`ReflexMonitor` looks at one tick's measurement and says whether a reflex trips; the
+twin then stops the cell (drill off, arm braked in joint space with gravity compensation, FSM
+latched in ``FAULT``) until an explicit recover. Each reflex has its own threshold in
+:class:`ReflexConfig`, with the Panda's datasheet values as defaults:
+
+| reflex (``cause``)       | trips when                                     | default            |
+|--------------------------|------------------------------------------------|--------------------|
+| ``non_finite``           | q, q̇, τ or the F/T reading is NaN/inf          |                    |
+| ``joint_position_limit`` | a joint passes its range in the model          | 0 rad past it      |
+| ``joint_velocity_limit`` | abs(q̇_i) > dq_max_i                            | 2.175 / 2.61 rad/s |
+| ``cartesian_speed``      | speed of X_C (bit tip) or X_E (flange) > v_max | 1.7 m/s            |
+| ``torque_limit``         | a joint torque sits at its limit too long      | 0.2 s              |
+| ``collision``            | a robot/tool geom presses a cell geom (table,  | 60 N               |
+|                          | plate, fixtures, buttons, the operator's body) |                    |
+| ``ft_range``             | the F/T reading reaches its calibrated range   | Mini45 SI-290-10   |
+| ``estop``                | the operator pressed the emergency stop        |                    |
+
+Before a joint reaches its limit, :func:`joint_limit_torque` gives a soft repulsive torque
+(a spring-damper active within ``q_soft_margin_rad`` of the limit) that the twin projects into
+the impedance's nullspace, so the task is not disturbed while the posture avoids the limit.
+
+Units SI: rad, rad/s, m/s, N, N·m, s. Joint vectors (7,), wrenches (6,) [force; torque].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Vec = NDArray[np.float64]
+
+#: Panda datasheet: maximum joint velocities [rad/s]
+PANDA_DQ_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+#: Panda datasheet: maximum Cartesian speed of the end effector [m/s]
+PANDA_V_MAX = 1.7
+#: ATI Mini45, calibration SI-290-10: ±290 N Fx/Fy, ±580 N Fz, ±10 N·m Tx/Ty/Tz
+MINI45_RANGE = (290.0, 290.0, 580.0, 10.0, 10.0, 10.0)
+
+CAUSES = (
+    "non_finite",
+    "joint_position_limit",
+    "joint_velocity_limit",
+    "cartesian_speed",
+    "torque_limit",
+    "collision",
+    "ft_range",
+    "estop",
+)
+
+
+def _seven(v: tuple[float, ...], name: str) -> tuple[float, ...]:
+    if len(v) != 7 or not all(np.isfinite(x) and x > 0 for x in v):
+        raise ValueError(f"{name} must be 7 positive finite numbers, got {v}")
+    return v
+
+
+class ReflexConfig(BaseModel):
+    """Reflex thresholds (Panda and Mini45 datasheet values as defaults)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    enabled: bool = Field(True, description="False: no reflex trips (tests of raw physics only)")
+    dq_max: tuple[float, ...] = Field(PANDA_DQ_MAX, description="joint speed limits [rad/s]")
+    v_C_max: float = Field(PANDA_V_MAX, gt=0, le=PANDA_V_MAX, description="bit tip speed [m/s]")
+    v_E_max: float = Field(PANDA_V_MAX, gt=0, le=PANDA_V_MAX, description="flange speed [m/s]")
+    q_limit_tol_rad: float = Field(
+        0.0, ge=0, le=0.05, description="how far past its range a joint may go before the reflex"
+    )
+    q_soft_margin_rad: float = Field(
+        0.15, ge=0, le=0.5, description="width of the soft repulsive zone before a limit [rad]"
+    )
+    K_limit: float = Field(
+        40.0, ge=0, le=200, description="stiffness of the soft joint-limit term [N·m/rad]"
+    )
+    D_limit: float = Field(4.0, ge=0, le=20, description="damping of the soft term [N·m·s/rad]")
+    tau_saturated_s: float = Field(
+        0.2, gt=0, le=2.0, description="a joint torque at its limit longer than this trips [s]"
+    )
+    collision_force_n: float = Field(
+        60.0, gt=0, le=500, description="robot/tool on the cell: normal force that trips [N]"
+    )
+    ft_range: tuple[float, ...] = Field(
+        MINI45_RANGE, description="F/T calibrated range (6,) [N ×3, N·m ×3]: the reading saturates"
+    )
+    brake_omega: float = Field(
+        20.0, gt=0, le=100, description="bandwidth of the joint-space brake and hold [rad/s]"
+    )
+
+    @field_validator("dq_max")
+    @classmethod
+    def _dq(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        v = _seven(v, "dq_max")
+        if any(a > b for a, b in zip(v, PANDA_DQ_MAX, strict=True)):
+            raise ValueError(f"dq_max must be at or below the Panda's {PANDA_DQ_MAX}, got {v}")
+        return v
+
+    @field_validator("ft_range")
+    @classmethod
+    def _ft(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if len(v) != 6 or not all(np.isfinite(x) and x > 0 for x in v):
+            raise ValueError(f"ft_range must be 6 positive numbers, got {v}")
+        return v
+
+
+@dataclass(frozen=True)
+class Reflex:
+    """A tripped reflex: its cause, a sentence, when, and the values that tripped it."""
+
+    cause: str
+    message: str
+    t: float
+    values: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cause": self.cause, "message": self.message, "t": self.t, "values": self.values}
+
+
+@dataclass(frozen=True, slots=True)
+class CellContact:
+    """The hardest robot/tool-on-cell contact of a tick: normal force [N], penetration [m]
+    (≥ 0), the two geoms' names; and the deepest penetration among all such contacts."""
+
+    force_n: float = 0.0
+    robot_geom: str = ""
+    cell_geom: str = ""
+    max_penetration_m: float = 0.0
+
+
+NO_CONTACT = CellContact()
+
+
+def joint_limit_torque(q: Vec, dq: Vec, q_min: Vec, q_max: Vec, cfg: ReflexConfig) -> Vec | None:
+    """Soft repulsion (7,) [N·m] inside ``q_soft_margin_rad`` of a limit; None when no joint is
+    near one (the common case: nothing to add). Spring K_limit·(depth into the zone), damping
+    D_limit only on the velocity towards the limit."""
+    m = cfg.q_soft_margin_rad
+    lo = q_min + m - q  # > 0: inside the lower zone
+    hi = q - (q_max - m)  # > 0: inside the upper zone
+    if m <= 0 or (lo.max() <= 0 and hi.max() <= 0):
+        return None
+    lo = np.maximum(lo, 0.0)
+    hi = np.maximum(hi, 0.0)
+    tau = cfg.K_limit * (lo - hi)
+    tau -= cfg.D_limit * (np.where(lo > 0, np.minimum(dq, 0.0), 0.0))
+    tau -= cfg.D_limit * (np.where(hi > 0, np.maximum(dq, 0.0), 0.0))
+    return np.asarray(tau)
+
+
+class ReflexMonitor:
+    """Checks one tick (:meth:`check`) against every threshold; stateful only for the torque
+    timer and the joint-limit overshoot remembered at a recover (so that a robot recovered
+    slightly past a limit may move back but not further out)."""
+
+    def __init__(self, cfg: ReflexConfig, q_min: Vec, q_max: Vec, tau_max: Vec, dt: float):
+        self.cfg = cfg
+        self.q_min = np.asarray(q_min, float)
+        self.q_max = np.asarray(q_max, float)
+        self.tau_max = np.asarray(tau_max, float)
+        self.dq_max = np.asarray(cfg.dq_max, float)
+        self.ft_range = np.asarray(cfg.ft_range, float)
+        self._sat_ticks = max(1, round(cfg.tau_saturated_s / dt))
+        self._sat_count = np.zeros(7, dtype=int)
+        self._q_allow = np.zeros(7)
+        self.reset()
+
+    def reset(self, q: Vec | None = None) -> None:
+        """Clear the timers; ``q``: the posture at a recover (its overshoot is tolerated)."""
+        self._sat_count[:] = 0
+        self._q_allow[:] = self.cfg.q_limit_tol_rad
+        if q is not None:
+            over = np.maximum(self.q_min - q, q - self.q_max)
+            np.maximum(self._q_allow, over + 0.005, out=self._q_allow)
+
+    def saturate_ft(self, ft: Vec) -> bool:
+        """Clip the F/T reading (6,) in place to the sensor's range; True if it saturated."""
+        r = self.ft_range
+        if (np.abs(ft) < r).all():
+            return False
+        np.clip(ft, -r, r, out=ft)
+        return True
+
+    def check(
+        self,
+        t: float,
+        q: Vec,
+        dq: Vec,
+        tau_cmd: Vec,
+        v_C: float,
+        v_E: float,
+        ft_saturated: bool,
+        ft: Vec,
+        contact: CellContact,
+    ) -> Reflex | None:
+        """The first reflex that trips this tick (in the table's order), or None."""
+        if not self.cfg.enabled:
+            return None
+        if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(tau_cmd).all()):
+            return Reflex("non_finite", "non-finite joint state or torque", t)
+        if not np.isfinite(ft).all():
+            return Reflex("non_finite", "non-finite F/T reading", t)
+        over = np.maximum(self.q_min - q, q - self.q_max) - self._q_allow
+        if over.max() > 0:
+            j = int(over.argmax())
+            lim = self.q_min[j] if q[j] < self.q_min[j] else self.q_max[j]
+            return Reflex(
+                "joint_position_limit",
+                f"joint {j + 1} at {q[j]:.4f} rad passed its limit {lim:.4f} rad",
+                t,
+                {"joint": j + 1, "q_rad": float(q[j]), "limit_rad": float(lim)},
+            )
+        r = np.abs(dq) / self.dq_max
+        if r.max() > 1.0:
+            j = int(r.argmax())
+            return Reflex(
+                "joint_velocity_limit",
+                f"joint {j + 1} at {dq[j]:.3f} rad/s over its limit {self.dq_max[j]:.3f} rad/s",
+                t,
+                {"joint": j + 1, "dq_rad_s": float(dq[j]), "limit_rad_s": float(self.dq_max[j])},
+            )
+        for name, v, vmax in (("X_C", v_C, self.cfg.v_C_max), ("X_E", v_E, self.cfg.v_E_max)):
+            if v > vmax:
+                return Reflex(
+                    "cartesian_speed",
+                    f"{name} moves at {v:.3f} m/s, over {vmax:.3f} m/s",
+                    t,
+                    {"frame": name, "speed_m_s": float(v), "limit_m_s": float(vmax)},
+                )
+        at_limit = np.abs(tau_cmd) >= self.tau_max * 0.999
+        self._sat_count = np.where(at_limit, self._sat_count + 1, 0)
+        if self._sat_count.max() >= self._sat_ticks:
+            j = int(self._sat_count.argmax())
+            return Reflex(
+                "torque_limit",
+                f"joint {j + 1} held at its torque limit {self.tau_max[j]:.0f} N·m for "
+                f"{self.cfg.tau_saturated_s:.2f} s",
+                t,
+                {"joint": j + 1, "tau_nm": float(tau_cmd[j]), "limit_nm": float(self.tau_max[j])},
+            )
+        if contact.force_n > self.cfg.collision_force_n:
+            return Reflex(
+                "collision",
+                f"{contact.robot_geom} hit {contact.cell_geom} with {contact.force_n:.0f} N "
+                f"(limit {self.cfg.collision_force_n:.0f} N)",
+                t,
+                {
+                    "robot_geom": contact.robot_geom,
+                    "cell_geom": contact.cell_geom,
+                    "force_n": float(contact.force_n),
+                    "limit_n": float(self.cfg.collision_force_n),
+                },
+            )
+        if ft_saturated:
+            k = int((np.abs(ft) / self.ft_range).argmax())
+            axis = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")[k]
+            return Reflex(
+                "ft_range",
+                f"F/T sensor saturated: {axis} at its range {self.ft_range[k]:.0f}",
+                t,
+                {"axis": axis, "range": float(self.ft_range[k])},
+            )
+        return None
