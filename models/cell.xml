@@ -25,7 +25,9 @@
   </asset>
   <default>
     <default class="env">
-      <geom contype="1" conaffinity="2" condim="3" friction="0.6 0.005 0.0001" group="0"/>
+      <!-- priority 1: a robot/tool contact with the cell uses these stiff parameters -->
+      <geom contype="1" conaffinity="2" condim="3" friction="0.6 0.005 0.0001" group="0"
+            priority="1" solref="0.004 1" solimp="0.95 0.99 0.001"/>
     </default>
     <default class="visual">
       <geom contype="0" conaffinity="0" group="2"/>

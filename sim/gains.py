@@ -14,9 +14,14 @@ Where the bounds come from (T = 1 ms, semi-implicit Euler as MuJoCo integrates):
 * m_min from the model (:data:`LAMBDA_MIN`): the smallest effective mass at X_C over 400
   sampled postures around Q_HOME (±0.6 rad per joint), 1/λ_max of the translational and
   rotational blocks of J_C M⁻¹ J_Cᵀ: 0.61 kg and 8.2e-3 kg·m²; the smallest joint inertia
-  (joint 7, link side) 9.2e-3 kg·m². Hence K_trans ≤ 24 000 N/m (allowed 20 000), K_rot ≤ 328
-  N·m/rad (allowed 300), K_ns ≤ 368 N·m/rad (allowed 300); D_ns ≤ 5 N·m·s/rad keeps the damping
-  step D·T/I ≤ 0.55 < 1. ``tests/sim/test_gains.py`` recomputes the masses from the model.
+  (joint 7, link side) 9.2e-3 kg·m². Hence K_trans ≤ 24 000 N/m, K_rot ≤ 328 N·m/rad (allowed
+  300), K_ns ≤ 368 N·m/rad (allowed 300); D_ns ≤ 5 N·m·s/rad keeps the damping step
+  D·T/I ≤ 0.55 < 1. ``tests/sim/test_gains.py`` recomputes the masses from the model.
+* K_trans is bounded lower by the hand-guiding loop (Eq. (7) through the momentum observer),
+  which this linear bound leaves out. Measured with the abuse scenario's coupling (the
+  operator pushing the bit into a screw, K_rot 100-300): peak joint speed 0.63 rad/s at
+  K_trans = 1000, 0.71 at 5000, 1.07 at 10 000, and a joint-speed reflex (unstable) at 20 000.
+  cotwin allows K_trans ≤ 5000 N/m.
 * Momentum observer (forward Euler): pole 1 − K_O T; K_O ≤ 0.5 / T = 500 rad/s keeps it
   monotone with a margin of 2.
 * Eq. (7): the human's hand is a spring k_h ≲ 1000 N/m (arm endpoint stiffness) in series
@@ -46,7 +51,7 @@ LAMBDA_MIN = {"trans": 0.61, "rot": 8.2e-3, "joint": 9.2e-3}
 
 #: dotted key -> (min, max, unit): inclusive bounds (min None: only > 0)
 RANGES: dict[str, tuple[float | None, float, str]] = {
-    "controller.impedance.K_trans": (None, 20000.0, "N/m"),
+    "controller.impedance.K_trans": (None, 5000.0, "N/m"),
     "controller.impedance.K_rot": (None, 300.0, "N·m/rad"),
     "controller.impedance.damping_ratio": (0.3, 2.0, "-"),
     "controller.impedance.K_ns": (0.0, 300.0, "N·m/rad"),
@@ -112,10 +117,11 @@ def check_gains(
         k_key = f"controller.impedance.{'K_trans' if j < 3 else 'K_rot'}"
         if K * kf * ad.kf4_scale > p_max:
             top = p_max / (K * ad.kf4_scale)
-            names = (k_key, "controller.adaptive.kf4_scale")
+            values = {k_key: K, "controller.adaptive.kf4_scale": ad.kf4_scale}
+            name = next((n for n in values if n in changed), f"planner.kf_S.{j}")
             raise GainRangeError(
-                next((n for n in names if n in changed), f"planner.kf_S.{j}"),
-                kf,
+                name,
+                values.get(name, kf),
                 f"K_d·K_f4 ≤ {p_max:.2f} with the {f_hz:g} Hz F/T filter: K_f ≤ {top:.3g} at "
                 f"K_d = {K:g} and kf4_scale = {ad.kf4_scale:g}",
             )

@@ -42,6 +42,7 @@ PANDA_V_MAX = 1.7
 #: ATI Mini45, calibration SI-290-10: ±290 N Fx/Fy, ±580 N Fz, ±10 N·m Tx/Ty/Tz
 MINI45_RANGE = (290.0, 290.0, 580.0, 10.0, 10.0, 10.0)
 
+FT_AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 CAUSES = (
     "non_finite",
     "joint_position_limit",
@@ -152,6 +153,38 @@ def joint_limit_torque(q: Vec, dq: Vec, q_min: Vec, q_max: Vec, cfg: ReflexConfi
     return np.asarray(tau)
 
 
+@dataclass
+class Peaks:
+    """The closest approach to each threshold since construction: the smallest distance of a
+    joint to its limit [rad], the largest |q̇_i|/dq_max_i, speeds of X_C and X_E [m/s], the
+    longest run of a saturated joint torque [ticks], the hardest cell contact [N] and the largest
+    |F/T|/range (1.0 = saturated)."""
+
+    q_distance: float = float("inf")
+    dq_fraction: float = 0.0
+    v_C: float = 0.0
+    v_E: float = 0.0
+    sat_ticks: int = 0
+    contact_n: float = 0.0
+    ft_fraction: float = 0.0
+    ft_axis: str = ""
+
+    def update(
+        self, m: ReflexMonitor, q: Vec, dq: Vec, v_C: float, v_E: float, f_c: float, ft: Vec
+    ) -> None:
+        d = float(np.minimum(q - m.q_min, m.q_max - q).min())
+        self.q_distance = min(self.q_distance, d)
+        self.dq_fraction = max(self.dq_fraction, float((np.abs(dq) / m.dq_max).max()))
+        self.v_C = max(self.v_C, v_C)
+        self.v_E = max(self.v_E, v_E)
+        self.sat_ticks = max(self.sat_ticks, int(m._sat_count.max()))
+        self.contact_n = max(self.contact_n, f_c)
+        r = np.abs(ft) / m.ft_range
+        k = int(r.argmax())
+        if r[k] > self.ft_fraction:
+            self.ft_fraction, self.ft_axis = float(r[k]), FT_AXES[k]
+
+
 class ReflexMonitor:
     """Checks one tick (:meth:`check`) against every threshold; stateful only for the torque
     timer and the joint-limit overshoot remembered at a recover (so that a robot recovered
@@ -167,6 +200,7 @@ class ReflexMonitor:
         self._sat_ticks = max(1, round(cfg.tau_saturated_s / dt))
         self._sat_count = np.zeros(7, dtype=int)
         self._q_allow = np.zeros(7)
+        self.peaks = Peaks()
         self.reset()
 
     def reset(self, q: Vec | None = None) -> None:
@@ -185,6 +219,24 @@ class ReflexMonitor:
         np.clip(ft, -r, r, out=ft)
         return True
 
+    def margins(self) -> dict[str, float | str]:
+        """How close the run came to each threshold (see :class:`Peaks`), as numbers."""
+        p, c = self.peaks, self.cfg
+        return {
+            "joint_limit_min_distance_rad": p.q_distance,
+            "joint_speed_max_fraction": p.dq_fraction,
+            "tcp_speed_max_m_s": p.v_C,
+            "tcp_speed_limit_m_s": c.v_C_max,
+            "flange_speed_max_m_s": p.v_E,
+            "flange_speed_limit_m_s": c.v_E_max,
+            "torque_at_limit_max_s": p.sat_ticks * c.tau_saturated_s / self._sat_ticks,
+            "torque_at_limit_limit_s": c.tau_saturated_s,
+            "collision_force_max_n": p.contact_n,
+            "collision_force_limit_n": c.collision_force_n,
+            "ft_max_fraction_of_range": p.ft_fraction,
+            "ft_max_axis": p.ft_axis,
+        }
+
     def check(
         self,
         t: float,
@@ -200,6 +252,7 @@ class ReflexMonitor:
         """The first reflex that trips this tick (in the table's order), or None."""
         if not self.cfg.enabled:
             return None
+        self.peaks.update(self, q, dq, v_C, v_E, contact.force_n, ft)
         if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(tau_cmd).all()):
             return Reflex("non_finite", "non-finite joint state or torque", t)
         if not np.isfinite(ft).all():
@@ -257,7 +310,7 @@ class ReflexMonitor:
             )
         if ft_saturated:
             k = int((np.abs(ft) / self.ft_range).argmax())
-            axis = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")[k]
+            axis = FT_AXES[k]
             return Reflex(
                 "ft_range",
                 f"F/T sensor saturated: {axis} at its range {self.ft_range[k]:.0f}",

@@ -213,7 +213,7 @@ def _stiffest_drive(tw: Twin, wt: Watch) -> str:
 def _into_table(tw: Twin, wt: Watch) -> str:
     """The bit brought 2 cm above the bare table (beside the plate), then 200 N down on it."""
     start = tw.command_pose()
-    over = Pose(np.array([0.35, -0.25, 0.0]), start.R)
+    over = Pose(np.array([0.35, -0.25, 0.0]), np.eye(3))  # the table top, z up
     goal = T_screw_above(over, 0.02, start.R)
     tw.run_plan(tw.planner.plan_to(start, goal, label="over the table"))
     assert tw.plan is not None

@@ -131,7 +131,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "phases": phases,
         "z_over_x_compliance": bz / ax if ax else None,
         "z_over_y_compliance": bz / by if by else None,
-        "fault": tw.fault,
+        "fault": None if tw.fault is None else tw.fault.to_dict(),
         "sim_time_s": tw.world.t,
         "wall_time_s": time.perf_counter() - wall0,
     }

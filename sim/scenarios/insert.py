@@ -95,7 +95,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         if i % 10 == 0:
             curve.append((round(w.t - t_stroke, 3), round(f, 3), round(float(out.E[:3] @ z), 6)))
         if tw.fault:
-            raise RuntimeError(f"simulation fault during the insert trial: {tw.fault}")
+            raise RuntimeError(f"reflex during the insert trial: {tw.fault.message}")
     w.set_drill(False)
     final = float(np.mean(forces[-500:]))
     # The F/T signal as a force plot shows it (see sim.scenarios.signals); the raw 1 kHz peak

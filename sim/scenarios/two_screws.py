@@ -97,7 +97,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             if c.geom1 in env_geoms or c.geom2 in env_geoms:
                 collisions += 1
         if tw.fault:
-            failure = f"fault: {tw.fault}"
+            failure = f"reflex: {tw.fault.cause}: {tw.fault.message}"
             break
         # -- an emergency REST from the GUI (instant, unlike the 1 s dwell of the marker) ------
         if not rest_done and fo.state.value == rest_in and cur == HOLES[0]:
@@ -181,6 +181,8 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "min_clearance_m": float(min_clear),
         "collision_ticks": collisions,
         "cam_outs": w.drive.cam_out_count,
+        "reflex": None if tw.fault is None else tw.fault.to_dict(),
+        "reflex_margins": tw.reflexes.margins(),
         "events": [e.message for e in tw.events if e.kind in ("fsm", "ignored", "fault")][-40:],
         "sim_time_s": w.t,
         "wall_time_s": time.perf_counter() - wall0,
