@@ -21,7 +21,7 @@ def test_the_paper_defaults_are_inside_every_range() -> None:
 
 @pytest.mark.parametrize("key", sorted(RANGES))
 def test_each_gain_above_its_range_is_refused_naming_it(key: str) -> None:
-    lo, hi, unit = RANGES[key]
+    _, hi, unit = RANGES[key]
     with pytest.raises(GainRangeError) as exc:
         apply_overrides(CellConfig(), {key: hi * 1.01 + 1e-9})
     assert exc.value.field == key and f"{hi:g}" in exc.value.allowed and unit in exc.value.allowed
@@ -60,7 +60,8 @@ def test_the_tool_loop_bound_names_the_changed_gain() -> None:
 
 def test_torque_limits_above_the_pandas_are_refused() -> None:
     with pytest.raises(GainRangeError) as exc:
-        apply_overrides(CellConfig(), {"controller.impedance.tau_max": [87, 87, 87, 87, 12, 13, 12]})
+        tau = [87, 87, 87, 87, 12, 13, 12]
+        apply_overrides(CellConfig(), {"controller.impedance.tau_max": tau})
     assert exc.value.field == "controller.impedance.tau_max.5"
 
 

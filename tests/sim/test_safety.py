@@ -250,7 +250,7 @@ def test_the_normal_cell_trips_nothing_and_records_margins(twin: Twin) -> None:
     assert m["collision_force_max_n"] == 0.0
 
 
-# --- abuse cases that exercise each reflex end to end ----------------------------------------------
+# --- abuse cases that exercise each reflex end to end ---------------------------------------
 
 
 def _case(name: str) -> dict[str, object]:
