@@ -57,7 +57,7 @@ RANGES: dict[str, tuple[float | None, float, str]] = {
     "controller.impedance.K_ns": (0.0, 300.0, "N·m/rad"),
     "controller.impedance.D_ns": (0.0, 5.0, "N·m·s/rad"),
     "controller.impedance.dtau_max": (None, PANDA_DTAU_MAX, "N·m/s"),
-    "controller.impedance.lambda_reg": (1e-9, 1e-2, "1/kg"),
+    "controller.impedance.lambda_reg": (1e-6, 0.1, "1/kg"),
     "controller.observer_gain": (1.0, 500.0, "rad/s"),
     "controller.adaptive.K_f1_trans": (1000.0, 1e9, "N/m per tick"),
     "controller.adaptive.K_f1_rot": (10.0, 1e9, "N·m/rad per tick"),

@@ -8,7 +8,8 @@ latched in ``FAULT``) until an explicit recover. Each reflex has its own thresho
 | reflex (``cause``)       | trips when                                     | default            |
 |--------------------------|------------------------------------------------|--------------------|
 | ``non_finite``           | q, q̇, τ or the F/T reading is NaN/inf          |                    |
-| ``joint_position_limit`` | a joint passes its range in the model          | 0 rad past it      |
+| ``joint_position_limit`` | a joint would pass its range in the model once | 0 rad past it      |
+|                          | braked (q + q̇/ω_brake beyond it)               |                    |
 | ``joint_velocity_limit`` | abs(q̇_i) > dq_max_i                            | 2.175 / 2.61 rad/s |
 | ``cartesian_speed``      | speed of X_C (bit tip) or X_E (flange) > v_max | 1.7 m/s            |
 | ``torque_limit``         | a joint torque sits at its limit too long      | 0.2 s              |
@@ -257,16 +258,23 @@ class ReflexMonitor:
             return Reflex("non_finite", "non-finite joint state or torque", t)
         if not np.isfinite(ft).all():
             return Reflex("non_finite", "non-finite F/T reading", t)
-        over = np.maximum(self.q_min - q, q - self.q_max) - self._q_allow
+        # trip before the limit by the brake's stopping distance (q̇/ω ahead), so that the
+        # braked arm stops at the limit rather than past it
+        q_stop = q + dq / self.cfg.brake_omega
+        over = np.maximum(self.q_min - np.minimum(q, q_stop), np.maximum(q, q_stop) - self.q_max)
+        over -= self._q_allow
         if over.max() > 0:
             j = int(over.argmax())
-            lim = self.q_min[j] if q[j] < self.q_min[j] else self.q_max[j]
+            low = self.q_min[j] - min(q[j], q_stop[j]) > max(q[j], q_stop[j]) - self.q_max[j]
+            lim = self.q_min[j] if low else self.q_max[j]
             return Reflex(
                 "joint_position_limit",
-                f"joint {j + 1} at {q[j]:.4f} rad passed its limit {lim:.4f} rad",
+                f"joint {j + 1} at {q[j]:.4f} rad, moving {dq[j]:.3f} rad/s, would pass its "
+                f"limit {lim:.4f} rad",
                 t,
-                {"joint": j + 1, "q_rad": float(q[j]), "limit_rad": float(lim)},
-            )
+                {"joint": j + 1, "q_rad": float(q[j]), "dq_rad_s": float(dq[j]),
+                 "limit_rad": float(lim)},
+            )  # fmt: skip
         r = np.abs(dq) / self.dq_max
         if r.max() > 1.0:
             j = int(r.argmax())

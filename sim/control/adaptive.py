@@ -31,6 +31,10 @@ PAPER_NOTES: K_f1 acts as a damping read per control tick and K_f2 as a stiffnes
   speed at which x_d_int follows the human is capped at ``guide_speed_max`` [m/s] and
   ``guide_rate_max`` [rad/s]: 0.25 m/s is ISO 10218-1's reduced speed for hand guiding and
   teaching. With K_f1 = 1e5 the cap is reached at 25 N (25 N / 100 N·s/m).
+  Anti-windup (:meth:`AdaptiveLaw.hold_human`): when the robot cannot follow the command (a
+  singularity, a joint limit, an obstacle) and the tracking error x_c − x exceeds
+  ``guide_lag_max`` / ``guide_lag_rot_max``, the integral stops growing in the direction of that
+  error: the human pulls the robot, not an ever further command.
 
 Tool term, Eq. (8), driven by F_ext^T (force ON the tool, so the screw pushing the bit back
 moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (the paper: both 1):
@@ -110,6 +114,12 @@ class AdaptiveConfig(BaseModel):
     guide_rate_max: float = Field(
         1.0, gt=0, le=2.5, description="cap on the angular rate of the human term [rad/s]"
     )
+    guide_lag_max: float = Field(
+        0.05, gt=0, le=0.5, description="tracking error beyond which x_d_int stops growing [m]"
+    )
+    guide_lag_rot_max: float = Field(
+        0.2, gt=0, le=1.0, description="rotational tracking error of the anti-windup [rad]"
+    )
     human_enabled: bool = True
     tool_enabled: bool = True
     dt: float = Field(0.001, gt=0, description="control period [s]")
@@ -166,6 +176,7 @@ class AdaptiveLaw:
         self._gf, self._gm = cfg.guide_force_max, cfg.guide_torque_max
         self._cap_f = cfg.guide_speed_max * cfg.dt * cfg.K_f1_trans  # force at the speed cap
         self._cap_m = cfg.guide_rate_max * cfg.dt * cfg.K_f1_rot
+        self._lag_lin, self._lag_rot = cfg.guide_lag_max, cfg.guide_lag_rot_max
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
         # state
@@ -177,7 +188,7 @@ class AdaptiveLaw:
         # work buffers: S rows = deadband scale / K_f1 and / K_f2; O = F_H ⊙ S
         self._S = np.zeros((2, 6))
         self._O = np.zeros((2, 6))
-        self._O_inc = self._O[0]
+        self._O_inc = self._O[0]  # this tick's human increment (zero inside the deadband)
         self._O_prop = self._O[1]
         self._sf = self._sm = 0.0
         self._kF = np.zeros(6)
@@ -257,6 +268,29 @@ class AdaptiveLaw:
             self.reset_tool()
         return folded
 
+    def hold_human(self, lag: Vec) -> Vec | None:
+        """Anti-windup: take back this tick's human increment along the tracking lag
+        x_c − x (6,) [m, rad] where the lag exceeds its limit and the increment grows it.
+        Returns the correction (6,) taken off x_d_int (and so off x_d and E), or None.
+        Call after :meth:`update`."""
+        corr: Vec | None = None
+        for sl, lim in ((slice(0, 3), self._lag_lin), (slice(3, 6), self._lag_rot)):
+            e = lag[sl]
+            n = math.sqrt(float(e @ e))
+            if n <= lim:
+                continue
+            u = e / n
+            along = float(self._O_inc[sl] @ u)
+            if along > 0.0:
+                if corr is None:
+                    corr = np.zeros(6)
+                corr[sl] = along * u
+        if corr is not None:
+            self._xd_int -= corr
+            self._x_d = self._x_d - corr
+            mujoco.mju_addToScl(self._v_offset, corr, -self._inv_dt)  # ẋ_d taken back too
+        return corr
+
     def _relax(self) -> None:
         """x_q_int ← (1 − λ) x_q_int, λ = min(1 − e^(−dt/T), speed caps / |x_q_int|)."""
         a, b, c, d, e, f = self._xq_int.tolist()
@@ -285,6 +319,7 @@ class AdaptiveLaw:
             mm = m0 * m0 + m1 * m1 + m2 * m2
             if ff <= self._db_f2 and mm <= self._db_m2:  # inside the deadband: x_d holds
                 self._sf = self._sm = 0.0
+                self._O_inc.fill(0.0)
                 x_d = self._xd_int.copy()
             else:
                 moving = True

@@ -145,6 +145,7 @@ class ContactAdaptiveController:
         self._law_update = self.law.update
         self._ft_lpf = self._ft_filter.update
         self._torque = self.impedance.torque
+        self._lag = self.impedance.lag  # x_c − x of the last tick (a view, 6,)
         self._tick = 0
         self._phi_last = (0.0, 0.0, 0.0)
         self._q_phi = np.zeros(4)
@@ -223,6 +224,11 @@ class ContactAdaptiveController:
         if self._mode == "adaptive":
             law = self.law
             x_d, x_q, E = self._law_update(F_H, self._lpf_C, kf_B)  # low-passed F_ext^T @ X_C
+            # anti-windup of the human term on the last tick's tracking lag x_c − x
+            corr = law.hold_human(self._lag)
+            if corr is not None:
+                x_d -= corr
+                E -= corr
             p_c = x_p.p + E[:3]
             _, _, _, a, b, c = E.tolist()
             th2 = a * a + b * b + c * c

@@ -42,7 +42,6 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from scipy.linalg import lapack
 
 from sim.control.state import Pose
 
@@ -175,22 +174,32 @@ class WrenchMap:
         reg: float = 1e-12,
         phase: int = 0,
         scale: float | Vec = 1.0,
+        sv_threshold: float = 0.01,
+        damping_max: float = 0.01,
     ) -> None:
         if refresh_every < 1:
             raise ValueError("refresh_every must be >= 1")
         self.refresh_every = refresh_every
         self.reg = reg
+        self.sv_threshold = sv_threshold
+        self.damping_max = damping_max
+        self.sigma_min = 0.0  # of J at the last refresh
         self.phase = phase % refresh_every
         self.scale = np.broadcast_to(np.asarray(scale, dtype=float), (7,)).copy()
         self.P = np.zeros((6, 7))
         self._tick = 0
 
     def refresh(self, J: Vec) -> None:
-        A = J @ J.T
-        A.flat[::7] += self.reg
-        _, P, info = lapack.dposv(A, J)
-        if info != 0:
-            P = np.linalg.lstsq(J.T, np.eye(J.shape[1]), rcond=None)[0]
+        """P = (J Jᵀ)⁻¹ J, damped near singularities (numerical filtering, Maciejewski &
+        Klein 1988): P = U diag(σ / (σ² + λ²)) Vᵀ from J = U Σ Vᵀ, with λ² = (1 − (σ_min/ε)²)
+        λ_max² when σ_min < ε (ε = ``sv_threshold``), else 0. A wrench along a direction the
+        joints cannot resolve is estimated small instead of blown up by 1/σ_min."""
+        U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+        self.sigma_min = float(sv[-1])
+        eps, lam_max = self.sv_threshold, self.damping_max
+        lam2 = (1.0 - (sv[-1] / eps) ** 2) * lam_max**2 if sv[-1] < eps else 0.0
+        gain = sv / (sv * sv + lam2 + self.reg)
+        P = (U * gain) @ Vt
         self.P = P * self.scale
 
     def reset(self, J: Vec) -> None:

@@ -134,7 +134,12 @@ class ImpedanceConfig(BaseModel):
     dt: float = Field(0.001, gt=0, description="control period [s]")
     refresh_every: int = Field(20, ge=1, description="ticks between Λ / D_d / N refreshes")
     lambda_reg: float = Field(
-        1e-6, ge=0, description="floor on the eigenvalues of J M⁻¹ Jᵀ [1/kg] (singularities)"
+        1e-2,
+        gt=0,
+        description="floor on the eigenvalues of J M⁻¹ Jᵀ [1/kg] (singularities): Λ ≤ 100 kg;"
+        " the Panda's effective masses at X_C are 0.6-3 kg and 8e-3-0.1 kg·m² (1/Λ ≥ 0.3), so"
+        " only a near-singular direction is floored. 1e-6 (Λ up to 1e6 kg) let a 20 N push at"
+        " the flange drive the stretched arm into a joint-speed reflex (cotwin run abuse)",
     )
 
     @field_validator("tau_max")
@@ -219,6 +224,7 @@ class CartesianImpedance:
         self._RRc = np.zeros((3, 3))
         self._RRc_flat = self._RRc.reshape(9)
         self._qerr = np.zeros(4)
+        self._lag = np.zeros(6)
         self._u = np.zeros(n)
         self._d = np.zeros(n)
         self._u_last = np.zeros(n)
@@ -280,6 +286,7 @@ class CartesianImpedance:
         mujoco.mju_mat2Quat(self._qerr, self._RRc_flat)
         mujoco.mju_quat2Vel(self._e_rot, self._qerr, 1.0)  # short way round, |angle| ≤ π
         _sub(X.p, p_c, self._e_lin)
+        np.negative(self._eev[:6], out=self._lag)
         if v_c is None:
             _copyto(self._ev, state.v_C)
         else:
@@ -315,6 +322,11 @@ class CartesianImpedance:
     def last_wrench(self) -> Vec:
         """The task wrench F = −K_d e − D_d (v − v_c) of the last tick (6,) at X_C, in X_B."""
         return self._F.copy()
+
+    @property
+    def lag(self) -> Vec:
+        """x_c − x of the last tick (6,) [m, rad]: −e, kept current in place (a view)."""
+        return self._lag
 
     @property
     def last_error(self) -> Vec:

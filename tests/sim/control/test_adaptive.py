@@ -254,3 +254,36 @@ def test_screwing_with_the_proportional_term_only_matches_the_static_formula() -
     d = 0.15 - 0.015
     expected = d / (1.0 / 1000.0 + 0.003 + 1.0 / 2e4)
     np.testing.assert_allclose(F[-1], expected, rtol=0.02)
+
+
+def test_hand_guiding_speed_and_force_are_bounded() -> None:
+    cfg = AdaptiveConfig()
+    law = AdaptiveLaw(cfg)
+    F = np.array([150.0, 0.0, 0.0, 0.0, 0.0, 4.0])  # a hard shove and twist
+    x_d, _, _ = law.update(F, np.zeros(6), None)
+    step = law.x_d_int
+    # the integral follows at 0.25 m/s and 1 rad/s, not at F/K_f1 = 1.5 m/s
+    assert step[0] == pytest.approx(0.25 * cfg.dt, rel=1e-9)
+    assert step[5] == pytest.approx(1.0 * cfg.dt, rel=1e-9)
+    # the proportional part saturates at guide_force_max (60 N), after the 1.5 N deadband
+    assert x_d[0] - step[0] == pytest.approx(60.0 / cfg.K_f2_trans, rel=1e-9)
+    # a gentle push is not capped: (10 − 1.5) N / K_f1 per tick
+    law.reset()
+    law.update(np.array([10.0, 0, 0, 0, 0, 0]), np.zeros(6), None)
+    assert law.x_d_int[0] == pytest.approx(8.5 / cfg.K_f1_trans, rel=1e-9)
+
+
+def test_anti_windup_stops_x_d_only_along_a_large_lag() -> None:
+    law = AdaptiveLaw(AdaptiveConfig())
+    F = np.array([20.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    law.update(F, np.zeros(6), None)
+    inc = law.x_d_int.copy()
+    assert law.hold_human(np.array([0.04, 0, 0, 0, 0, 0])) is None  # inside 5 cm: nothing
+    assert np.array_equal(law.x_d_int, inc)
+    assert law.hold_human(np.array([-0.08, 0, 0, 0, 0, 0])) is None  # lag against the push
+    corr = law.hold_human(np.array([0.06, 0.06, 0, 0, 0, 0]))  # the robot lags behind it
+    assert corr is not None
+    # the part of the increment along the lag direction (x+y)/√2 is taken back
+    assert corr[:3] == pytest.approx([inc[0] / 2, inc[0] / 2, 0.0])
+    assert law.x_d_int[:3] == pytest.approx([inc[0] / 2, -inc[0] / 2, 0.0])
+    assert law.v_offset[0] == pytest.approx((inc[0] / 2) / law.config.dt)

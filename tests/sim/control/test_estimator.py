@@ -348,3 +348,25 @@ def test_tool_params_validation() -> None:
     p = ToolParams()
     with pytest.raises(ValidationError):
         p.mass_kg = 2.0  # type: ignore[misc]
+
+
+def test_wrench_map_is_damped_only_near_a_singularity() -> None:
+    rng = np.random.default_rng(3)
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(7, 7)))
+    sv = np.array([1.9, 1.8, 0.9, 0.4, 0.3, 0.2])
+    J = (U * sv) @ V[:6]
+    wm = WrenchMap(sv_threshold=0.01, damping_max=0.01)
+    wm.refresh(J)
+    F = np.array([10.0, -5.0, 3.0, 0.5, -0.2, 0.1])
+    assert np.allclose(wm.P @ (J.T @ F), F, atol=1e-9)  # regular: the exact least squares
+    # one direction almost lost (σ = 1e-4): the undamped estimate would amplify a torque error
+    # there by 1/σ = 1e4; the damped one stays bounded (≤ 1/(2 λ_max) = 50 per N·m)
+    sv_s = sv.copy()
+    sv_s[-1] = 1e-4
+    J_s = (U * sv_s) @ V[:6]
+    wm.refresh(J_s)
+    assert wm.sigma_min == pytest.approx(1e-4)
+    err = V[5] * 0.01  # a 0.01 N·m joint-torque error along the lost direction
+    assert np.linalg.norm(wm.P @ err) < 0.01 * 50.0 + 1e-9
+    assert np.linalg.norm(np.linalg.pinv(J_s.T) @ err) > 50.0  # what the old map gave
