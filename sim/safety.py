@@ -27,6 +27,7 @@ Units SI: rad, rad/s, m/s, N, N·m, s. Joint vectors (7,), wrenches (6,) [force;
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -144,7 +145,7 @@ def joint_limit_torque(q: Vec, dq: Vec, q_min: Vec, q_max: Vec, cfg: ReflexConfi
     m = cfg.q_soft_margin_rad
     lo = q_min + m - q  # > 0: inside the lower zone
     hi = q - (q_max - m)  # > 0: inside the upper zone
-    if m <= 0 or (lo.max() <= 0 and hi.max() <= 0):
+    if m <= 0 or np.maximum(lo, hi).max() <= 0:
         return None
     lo = np.maximum(lo, 0.0)
     hi = np.maximum(hi, 0.0)
@@ -159,7 +160,7 @@ class Peaks:
     """The closest approach to each threshold since construction: the smallest distance of a
     joint to its limit [rad], the largest |q̇_i|/dq_max_i, speeds of X_C and X_E [m/s], the
     longest run of a saturated joint torque [ticks], the hardest cell contact [N] and the largest
-    |F/T|/range (1.0 = saturated)."""
+    |F/T|/range (1.0 = saturated) with its axis."""
 
     q_distance: float = float("inf")
     dq_fraction: float = 0.0
@@ -169,21 +170,6 @@ class Peaks:
     contact_n: float = 0.0
     ft_fraction: float = 0.0
     ft_axis: str = ""
-
-    def update(
-        self, m: ReflexMonitor, q: Vec, dq: Vec, v_C: float, v_E: float, f_c: float, ft: Vec
-    ) -> None:
-        d = float(np.minimum(q - m.q_min, m.q_max - q).min())
-        self.q_distance = min(self.q_distance, d)
-        self.dq_fraction = max(self.dq_fraction, float((np.abs(dq) / m.dq_max).max()))
-        self.v_C = max(self.v_C, v_C)
-        self.v_E = max(self.v_E, v_E)
-        self.sat_ticks = max(self.sat_ticks, int(m._sat_count.max()))
-        self.contact_n = max(self.contact_n, f_c)
-        r = np.abs(ft) / m.ft_range
-        k = int(r.argmax())
-        if r[k] > self.ft_fraction:
-            self.ft_fraction, self.ft_axis = float(r[k]), FT_AXES[k]
 
 
 class ReflexMonitor:
@@ -201,6 +187,10 @@ class ReflexMonitor:
         self._sat_ticks = max(1, round(cfg.tau_saturated_s / dt))
         self._sat_count = np.zeros(7, dtype=int)
         self._q_allow = np.zeros(7)
+        self._inv_om = 1.0 / cfg.brake_omega
+        self._inv_dq_max = 1.0 / self.dq_max
+        self._inv_ft_range = 1.0 / self.ft_range
+        self._tau_trip = self.tau_max * 0.999
         self.peaks = Peaks()
         self.reset()
 
@@ -250,23 +240,26 @@ class ReflexMonitor:
         ft: Vec,
         contact: CellContact,
     ) -> Reflex | None:
-        """The first reflex that trips this tick (in the table's order), or None."""
+        """The first reflex that trips this tick (in the table's order), or None; updates
+        :attr:`peaks`. One pass of a few vector operations: this runs every tick."""
         if not self.cfg.enabled:
             return None
-        self.peaks.update(self, q, dq, v_C, v_E, contact.force_n, ft)
-        if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(tau_cmd).all()):
+        if not math.isfinite(float(q.sum() + dq.sum() + tau_cmd.sum())):
             return Reflex("non_finite", "non-finite joint state or torque", t)
-        if not np.isfinite(ft).all():
+        if not math.isfinite(float(ft.sum())):
             return Reflex("non_finite", "non-finite F/T reading", t)
-        # trip before the limit by the brake's stopping distance (q̇/ω ahead), so that the
-        # braked arm stops at the limit rather than past it
-        q_stop = q + dq / self.cfg.brake_omega
-        over = np.maximum(self.q_min - np.minimum(q, q_stop), np.maximum(q, q_stop) - self.q_max)
+        pk = self.peaks
+        # joint position: trip ahead of the limit by the brake's stopping distance (q̇/ω), so
+        # that the braked arm stops at the limit rather than past it
+        q_stop = q + dq * self._inv_om
+        lo_side = self.q_min - np.minimum(q, q_stop)
+        hi_side = np.maximum(q, q_stop) - self.q_max
+        over = np.maximum(lo_side, hi_side)
+        pk.q_distance = min(pk.q_distance, -float(np.maximum(self.q_min - q, q - self.q_max).max()))
         over -= self._q_allow
         if over.max() > 0:
             j = int(over.argmax())
-            low = self.q_min[j] - min(q[j], q_stop[j]) > max(q[j], q_stop[j]) - self.q_max[j]
-            lim = self.q_min[j] if low else self.q_max[j]
+            lim = self.q_min[j] if lo_side[j] > hi_side[j] else self.q_max[j]
             return Reflex(
                 "joint_position_limit",
                 f"joint {j + 1} at {q[j]:.4f} rad, moving {dq[j]:.3f} rad/s, would pass its "
@@ -275,15 +268,19 @@ class ReflexMonitor:
                 {"joint": j + 1, "q_rad": float(q[j]), "dq_rad_s": float(dq[j]),
                  "limit_rad": float(lim)},
             )  # fmt: skip
-        r = np.abs(dq) / self.dq_max
-        if r.max() > 1.0:
-            j = int(r.argmax())
+        r = np.abs(dq)
+        r *= self._inv_dq_max
+        j = int(r.argmax())
+        pk.dq_fraction = max(pk.dq_fraction, float(r[j]))
+        if r[j] > 1.0:
             return Reflex(
                 "joint_velocity_limit",
                 f"joint {j + 1} at {dq[j]:.3f} rad/s over its limit {self.dq_max[j]:.3f} rad/s",
                 t,
                 {"joint": j + 1, "dq_rad_s": float(dq[j]), "limit_rad_s": float(self.dq_max[j])},
             )
+        pk.v_C = max(pk.v_C, v_C)
+        pk.v_E = max(pk.v_E, v_E)
         for name, v, vmax in (("X_C", v_C, self.cfg.v_C_max), ("X_E", v_E, self.cfg.v_E_max)):
             if v > vmax:
                 return Reflex(
@@ -292,10 +289,13 @@ class ReflexMonitor:
                     t,
                     {"frame": name, "speed_m_s": float(v), "limit_m_s": float(vmax)},
                 )
-        at_limit = np.abs(tau_cmd) >= self.tau_max * 0.999
-        self._sat_count = np.where(at_limit, self._sat_count + 1, 0)
-        if self._sat_count.max() >= self._sat_ticks:
-            j = int(self._sat_count.argmax())
+        at_limit = np.abs(tau_cmd) >= self._tau_trip
+        cnt = self._sat_count
+        cnt *= at_limit
+        cnt += at_limit
+        j = int(cnt.argmax())
+        pk.sat_ticks = max(pk.sat_ticks, int(cnt[j]))
+        if cnt[j] >= self._sat_ticks:
             return Reflex(
                 "torque_limit",
                 f"joint {j + 1} held at its torque limit {self.tau_max[j]:.0f} N·m for "
@@ -303,6 +303,7 @@ class ReflexMonitor:
                 t,
                 {"joint": j + 1, "tau_nm": float(tau_cmd[j]), "limit_nm": float(self.tau_max[j])},
             )
+        pk.contact_n = max(pk.contact_n, contact.force_n)
         if contact.force_n > self.cfg.collision_force_n:
             return Reflex(
                 "collision",
@@ -316,13 +317,16 @@ class ReflexMonitor:
                     "limit_n": float(self.cfg.collision_force_n),
                 },
             )
+        rf = np.abs(ft)
+        rf *= self._inv_ft_range
+        k = int(rf.argmax())
+        if rf[k] > pk.ft_fraction:
+            pk.ft_fraction, pk.ft_axis = float(rf[k]), FT_AXES[k]
         if ft_saturated:
-            k = int((np.abs(ft) / self.ft_range).argmax())
-            axis = FT_AXES[k]
             return Reflex(
                 "ft_range",
-                f"F/T sensor saturated: {axis} at its range {self.ft_range[k]:.0f}",
+                f"F/T sensor saturated: {FT_AXES[k]} at its range {self.ft_range[k]:.0f}",
                 t,
-                {"axis": axis, "range": float(self.ft_range[k])},
+                {"axis": FT_AXES[k], "range": float(self.ft_range[k])},
             )
         return None

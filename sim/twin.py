@@ -29,6 +29,7 @@ the detected screw origin, which carries the vision error.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -459,13 +460,14 @@ class Twin:
         if rep is not None:  # soft joint limits, in the nullspace of the task
             tau = tau + self.controller.impedance.N @ rep
         w.set_arm_torque(tau)
+        v_E = state.J_E[:3] @ state.dq  # flange velocity [m/s]
         reflex = self.reflexes.check(
             t,
             state.q,
             state.dq,
             w.tau_cmd,
-            float(np.linalg.norm(state.v_C[:3])),
-            w.flange_speed(),
+            math.sqrt(float(state.v_C[:3] @ state.v_C[:3])),
+            math.sqrt(float(v_E @ v_E)),
             ft_sat,
             state.ft_T,
             w.cell_contact(),

@@ -398,12 +398,6 @@ class World:
         gname = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"  # noqa: E731
         return CellContact(best, gname(a), gname(b), max(depth, 0.0))
 
-    def flange_speed(self) -> float:
-        """|v| of X_E [m/s] (from the body's velocity: mj_objectVelocity at the site)."""
-        v = np.zeros(6)
-        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self.site_E, v, 0)
-        return float(np.linalg.norm(v[3:]))
-
     def is_finite(self) -> bool:
         d = self.data
         return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
