@@ -28,7 +28,8 @@
   <compiler angle="radian" autolimits="true"/>
   <default>
     <default class="panda">
-      <joint damping="0.1" armature="0.1"/>
+      <!-- the range is a mechanical end stop: a stiff limit constraint (2 ms), not a soft one -->
+      <joint damping="0.1" armature="0.1" solreflimit="0.002 1" solimplimit="0.95 0.99 0.001"/>
       <geom type="capsule" contype="2" conaffinity="1" rgba="0.95 0.95 0.95 1" group="1"
             density="0" condim="3" friction="0.6 0.005 0.0001"/>
       <default class="panda_wrist">

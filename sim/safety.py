@@ -138,6 +138,17 @@ class CellContact:
 NO_CONTACT = CellContact()
 
 
+def guide_scale(dq: Vec, dq_max: Vec, start: float = 0.5, stop: float = 0.9) -> float:
+    """How much of the human's motion the guiding may still add, in [0, 1]: 1 while every
+    joint runs below ``start`` of its speed limit, falling linearly to 0 at ``stop``. Near a
+    singularity or the workspace boundary a slow Cartesian motion needs fast joints; the human
+    term then stops pushing the command further instead of driving the arm into a reflex."""
+    r = float((np.abs(dq) / dq_max).max())
+    if r <= start:
+        return 1.0
+    return max(0.0, (stop - r) / (stop - start))
+
+
 def joint_limit_torque(q: Vec, dq: Vec, q_min: Vec, q_max: Vec, cfg: ReflexConfig) -> Vec | None:
     """Soft repulsion (7,) [N·m] inside ``q_soft_margin_rad`` of a limit; None when no joint is
     near one (the common case: nothing to add). Spring K_limit·(depth into the zone), damping

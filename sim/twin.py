@@ -30,11 +30,12 @@ the detected screw origin, which carries the vision error.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import mujoco
 import numpy as np
+from pydantic import ValidationError
 
 from sim.config import CellConfig, apply_overrides
 from sim.control.controller import ContactAdaptiveController, ControllerConfig, ControlOutput
@@ -60,7 +61,7 @@ from sim.operator import PUSH_MAX_N, PUSH_MAX_NM, PUSH_MAX_S, Operator
 from sim.outcome import DriveMonitor
 from sim.perception import Perception
 from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
-from sim.safety import Reflex, ReflexMonitor, joint_limit_torque
+from sim.safety import Reflex, ReflexMonitor, guide_scale, joint_limit_torque
 from sim.screw import SeatDetector
 from sim.world import TAU_MAX, World
 
@@ -336,7 +337,11 @@ class Twin:
 
         try:
             new = apply_overrides(self.config, {full(k): v for k, v in changes.items()})
-        except ValueError as exc:  # GainRangeError names its key; pydantic's errors their loc
+        except ValidationError as exc:  # pydantic: the first error's location, dotted
+            err = exc.errors(include_url=False)[0]
+            loc = ".".join(str(p) for p in err["loc"])
+            raise CommandError(f"{loc}: {err['msg']}", loc or None) from exc
+        except ValueError as exc:  # GainRangeError names its key and range
             raise CommandError(str(exc), getattr(exc, "field", None)) from exc
         self.config = new
         self.controller = self._make_controller()
@@ -369,6 +374,7 @@ class Twin:
 
     # ------------------------------------------------------------------ helpers
     def _event(self, kind: str, message: str, data: dict[str, Any] | None = None) -> None:
+        self._snapshot = None  # something happened: the next snapshot shows it, even paused
         self._event_seq += 1
         self.events.append(TwinEvent(self.world.t, kind, message, data or {}, self._event_seq))
         if len(self.events) > self.MAX_EVENTS:
@@ -453,6 +459,8 @@ class Twin:
             if not self._plan_done_sent and plan.trajectory.done(t - self.plan_t0):
                 self._plan_done_sent = True
                 self._pending.append(TrajectoryDone(plan.seq))
+        # hand guiding slows down as the joints near their speed limits (singularities)
+        self.controller.law.guide_scale = guide_scale(state.dq, self.reflexes.dq_max)
         out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
         self.last_output = out
         tau = out.tau
@@ -558,7 +566,14 @@ class Twin:
             self._brake_q[:] = state.q
         om = cfg.brake_omega
         acc = 2.0 * om * state.dq + om * om * (state.q - self._brake_q)
-        w.set_arm_torque(state.gravity - state.M @ acc)
+        tau = state.gravity - state.M @ acc
+        # the estimators keep running (F_ext^E, F_ext^T, F_H stay live readings while braked);
+        # the command is where the arm is, and the torque reported is the brake's
+        here = Pose(state.X_C.p.copy(), state.X_C.R.copy())
+        out = self.controller.update(state, here, None, None)
+        self.last_output = replace(out, tau=tau, x_c=here, x_d=np.zeros(6), x_q=np.zeros(6),
+                                   E=np.zeros(6), v_c=np.zeros(6))  # fmt: skip
+        w.set_arm_torque(tau)
         self._sense_and_decide(w.t)
         self._physics_step()
 

@@ -34,7 +34,8 @@ PAPER_NOTES: K_f1 acts as a damping read per control tick and K_f2 as a stiffnes
   Anti-windup (:meth:`AdaptiveLaw.hold_human`): when the robot cannot follow the command (a
   singularity, a joint limit, an obstacle) and the tracking error x_c − x exceeds
   ``guide_lag_max`` / ``guide_lag_rot_max``, the integral stops growing in the direction of that
-  error: the human pulls the robot, not an ever further command.
+  error: the human pulls the robot, not an ever further command. ``guide_scale`` (set by the
+  twin from the joint speeds) scales the integral down near a singularity.
 
 Tool term, Eq. (8), driven by F_ext^T (force ON the tool, so the screw pushing the bit back
 moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (the paper: both 1):
@@ -177,6 +178,9 @@ class AdaptiveLaw:
         self._cap_f = cfg.guide_speed_max * cfg.dt * cfg.K_f1_trans  # force at the speed cap
         self._cap_m = cfg.guide_rate_max * cfg.dt * cfg.K_f1_rot
         self._lag_lin, self._lag_rot = cfg.guide_lag_max, cfg.guide_lag_rot_max
+        #: factor on the integrated human term, set by the caller each tick (1: unrestricted;
+        #: the twin lowers it as the joints near their speed limits, sim.safety.guide_scale)
+        self.guide_scale = 1.0
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
         # state
@@ -330,8 +334,9 @@ class AdaptiveLaw:
                 self._sf = sf = ef / nf if nf > 0.0 else 0.0
                 self._sm = sm = em / nm if nm > 0.0 else 0.0
                 # the integral follows at most guide_speed_max / guide_rate_max
-                si_f = min(ef, self._cap_f) / nf if nf > 0.0 else 0.0
-                si_m = min(em, self._cap_m) / nm if nm > 0.0 else 0.0
+                g = self.guide_scale
+                si_f = g * min(ef, self._cap_f) / nf if nf > 0.0 else 0.0
+                si_m = g * min(em, self._cap_m) / nm if nm > 0.0 else 0.0
                 S = self._S
                 S[0, 0] = S[0, 1] = S[0, 2] = si_f * self._ik1_t
                 S[0, 3] = S[0, 4] = S[0, 5] = si_m * self._ik1_r
