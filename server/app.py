@@ -110,7 +110,14 @@ def create_app(
         if settings.viewer:
             from server.viewer import ViewerService
 
-            viewer = ViewerService(runner, settings.host, settings.viser_port, settings.viewer_hz)
+            viewer = ViewerService(
+                runner,
+                settings.host,
+                settings.viser_port,
+                settings.viewer_hz,
+                bus=app.state.bus,
+                loop=asyncio.get_running_loop(),
+            )
             try:
                 await asyncio.to_thread(viewer.start)
             except Exception as exc:  # the GUI still works without the 3D view

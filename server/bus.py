@@ -36,18 +36,30 @@ class CommandBus:
         self._record(name, args, source, ok=True, result=result.result)
         return result
 
+    async def run_raw(
+        self,
+        name: Any,
+        raw_args: Any,
+        source: str,
+        token: str | None = None,
+        prefix: tuple[str | int, ...] = ("args",),
+    ) -> CommandResult:
+        """A command by name with unvalidated arguments (WebSocket, 3D view): authorise,
+        validate, run and record; raise :class:`errors.ApiError` on failure."""
+        if not isinstance(name, str):
+            raise errors.ApiError(
+                422, [{"loc": ["name"], "msg": "a command name is required", "type": "missing"}]
+            )
+        spec = commands.COMMANDS.get(name)
+        if spec is not None and not auth.check(token, spec.role):  # pragma: no cover
+            raise errors.ApiError(403, [{"loc": [], "msg": "forbidden", "type": "auth"}])
+        args = commands.parse_args(name, raw_args, prefix=prefix)
+        return await self.run(name, args, source=source, prefix=prefix)
+
     async def run_ws(self, name: Any, raw_args: Any, token: str | None) -> tuple[bool, Any]:
         """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``."""
         try:
-            if not isinstance(name, str):
-                raise errors.ApiError(
-                    422, [{"loc": ["name"], "msg": "a command name is required", "type": "missing"}]
-                )
-            spec = commands.COMMANDS.get(name)
-            if spec is not None and not auth.check(token, spec.role):  # pragma: no cover
-                raise errors.ApiError(403, [{"loc": [], "msg": "forbidden", "type": "auth"}])
-            args = commands.parse_args(name, raw_args, prefix=("args",))
-            result = await self.run(name, args, source="ws", prefix=("args",))
+            result = await self.run_raw(name, raw_args, "ws", token, prefix=("args",))
         except errors.ApiError as exc:
             return False, {"status": exc.status, "detail": exc.detail}
         return True, result.model_dump(mode="json")

@@ -23,6 +23,7 @@ from server.schemas import (
     CommandResult,
     CoupleRequest,
     EmptyRequest,
+    EstopRequest,
     HumanForceRequest,
     PlaceScrewRequest,
     ResetRequest,
@@ -68,8 +69,10 @@ class CommandSpec:
 
 async def _fresh_frame(runner: SimRunner, after_seq: int, timeout: float = 0.1) -> None:
     """Wait (briefly) for a frame published after the command, so that the reply shows the
-    state the twin reached on the tick after it (e.g. the FSM's answer to GO)."""
+    state the twin reached on the tick after it (e.g. the FSM's answer to GO). Paused, no tick
+    publishes one: publish the twin's snapshot now (an E-stop shows while paused)."""
     if runner.status()["paused"]:
+        await asyncio.wait_for(asyncio.wrap_future(runner.publish_now()), timeout=CommandTimeout)
         return
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout
@@ -151,12 +154,74 @@ async def _couple(runner: SimRunner, args: CoupleRequest) -> CommandResult:
     return _result("couple", runner, out)
 
 
+async def _recover(runner: SimRunner, _args: EmptyRequest) -> CommandResult:
+    out = await _twin_call(runner, lambda twin: twin.recover())
+    return _result("recover", runner, out)
+
+
+async def _estop(runner: SimRunner, args: EstopRequest) -> CommandResult:
+    out = await _twin_call(runner, lambda twin: twin.estop(source=args.source))
+    return _result("estop", runner, out)
+
+
 async def _set_gains(runner: SimRunner, args: GainChanges) -> CommandResult:
     changes = args.changes()
     if not changes:
         raise errors.ApiError(422, [{"loc": ["body"], "msg": "no gains given", "type": "missing"}])
-    out = await _twin_call(runner, lambda twin: twin.set_gains(changes))
+    try:
+        out = await _twin_call(runner, lambda twin: twin.set_gains(changes))
+    except ValueError as exc:
+        refused = _gain_refusal(exc, changes)
+        if refused is exc:
+            raise
+        raise refused from exc
     return _result("set_gains", runner, out)
+
+
+class GainRefused(ValueError):
+    """A gain change the twin refused, with ``loc`` (the key as the client spelled it, as a
+    path) and a message giving the allowed range: :func:`errors.from_exception` makes it a 422
+    under the request's prefix (``body`` or ``args``)."""
+
+    def __init__(self, message: str, loc: list[str | int]) -> None:
+        super().__init__(message)
+        self.loc = loc
+
+
+def _gain_refusal(exc: ValueError, changes: dict[str, Any]) -> ValueError:
+    """What the twin raised → :class:`GainRefused`: ``loc`` ``["impedance", "K_trans"]`` for
+    ``{"impedance": {"K_trans": 1e7}}``, ``msg`` the twin's ``GainRangeError`` text (with the
+    range); for a value its config schema refused, pydantic's reason plus the stable range in
+    ``sim.gains.RANGES``. An unknown key (no field named) is left as it is."""
+    field = getattr(exc, "field", None)
+    msg = str(exc)
+    cause = exc.__cause__
+    if isinstance(cause, ValidationError) and cause.errors():
+        first = cause.errors(include_url=False)[0]
+        path = ".".join(str(p) for p in first["loc"])
+        field = field or path
+        msg = f"{path} = {first.get('input')!r}: {first['msg']}"
+    if not field or getattr(exc, "conflict", False):
+        return exc
+    from sim.gains import RANGES
+
+    if field in RANGES and "stable range" not in msg:
+        lo, hi, unit = RANGES[field]
+        msg += f" (stable range: {'> 0' if lo is None else f'≥ {lo:g}'} and ≤ {hi:g} {unit})"
+    return GainRefused(msg, _gain_loc(str(field), changes))
+
+
+def _gain_loc(field: str, changes: dict[str, Any]) -> list[str | int]:
+    """``loc`` of the twin's dotted ``field`` in the client's own spelling of the key (bare
+    controller keys, ``controller.…``, ``planner.…``, aliases such as ``kf_z``)."""
+    from sim.config import ALIASES
+
+    for key in changes:
+        for spelled in (key, f"controller.{key}", ALIASES.get(key, key)):
+            if field == spelled or field.startswith(spelled + "."):
+                rest = field[len(spelled) :].lstrip(".")
+                return [*errors.field_path(key), *errors.field_path(rest)]
+    return errors.field_path(field)
 
 
 async def _get_gains(runner: SimRunner, _args: EmptyRequest) -> CommandResult:
@@ -211,6 +276,8 @@ COMMANDS: dict[str, CommandSpec] = {
         CommandSpec("place_screw", PlaceScrewRequest, _place_screw, doc="place a screw"),
         CommandSpec("push", HumanForceRequest, _push, doc="apply a human wrench"),
         CommandSpec("couple", CoupleRequest, _couple, doc="the simulated hand couples the bit"),
+        CommandSpec("recover", EmptyRequest, _recover, doc="clear a latched reflex (fault)"),
+        CommandSpec("estop", EstopRequest, _estop, doc="emergency stop: trip the estop reflex"),
         CommandSpec("set_gains", GainChanges, _set_gains, doc="change controller gains"),
         CommandSpec("get_gains", EmptyRequest, _get_gains, role="viewer", doc="read gains"),
         CommandSpec("pause", EmptyRequest, _pause, doc="pause the clock"),

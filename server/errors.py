@@ -9,8 +9,9 @@ validation shape), with the HTTP status saying why:
   its class name);
 * 503: the simulation thread is not running; 504: it did not answer in time.
 
-A twin exception may carry ``field`` (or ``loc``) to name the offending field; otherwise the
-field is the first of the request's own field names that the message names ("hole must be in
+A twin exception may carry ``field`` (or ``loc``) to name the offending field (a dotted key
+such as ``controller.impedance.K_trans`` becomes a path in ``loc``); otherwise the field is the
+first of the request's own field names that the message names ("hole must be in
 0..5" → ``["body", "hole"]``), else the whole body. A message saying "already" (a hole that
 already has a screw) reads as a conflict (409).
 """
@@ -58,7 +59,13 @@ def _loc(
         field = min(named)[1]
     if isinstance(field, list | tuple):
         return [*prefix, *field]
-    return [*prefix, str(field)]
+    return [*prefix, *field_path(str(field))]
+
+
+def field_path(field: str) -> list[str | int]:
+    """A dotted key as a ``loc`` path: ``"impedance.tau_max.0"`` → ``["impedance", "tau_max",
+    0]`` (a twin names a config value by its dotted key)."""
+    return [int(p) if p.isdigit() else p for p in field.split(".") if p]
 
 
 def from_validation(exc: ValidationError, prefix: tuple[str | int, ...]) -> ApiError:

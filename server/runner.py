@@ -182,6 +182,11 @@ class SimRunner:
     def reset(self, seed: int | None = None) -> concurrent.futures.Future[None]:
         return self.submit(lambda twin: self._reset(twin, seed))
 
+    def publish_now(self) -> concurrent.futures.Future[None]:
+        """Publish a frame of the twin as it is now (a command's effect while paused, when no
+        tick publishes one)."""
+        return self.submit(lambda twin: self._publish(twin, twin.snapshot()))
+
     # ------------------------------------------------------------------ publication
 
     @property

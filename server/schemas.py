@@ -1,8 +1,9 @@
 """Pydantic schemas of everything that goes in or out of the web service (REST and WebSocket).
 
-Units are SI: N, N·m, m, s. Vectors are resolved in the robot base frame X_B. The bounds on
-forces and torques are there to refuse typos (1000 N instead of 10 N), not to model the cell:
-the twin's own limits (joint torques, F/T ranges) still apply inside it.
+Units are SI: N, N·m, m, s. Vectors are resolved in the robot base frame X_B. The bounds on a
+push (force, torque, duration) are the twin's own (``sim.operator.PUSH_MAX_*``), checked here
+so that a refusal names the field; the twin's reflexes (joint limits, F/T range, collisions)
+still apply inside it.
 """
 
 from __future__ import annotations
@@ -12,12 +13,11 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from sim.operator import PUSH_MAX_N, PUSH_MAX_NM, PUSH_MAX_S
+
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
 
-MAX_PUSH_FORCE_N = 150.0
-MAX_PUSH_TORQUE_NM = 20.0
-MAX_PUSH_DURATION_S = 10.0
 MAX_STEP_TICKS = 10_000
 MIN_SPEED = 0.1
 MAX_SPEED = 100.0
@@ -67,26 +67,27 @@ class HumanForceRequest(_Strict):
 
     ``point = "flange"``: contact on the robot body (seen by the joint torques only, so it is
     the human's wrench F_H: hand guiding). ``point = "tool"``: contact on the bit (seen by the
-    F/T sensor too, like the screw's reaction).
+    F/T sensor too, like the screw's reaction). A new push at a touch point replaces the one it
+    had (no queue). Limits: ``sim.operator.PUSH_MAX_N`` / ``PUSH_MAX_NM`` / ``PUSH_MAX_S``.
     """
 
     point: Literal["flange", "tool"]
     force: Vec3 = Field(description="force [N] in X_B")
     torque: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="torque [N·m]")
-    duration_s: FiniteFloat = Field(gt=0.0, le=MAX_PUSH_DURATION_S)
+    duration_s: FiniteFloat = Field(gt=0.0, le=PUSH_MAX_S)
 
     @field_validator("force")
     @classmethod
     def _force_bounded(cls, v: list[float]) -> list[float]:
-        if math.hypot(*v) > MAX_PUSH_FORCE_N:
-            raise ValueError(f"|force| must be at most {MAX_PUSH_FORCE_N:g} N")
+        if math.hypot(*v) > PUSH_MAX_N:
+            raise ValueError(f"|force| must be at most {PUSH_MAX_N:g} N")
         return v
 
     @field_validator("torque")
     @classmethod
     def _torque_bounded(cls, v: list[float]) -> list[float]:
-        if math.hypot(*v) > MAX_PUSH_TORQUE_NM:
-            raise ValueError(f"|torque| must be at most {MAX_PUSH_TORQUE_NM:g} N·m")
+        if math.hypot(*v) > PUSH_MAX_NM:
+            raise ValueError(f"|torque| must be at most {PUSH_MAX_NM:g} N·m")
         return v
 
 
@@ -121,6 +122,12 @@ class ResetRequest(_Strict):
     """Reset the cell (a new run record starts); ``seed`` None keeps the current one."""
 
     seed: int | None = Field(None, ge=0, le=2**31 - 1)
+
+
+class EstopRequest(_Strict):
+    """The emergency stop (body optional): trips the ``estop`` reflex at once."""
+
+    source: Literal["gui", "api"] = Field("api", description="who pressed it")
 
 
 class EmptyRequest(_Strict):
@@ -165,8 +172,24 @@ class RunnerStatus(BaseModel):
     error: str | None = None
 
 
+class FaultInfo(BaseModel):
+    """A latched reflex (``/api/state``'s ``fault``): what tripped, when, and the values."""
+
+    cause: str = Field(
+        description="non_finite, joint_position_limit, joint_velocity_limit, cartesian_speed, "
+        "torque_limit, collision, ft_range or estop"
+    )
+    message: str = ""
+    t: float | None = Field(None, description="sim time of the trip [s]")
+    values: dict[str, Any] = Field(default_factory=dict)
+
+
 class HealthResponse(BaseModel):
-    status: Literal["ok", "degraded"]
+    status: Literal["ok", "fault", "degraded"] = Field(
+        description="ok; fault: a reflex is latched (POST /api/recover clears it); degraded: "
+        "the simulation thread stopped"
+    )
+    fault: FaultInfo | None = Field(None, description="the latched reflex, if any")
     version: str
     viser_port: int | None
     viewer: bool

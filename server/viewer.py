@@ -10,16 +10,22 @@ Overlays (``server.overlays``): frames X_B, X_E, X_T, X_S; F_ext^T and F_H arrow
 path; detected screws; the depth camera's frustum.
 
 Hand guiding: a translation gizmo sits on the robot's flange. Dragging it pulls the flange
-with a spring, like MuJoCo's viewer perturbation: each frame the viewer sends
-``Twin.push("flange", k·(gizmo − flange), 0, duration)`` through the command queue, so the twin
-sees a human wrench at X_E (F_H ≠ 0: the contact-adaptive controller's hand-guiding term).
-The spring force is clipped; the push lasts a few frames, so letting go (or a stalled viewer)
-stops it.
+with a spring, like MuJoCo's viewer perturbation: each frame the viewer sends the ``push``
+command ``{"point": "flange", "force": sim.operator.drag_spring_force(gizmo, flange), ...}``
+through the command bus (``server.bus``: authorised, validated, run in the sim thread and
+recorded in the run store with ``source = "viewer"``, exactly as a REST or WebSocket push), so
+the twin sees a human wrench at X_E (F_H ≠ 0: the contact-adaptive controller's hand-guiding
+term). The spring is capped at ``sim.operator.DRAG_SPRING_MAX_N``; each push lasts a few frames
+and replaces the previous one, so letting go (or a stalled viewer) stops it. A refused push
+(409 while a reflex is latched) is logged at debug level and the drag goes on being drawn.
 """
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import copy
+import logging
 import threading
 import time
 from typing import Any
@@ -27,18 +33,35 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from server.bus import CommandBus
+from server.errors import ApiError
 from server.overlays import Overlays
 from server.runner import Frame, SimRunner
+from sim.operator import drag_spring_force
 
-SPRING_N_PER_M = 400.0
-SPRING_MAX_N = 60.0
+log = logging.getLogger("cotwin.viewer")
 
 
 class ViewerService:
     """Owns the viser server and the thread that refreshes it."""
 
-    def __init__(self, runner: SimRunner, host: str, port: int, hz: float = 30.0) -> None:
+    def __init__(
+        self,
+        runner: SimRunner,
+        host: str,
+        port: int,
+        hz: float = 30.0,
+        bus: CommandBus | None = None,
+        loop: asyncio.AbstractEventLoop | None = None,
+    ) -> None:
+        """``bus``/``loop``: the app's command bus and the event loop it runs on; without them
+        the viewer makes its own bus (no store) on a small loop thread of its own."""
         self.runner = runner
+        self.bus = bus if bus is not None else CommandBus(runner, None)
+        self._cmd_loop: asyncio.AbstractEventLoop | None = loop
+        self._cmd_thread: threading.Thread | None = None
+        self._push_future: concurrent.futures.Future[Any] | None = None
+        self._last_warning = ("", 0.0)
         self.host = host
         self.requested_port = port
         self.period = 1.0 / hz
@@ -82,6 +105,13 @@ class ViewerService:
             "/hand_guide", scale=0.15, disable_rotations=True, depth_test=False
         )
         self._gizmo.on_update(self._on_drag)
+        if self._cmd_loop is None:
+            loop = asyncio.new_event_loop()
+            self._cmd_thread = threading.Thread(
+                target=loop.run_forever, name="cotwin-viewer-commands", daemon=True
+            )
+            self._cmd_thread.start()
+            self._cmd_loop = loop
         self._render(self.runner.latest)
         self._thread = threading.Thread(target=self._loop, name="cotwin-viewer", daemon=True)
         self._thread.start()
@@ -92,6 +122,11 @@ class ViewerService:
             self._thread.join(5.0)
         if self._server is not None:
             self._server.stop()
+        if self._cmd_thread is not None and self._cmd_loop is not None:
+            self._cmd_loop.call_soon_threadsafe(self._cmd_loop.stop)
+            self._cmd_thread.join(5.0)
+            self._cmd_loop.close()
+            self._cmd_loop = self._cmd_thread = None
 
     # ------------------------------------------------------------------ thread
 
@@ -114,7 +149,8 @@ class ViewerService:
                     last_seq = frame.seq
                     self._render(frame)
                 self._hand_guide()
-            except Exception:  # never let a drawing glitch kill the view
+            except Exception as exc:  # never let a drawing glitch kill the view
+                self._warn(f"3D view frame failed: {type(exc).__name__}: {exc}", exc)
                 time.sleep(0.1)
             delay = next_t - time.perf_counter()
             if delay > 0:
@@ -148,14 +184,48 @@ class ViewerService:
         if target is None:
             self.overlays.spring(None, None)
             return
-        force = SPRING_N_PER_M * (target - p)
-        norm = float(np.linalg.norm(force))
-        if norm > SPRING_MAX_N:
-            force *= SPRING_MAX_N / norm
         self.overlays.spring(p, target)
-        f = [float(v) for v in force]
-        duration = 3.0 * self.period
-        self.runner.submit(lambda twin: twin.push("flange", f, [0.0, 0.0, 0.0], duration))
+        force = drag_spring_force(target, p)
+        self._submit_push([float(v) for v in force], 3.0 * self.period)
+
+    def _submit_push(self, force: list[float], duration_s: float) -> None:
+        """Send one drag push through the command bus (never blocks the viewer's thread). While
+        the previous one is still on its way the frame sends none: the pushes last three frames
+        and replace each other, so a late one is skipped rather than queued."""
+        loop = self._cmd_loop
+        if loop is None or loop.is_closed():
+            return
+        if self._push_future is not None and not self._push_future.done():
+            return
+        args = {"point": "flange", "force": force, "torque": [0.0] * 3, "duration_s": duration_s}
+        coro = self.bus.run_raw("push", args, source="viewer")
+        try:
+            fut = asyncio.run_coroutine_threadsafe(coro, loop)
+        except RuntimeError:  # the loop is closing (shutdown)
+            coro.close()
+            return
+        fut.add_done_callback(self._push_done)
+        self._push_future = fut
+
+    def _push_done(self, fut: concurrent.futures.Future[Any]) -> None:
+        if fut.cancelled():
+            return
+        exc = fut.exception()
+        if exc is None:
+            return
+        if isinstance(exc, ApiError) and exc.status in (409, 503):
+            # refused by the cell's state (a latched reflex) or the sim is stopping: expected
+            log.debug("3D drag push refused (%d): %s", exc.status, exc)
+        else:
+            self._warn(f"3D drag push failed: {type(exc).__name__}: {exc}", exc)
+
+    def _warn(self, text: str, exc: BaseException) -> None:
+        """Log a warning, the same text at most every 10 s (the loop runs at ``hz``)."""
+        last, when = self._last_warning
+        now = time.monotonic()
+        if text != last or now - when > 10.0:
+            self._last_warning = (text, now)
+            log.warning("%s", text, exc_info=exc)
 
 
 def _site_names(twin: Any) -> dict[str, Any]:

@@ -15,8 +15,8 @@ Server → client messages (JSON objects, each with a ``type``):
 * ``pong``: answer to ``{type: "ping", t}``: ``{type, t, t_server}``.
 
 Client → server: ``{type: "command", id, name, args}`` with the REST commands' names and
-bodies (``go``, ``rest``, ``place_screw``, ``push``, ``set_gains``, ``pause``, ``resume``,
-``step``, ``speed``, ``reset``, ...), and ``ping``.
+bodies (``go``, ``rest``, ``place_screw``, ``push``, ``couple``, ``estop``, ``recover``,
+``set_gains``, ``pause``, ``resume``, ``step``, ``speed``, ``reset``, ...), and ``ping``.
 
 Back-pressure: each client has a one-frame telemetry slot (a newer frame replaces a stale one),
 a bounded deque for events and acks, and its own sender task. The hub serialises each frame

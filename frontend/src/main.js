@@ -93,12 +93,12 @@ const conn = new Connection({
 conn.connect();
 window.__cotwinConn = conn;
 
-async function press(name, btn) {
+async function press(name, btn, args = { source: "gui" }) {
   btn.classList.add("flash");
   setTimeout(() => btn.classList.remove("flash"), 250);
   let ack;
   try {
-    ack = await conn.command(name, { source: "gui" });
+    ack = await conn.command(name, args);
   } catch (e) {
     ack = { ok: false, error: { message: String(e) } };
   }
@@ -115,6 +115,10 @@ async function press(name, btn) {
 
 $("[data-testid=btn-go]").addEventListener("click", (e) => press("go", e.currentTarget));
 $("[data-testid=btn-rest]").addEventListener("click", (e) => press("rest", e.currentTarget));
+// Safety: the emergency stop trips the twin's estop reflex; Recover clears a latched reflex
+// (any cause) and the robot resumes from where it stopped. Enabled by the panels while latched.
+$("[data-testid=btn-estop]").addEventListener("click", (e) => press("estop", e.currentTarget));
+$("[data-testid=btn-recover]").addEventListener("click", (e) => press("recover", e.currentTarget, {}));
 // The paper's step 4, done by the simulated operator's hand (a remote user can also couple with
 // the pad or the 3D drag handle).
 $("[data-testid=btn-couple]").addEventListener("click", async () => {

@@ -1,7 +1,8 @@
 // Hand-guiding pad: press and hold a direction to push the robot along ±x/±y/±z (base frame)
 // at the flange (hand guiding: the human's wrench F_H) or on the drill bit (tool contact, F^T).
 // While held it sends a push every PERIOD_MS lasting a bit longer, so the push stops by
-// itself when the finger lifts or the connection drops.
+// itself when the finger lifts or the connection drops. The pad is disabled (and a held
+// direction stops) while a reflex stop is latched.
 
 const PERIOD_MS = 100;
 const DURATION_S = 0.25;
@@ -49,11 +50,12 @@ export function setupPad(root, conn, onError) {
     btn.addEventListener("pointerdown", (ev) => {
       ev.preventDefault();
       stop();
+      if (btn.disabled) return; // a reflex stop is latched: the twin would refuse the push
       btn.setPointerCapture?.(ev.pointerId);
       active = btn;
       btn.classList.add("held");
       send(dir);
-      timer = setInterval(() => send(dir), PERIOD_MS);
+      timer = setInterval(() => (btn.disabled ? stop() : send(dir)), PERIOD_MS);
     });
     for (const type of ["pointerup", "pointercancel", "lostpointercapture"]) {
       btn.addEventListener(type, stop);

@@ -6,7 +6,10 @@
 // screws: hole, id, depth_mm, engaged, seated), vision (hold_state "idle" | "holding" |
 // "detected" | "remove_hand", hold_countdown_s, detections [{hole, position, normal, ...}], last_error,
 // buttons {GO, REST} dwell progress), drill (on, speed_rpm, clutch_slipping), F_ext_T, F_ext_E,
-// F_H, E (6-vectors, N / N·m), x, x_c (p + quat), fault (text | null).
+// F_H, E (6-vectors, N / N·m), x, x_c (p + quat), fault (null, or the latched reflex {cause,
+// message, t, values}; a plain string is taken as the cause). While a fault is latched the
+// state shows FAULT, the red banner names the cause, GO/REST/couple and the pad are disabled
+// and Recover is enabled.
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -15,7 +18,16 @@ const FSM_NAMES = {
   S1: "go to screw",
   S2: "insert screw",
   S3: "go rest",
+  FAULT: "reflex stop",
 };
+
+// The latched reflex as {cause, message} (null: none).
+export function faultInfo(fault) {
+  if (!fault) return null;
+  if (typeof fault === "string") return { cause: fault, message: "" };
+  const cause = String(fault.cause ?? "fault");
+  return { cause, message: String(fault.message ?? "") };
+}
 
 export function norm3(v) {
   if (!Array.isArray(v) || v.length < 3) return NaN;
@@ -92,7 +104,19 @@ export class Panels {
       energy: $("[data-testid=energy]"),
       track: $("[data-testid=tracking]"),
       log: $("[data-testid=event-log]"),
+      banner: $("[data-testid=fault-banner]"),
+      faultCause: $("[data-testid=fault-cause]"),
+      faultMessage: $("[data-testid=fault-message]"),
+      recover: $("[data-testid=btn-recover]"),
+      // refused while a reflex is latched: disabled then
+      blocked: [
+        ...document.querySelectorAll(
+          "[data-testid=btn-go], [data-testid=btn-rest], [data-testid=btn-couple], [data-testid=pad] [data-dir]",
+        ),
+      ],
     };
+    for (const b of this.el.blocked) b.dataset.title = b.title;
+    this.latched = null;
     this.lastQueue = "";
     this.logged = new Set();
   }
@@ -108,8 +132,7 @@ export class Panels {
     setText(e.current, msg.current_screw ?? "none");
     setText(e.time, fmt(msg.sim_time_s, 2));
     setText(e.rtf, msg.paused ? "paused" : fmt(msg.rtf, 2));
-    e.fault.hidden = !msg.fault;
-    setText(e.fault, msg.fault ? `FAULT: ${msg.fault}` : "");
+    this.renderFault(faultInfo(msg.fault));
     const d = msg.drill ?? {};
     const drill = [
       d.on ? "on" : "off",
@@ -132,6 +155,25 @@ export class Panels {
     const cls = `detection ${det.cls}`;
     if (e.detection.className !== cls) e.detection.className = cls;
     this.renderQueue(msg);
+  }
+
+  renderFault(f) {
+    const e = this.el;
+    const latched = f !== null;
+    e.fault.hidden = !latched;
+    setText(e.fault, latched ? `FAULT: ${f.cause}` : "");
+    e.banner.hidden = !latched;
+    setText(e.faultCause, latched ? f.cause.replaceAll("_", " ") : "");
+    setAttr(e.banner, "data-cause", latched ? f.cause : "");
+    setText(e.faultMessage, latched ? f.message : "");
+    if (latched === this.latched) return;
+    this.latched = latched;
+    document.body.classList.toggle("faulted", latched);
+    e.recover.disabled = !latched;
+    for (const b of e.blocked) {
+      b.disabled = latched;
+      b.title = latched ? "reflex stop: press Recover first" : (b.dataset.title ?? "");
+    }
   }
 
   renderQueue(msg) {

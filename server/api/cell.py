@@ -1,4 +1,5 @@
-"""The operator's actions on the cell: GO/REST buttons, placing screws, pushing the robot."""
+"""The operator's actions on the cell: GO/REST buttons, placing screws, pushing the robot, the
+emergency stop and the recover from a reflex."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from server.schemas import (
     ButtonRequest,
     CommandResult,
     CoupleRequest,
+    EmptyRequest,
     ErrorResponse,
+    EstopRequest,
     HumanForceRequest,
     PlaceScrewRequest,
 )
@@ -59,3 +62,19 @@ async def human_couple(body: CoupleRequest, bus: CommandBus = Depends(get_bus)) 
 async def human_force(body: HumanForceRequest, bus: CommandBus = Depends(get_bus)) -> CommandResult:
     """Apply a human wrench (N, N·m, base frame) at the flange or on the tool for a while."""
     return await bus.run("push", body, source="rest")
+
+
+@router.post("/estop", response_model=CommandResult)
+async def estop(
+    body: EstopRequest | None = Body(None), bus: CommandBus = Depends(get_bus)
+) -> CommandResult:
+    """Emergency stop: trips the ``estop`` reflex at once (drill off, arm braked, FSM
+    ``FAULT``) until ``POST /api/recover``. Pressing it while stopped keeps the first cause."""
+    return await bus.run("estop", body or EstopRequest(), source="rest")
+
+
+@router.post("/recover", response_model=CommandResult)
+async def recover(bus: CommandBus = Depends(get_bus)) -> CommandResult:
+    """Clear a latched reflex (``fault`` in ``/api/state``): the robot resumes from where it
+    stopped, the FSM waits in IDLE. 409 when nothing is latched."""
+    return await bus.run("recover", EmptyRequest(), source="rest")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 from typing import Any
 
 from fastapi import APIRouter, Depends, Request, Response
@@ -10,7 +12,7 @@ from server.api.deps import get_runner
 from server.auth import authorise
 from server.commands import COMMANDS
 from server.errors import ApiError
-from server.runner import SimRunner
+from server.runner import Frame, SimRunner
 from server.schemas import HealthResponse, InfoResponse
 from server.ws import dumps, telemetry_message
 
@@ -19,11 +21,19 @@ router = APIRouter(prefix="/api", tags=["system"], dependencies=[Depends(authori
 
 @router.get("/health", response_model=HealthResponse)
 def health(request: Request, runner: SimRunner = Depends(get_runner)) -> dict[str, Any]:
-    """Liveness: 200 while the server answers; ``status`` is ``degraded`` if the sim stopped."""
+    """Liveness: 200 while the server answers. ``status``: ``ok``; ``fault`` while a reflex is
+    latched (``fault`` gives its cause and message; ``POST /api/recover`` clears it);
+    ``degraded`` if the simulation thread stopped."""
     status = runner.status()
     store = request.app.state.store
+    fault = latched_fault(runner.latest)
+    if not status["running"] or status["error"] is not None:
+        verdict = "degraded"
+    else:
+        verdict = "fault" if fault is not None else "ok"
     return {
-        "status": "ok" if status["running"] and status["error"] is None else "degraded",
+        "status": verdict,
+        "fault": fault,
         "version": request.app.version,
         "viser_port": request.app.state.viser_port,
         "viewer": request.app.state.viewer is not None,
@@ -31,6 +41,26 @@ def health(request: Request, runner: SimRunner = Depends(get_runner)) -> dict[st
         "ws_clients": len(request.app.state.hub.clients),
         "run_id": store.current_run_id if store is not None else None,
     }
+
+
+def latched_fault(frame: Frame | None) -> dict[str, Any] | None:
+    """The latched reflex of the latest frame as ``{cause, message, t, values}`` (None: none).
+    The twin gives a dict; a bare string (another twin) is taken as the cause."""
+    fault = None if frame is None else frame.data.get("fault")
+    if not fault:
+        return None
+    if isinstance(fault, dict):
+        cause = fault.get("cause") or "fault"
+        t = fault.get("t")
+        values = fault.get("values")
+        return {
+            "cause": str(cause),
+            "message": str(fault.get("message") or cause),
+            "t": float(t) if isinstance(t, int | float) and math.isfinite(t) else None,
+            # JSON-safe (a non-finite reading becomes null)
+            "values": json.loads(dumps(values)) if isinstance(values, dict) else {},
+        }
+    return {"cause": str(fault), "message": str(fault), "t": None, "values": {}}
 
 
 @router.get("/info", response_model=InfoResponse)
