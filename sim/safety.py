@@ -91,6 +91,14 @@ class ReflexConfig(BaseModel):
     ft_range: tuple[float, ...] = Field(
         MINI45_RANGE, description="F/T calibrated range (6,) [N ×3, N·m ×3]: the reading saturates"
     )
+    auto_recover_s: float | None = Field(
+        None,
+        gt=0,
+        le=60,
+        description="scripted runs (CLI --set): recover by itself once the braked arm has been"
+        " still this long [s], as libfranka's automaticErrorRecovery; None: only an explicit"
+        " recover (REST, WS, GUI)",
+    )
     brake_omega: float = Field(
         20.0, gt=0, le=100, description="bandwidth of the joint-space brake and hold [rad/s]"
     )

@@ -176,6 +176,7 @@ class Twin:
         w = self.world
         self.reflexes = ReflexMonitor(cfg.safety, w.q_min, w.q_max, TAU_MAX, self.dt)
         self._brake_q = np.zeros(7)
+        self._still_since = 0.0
         self._pending: list[Event] = []
         self.seat_detector = SeatDetector(self.dt)
         self.drive_monitor = DriveMonitor(cfg.drive, self.dt)
@@ -548,6 +549,7 @@ class Twin:
         self.plan = None
         self.fault = reflex
         self._brake_q[:] = w.data.qpos[w.qs]
+        self._still_since = w.t
         self._event("fault", f"reflex: {reflex.message}", {"cause": reflex.cause,
                     "values": reflex.values})  # fmt: skip
         self._fsm(Fault(f"{reflex.cause}: {reflex.message}"))
@@ -564,6 +566,12 @@ class Twin:
             return
         if np.abs(state.dq).max() > 0.05:
             self._brake_q[:] = state.q
+            self._still_since = w.t
+        auto = cfg.auto_recover_s
+        if auto is not None and w.t - self._still_since >= auto:
+            self._event("recover", f"automatic recovery after {auto:g} s at rest")
+            self.recover()
+            return
         om = cfg.brake_omega
         acc = 2.0 * om * state.dq + om * om * (state.q - self._brake_q)
         tau = state.gravity - state.M @ acc

@@ -291,3 +291,16 @@ def test_go_without_coupling_is_not_seated_and_keeps_the_screw() -> None:
     with pytest.raises(CommandError) as exc:  # the hole still holds that screw
         tw.place_screw(hole=hole)
     assert exc.value.conflict
+
+
+def test_scripted_runs_may_recover_by_themselves_once_still() -> None:
+    cfg = apply_overrides(load_config(), {"vision.enabled": False, "safety.auto_recover_s": 0.5})
+    tw = Twin(cfg)
+    tw.world.data.qvel[tw.world.vs.start] = 2.5
+    tw.advance(2)
+    assert tw.fault is not None
+    tw.advance(300)  # braking, not yet still for 0.5 s
+    assert tw.fault is not None
+    tw.advance(1000)
+    assert tw.fault is None and tw.snapshot().fsm_state == "IDLE"
+    assert any("automatic recovery" in e.message for e in tw.events)
