@@ -1,4 +1,4 @@
-# cotwin: make install | run | test | lint | bench
+# cotwin: make install | run | test | test-slow | lint | bench
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -6,7 +6,7 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 VISER_PORT ?= 8080
 
-.PHONY: install run test lint bench format system-deps clean
+.PHONY: install run test test-slow lint bench format system-deps clean
 
 $(BIN)/python:
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "cotwin needs Python 3.11+")'
@@ -44,8 +44,13 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
+# The default suite: everything but the tests marked slow (one run of each scenario is in it).
 test: install system-deps lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow"
+
+# The long scenario sweeps (@pytest.mark.slow); CI runs them after `make test`.
+test-slow: install
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m slow
 
 bench: install
 	$(BIN)/python -m bench.run --out bench.json

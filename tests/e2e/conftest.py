@@ -28,6 +28,11 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 REPO = Path(__file__).resolve().parents[2]
+#: Playwright's default timeouts for actions and navigations, generous for a loaded machine
+#: with software WebGL (they are deadlines for a condition, never a bound on speed)
+ACTION_TIMEOUT_MS = 60_000
+NAVIGATION_TIMEOUT_MS = 120_000
+SERVER_START_S = 180
 ARTIFACTS = REPO / "artifacts"
 
 
@@ -69,7 +74,7 @@ def cotwin_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerPr
     cmd += ["--port", str(port), "--viser-port", str(viser_port)]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
     srv = ServerProcess(port, viser_port, proc)
-    deadline = time.monotonic() + 90
+    deadline = time.monotonic() + SERVER_START_S
     try:
         while True:
             if proc.poll() is not None:
@@ -80,7 +85,7 @@ def cotwin_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerPr
             except httpx.HTTPError:
                 pass
             if time.monotonic() > deadline:
-                raise RuntimeError("server did not come up in 90 s")
+                raise RuntimeError(f"server did not come up in {SERVER_START_S} s")
             time.sleep(0.2)
         info = srv.api.get("/api/info").json()
         srv.viser_port = info["viser_port"] or viser_port
@@ -108,6 +113,8 @@ def browser_context(chromium_path: str, tmp_path_factory: pytest.TempPathFactory
             args=CHROMIUM_ARGS,
             viewport={"width": 1440, "height": 1000},
         )
+        ctx.set_default_timeout(ACTION_TIMEOUT_MS)
+        ctx.set_default_navigation_timeout(NAVIGATION_TIMEOUT_MS)
         try:
             yield ctx
         finally:

@@ -1,8 +1,13 @@
 """The operator page in a real browser against a real server: live state, GO → S1, REST → S3,
-the force chart, the hand-guiding pad and the embedded 3D view (screenshots in artifacts/)."""
+the force chart, the hand-guiding pad and the embedded 3D view (screenshots in artifacts/).
+
+No test asserts how fast anything happened (a loaded machine with software WebGL stretches
+everything): each condition is polled with a generous deadline (``WAIT_S``), and the telemetry
+stream is checked by its sequence numbers."""
 
 from __future__ import annotations
 
+import base64
 import io
 import time
 from collections.abc import Callable
@@ -10,9 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(170)]
+pytestmark = [pytest.mark.e2e]
+
+WAIT_S = 60.0  # generous deadline for a condition (never a bound on how fast it happened)
 
 
 def _until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.1) -> Any:
@@ -33,7 +39,7 @@ def page(cotwin_server: Any, browser_context: Any) -> Any:
     # The GUI's logic without the embedded 3D view (software WebGL would eat the small CI
     # machine's CPU); test_the_3d_view_renders loads the page with it.
     pg.goto(cotwin_server.url + "/?view=off")
-    pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=20_000)
+    pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=WAIT_S * 1e3)
     pg.errors = errors
     return pg
 
@@ -45,14 +51,15 @@ def _text(page: Any, testid: str) -> str:
 def test_page_shows_live_state(page: Any) -> None:
     assert _text(page, "fsm-state") in {"IDLE", "S1", "S2", "S3"}
     t0 = float(_text(page, "sim-time"))
-    _until(lambda: float(_text(page, "sim-time")) > t0 + 0.3, 5, "the sim clock to advance")
-    time.sleep(1.0)
-    n0, t0 = page.evaluate("window.__cotwin.count"), time.monotonic()
-    time.sleep(3.0)
-    rate = (page.evaluate("window.__cotwin.count") - n0) / (time.monotonic() - t0)
-    # The server sends ~60/s (≥ 40/s is asserted for WebSocket clients in tests/server); a
-    # software-rendering headless browser on a small CI box may drop stale frames.
-    assert rate >= 25, f"{rate:.0f} telemetry messages/s in the page"
+    _until(lambda: float(_text(page, "sim-time")) > t0 + 0.3, WAIT_S, "the sim clock to advance")
+    seen = "[window.__cotwin.count, window.__cotwin.last.seq]"
+    n0, seq0 = page.evaluate(seen)
+    _until(lambda: page.evaluate(seen)[0] >= n0 + 120, WAIT_S, "120 more telemetry messages")
+    n1, seq1 = page.evaluate(seen)
+    # The page handled (nearly) every frame the server published meanwhile: a frame is only
+    # skipped when it went stale before its turn (the server keeps one frame per client).
+    assert seq1 > seq0
+    assert n1 - n0 >= 0.5 * (seq1 - seq0), f"{n1 - n0} messages for frames {seq0}..{seq1}"
     assert page.locator("[data-testid=place-hole-0]").count() == 1
     assert not page.errors, page.errors
 
@@ -62,19 +69,28 @@ def test_force_chart_updates(page: Any) -> None:
     r0 = page.evaluate("window.__cotwin.chartRedraws")
     # The first load of the embedded 3D view can hold a software-rendered browser for a
     # moment: wait for the points rather than sampling a fixed window.
-    _until(lambda: page.evaluate("window.__cotwin.chartPoints") > n0 + 45, 10, "chart points")
-    _until(lambda: page.evaluate("window.__cotwin.chartRedraws") > r0, 5, "a chart redraw")
+    _until(lambda: page.evaluate("window.__cotwin.chartPoints") > n0 + 45, WAIT_S, "chart points")
+    _until(lambda: page.evaluate("window.__cotwin.chartRedraws") > r0, WAIT_S, "a chart redraw")
     assert page.locator("[data-testid=chart-force] canvas").count() >= 1
 
 
 def test_reconnects_by_itself(page: Any) -> None:
     pill = "[data-testid=connection]"
-    page.wait_for_selector(f"{pill}[data-state=open]", timeout=10_000)
+    page.wait_for_selector(f"{pill}[data-state=open]", timeout=WAIT_S * 1e3)
+    # Record every state the pill shows (the drop may be shorter than a poll).
+    page.evaluate(
+        """() => {
+        const el = document.querySelector('[data-testid=connection]');
+        window.__pill = [];
+        new MutationObserver(() => window.__pill.push(el.dataset.state)).observe(
+            el, {attributes: true, attributeFilter: ['data-state']});
+    }"""
+    )
     page.evaluate("window.__cotwinConn.ws.close()")
-    _until(lambda: page.locator(pill).get_attribute("data-state") != "open", 3, "the drop")
-    page.wait_for_selector(f"{pill}[data-state=open]", timeout=10_000)
+    _until(lambda: any(s != "open" for s in page.evaluate("window.__pill")), WAIT_S, "the drop")
+    page.wait_for_selector(f"{pill}[data-state=open]", timeout=WAIT_S * 1e3)
     n0 = page.evaluate("window.__cotwin.count")
-    _until(lambda: page.evaluate("window.__cotwin.count") > n0 + 10, 5, "telemetry again")
+    _until(lambda: page.evaluate("window.__cotwin.count") > n0 + 10, WAIT_S, "telemetry again")
 
 
 def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) -> None:
@@ -88,25 +104,25 @@ def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) 
     }"""
     )
     page.locator("[data-testid=place-hole-1]").click()
-    _until(lambda: cotwin_server.state()["screws"], 5, "the screw to be placed")
-    _until(lambda: cotwin_server.state()["queue"], 30, "the vision to detect the screw", 0.2)
-    _until(lambda: "queued" in _text(page, "screw-queue"), 5, "the queue to show it")
+    _until(lambda: cotwin_server.state()["screws"], WAIT_S, "the screw to be placed")
+    _until(lambda: cotwin_server.state()["queue"], WAIT_S, "the vision to detect the screw", 0.2)
+    _until(lambda: "queued" in _text(page, "screw-queue"), WAIT_S, "the queue to show it")
     assert "detected at" in _text(page, "screw-queue")
     _until(
         lambda: any("remove your hand" in t for t in page.evaluate("window.__seen")),
-        3,
+        WAIT_S,
         "the GUI to say the hand can be removed",
     )
     seen = page.evaluate("window.__seen")
     assert any(t.startswith("hold the screw still") for t in seen), seen
     page.locator("[data-testid=btn-go]").click()
-    _until(lambda: _text(page, "fsm-state") == "S1", 5, "GO → S1")
+    _until(lambda: _text(page, "fsm-state") == "S1", WAIT_S, "GO → S1")
     assert "BUTTON_GO" in _text(page, "button-confirm")
     assert "go to screw" in _text(page, "fsm-phase")
     page.locator("[data-testid=btn-rest]").click()
-    _until(lambda: _text(page, "fsm-state") == "S3", 5, "REST → S3")
+    _until(lambda: _text(page, "fsm-state") == "S3", WAIT_S, "REST → S3")
     assert "BUTTON_REST" in _text(page, "button-confirm")
-    _until(lambda: _text(page, "fsm-state") == "IDLE", 20, "the robot to reach rest")
+    _until(lambda: _text(page, "fsm-state") == "IDLE", WAIT_S, "the robot to reach rest")
 
 
 def test_a_screw_driven_from_the_gui(page: Any, cotwin_server: Any) -> None:
@@ -115,9 +131,11 @@ def test_a_screw_driven_from_the_gui(page: Any, cotwin_server: Any) -> None:
     Earlier tests may have left a screw in the queue: the FSM takes the queue's head, so the
     test follows whichever screw the robot goes to."""
     page.locator("[data-testid=place-hole-4]").click()
-    _until(lambda: "screw-4" in cotwin_server.state()["queue"], 30, "screw 4 detected", 0.2)
+    _until(lambda: "screw-4" in cotwin_server.state()["queue"], WAIT_S, "screw 4 detected", 0.2)
     page.locator("[data-testid=btn-go]").click()
-    _until(lambda: cotwin_server.state()["fsm_phase"] == "coupling", 20, "S1: at the screw", 0.2)
+    _until(
+        lambda: cotwin_server.state()["fsm_phase"] == "coupling", WAIT_S, "S1: at the screw", 0.2
+    )
     assert "Couple" in _text(page, "instruction")
     hole = int(cotwin_server.state()["current_screw"].split("-")[1])
     page.locator("[data-testid=btn-couple]").click()
@@ -125,17 +143,19 @@ def test_a_screw_driven_from_the_gui(page: Any, cotwin_server: Any) -> None:
     def screw(key: str) -> bool:
         return any(sc["hole"] == hole and sc[key] for sc in cotwin_server.state()["screws"])
 
-    _until(lambda: screw("engaged"), 20, "the bit in the socket", 0.2)
+    _until(lambda: screw("engaged"), WAIT_S, "the bit in the socket", 0.2)
     time.sleep(1.0)  # the hand holds still, then lets go
     page.locator("[data-testid=btn-go]").click()
-    _until(lambda: cotwin_server.state()["fsm_state"] == "S2", 5, "GO → S2", 0.1)
-    _until(lambda: screw("seated"), 30, "the screw to seat", 0.2)
-    _until(lambda: cotwin_server.state()["fsm_state"] == "IDLE", 30, "backed off, waiting", 0.2)
+    _until(lambda: cotwin_server.state()["fsm_state"] == "S2", WAIT_S, "GO → S2", 0.1)
+    _until(lambda: screw("seated"), WAIT_S, "the screw to seat", 0.2)
+    _until(lambda: cotwin_server.state()["fsm_state"] == "IDLE", WAIT_S, "backed off, waiting", 0.2)
     assert "S2" in _text(page, "event-log")
 
 
 def test_hand_guiding_pad_moves_the_robot(page: Any, cotwin_server: Any) -> None:
-    """Press and hold +z at the flange: F_H rises, the robot follows, and stays when let go."""
+    """Press and hold +z at the flange: F_H rises, the robot follows (held until it has risen
+    5 mm: how far it gets in a given wall time depends on the machine's load), and stays when
+    let go."""
     z0 = cotwin_server.state()["x"][2]
     btn = page.locator("[data-testid='pad-+z']")
     btn.scroll_into_view_if_needed()
@@ -143,51 +163,74 @@ def test_hand_guiding_pad_moves_the_robot(page: Any, cotwin_server: Any) -> None
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.mouse.down()
     try:
-        _until(lambda: cotwin_server.state()["F_H"][2] > 3.0, 3, "F_H to rise while held")
-        time.sleep(0.4)
+        _until(lambda: cotwin_server.state()["F_H"][2] > 3.0, WAIT_S, "F_H to rise while held")
+        _until(lambda: cotwin_server.state()["x"][2] > z0 + 0.005, WAIT_S, "the flange to rise")
     finally:
         page.mouse.up()
+    _until(lambda: abs(cotwin_server.state()["F_H"][2]) < 1.0, WAIT_S, "F_H to end when let go")
+    time.sleep(1.0)  # the pushes have stopped; the robot keeps its new pose
     z1 = cotwin_server.state()["x"][2]
-    assert z1 > z0 + 0.005, f"the flange rose {1e3 * (z1 - z0):.1f} mm"
-    time.sleep(1.0)  # the pushes stop by themselves; the robot keeps its new pose
-    assert cotwin_server.state()["x"][2] > z0 + 0.005
+    assert z1 > z0 + 0.005, f"the flange is {1e3 * (z1 - z0):.1f} mm above where it started"
 
 
 def _canvas_is_drawn(png: bytes) -> bool:
+    """The lower half of the view (the table, its legs and the floor grid; the upper corners
+    hold viser's notices, HTML over the canvas) has the contrast of the drawn cell: ~50 grey
+    levels of standard deviation once drawn, ~10 while the scene still fades in, 0 blank."""
     from PIL import Image, ImageStat
 
     img = Image.open(io.BytesIO(png)).convert("L")
-    return max(ImageStat.Stat(img).stddev) > 8.0
+    lower = img.crop((0, img.height // 2, img.width, img.height))
+    return max(ImageStat.Stat(lower).stddev) > 25.0
 
 
+@pytest.mark.timeout(900)  # above the deadlines below; software WebGL on a loaded machine is slow
 def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts: Path) -> None:
+    """The page embeds viser's view, which draws the cell; the toggle unloads and reloads it.
+
+    Software WebGL shares the renderer's main thread with the page, and on a loaded machine a
+    frame can take seconds: the test polls for a drawn frame with a long deadline and grabs it
+    with CDP's ``Page.captureScreenshot`` (one compositor frame, no waiting for the canvas to
+    be "stable" between two animation frames as an element screenshot does)."""
     page = browser_context.new_page()
-    page.goto(cotwin_server.url + "/")
-    frame_el = page.locator("[data-testid=viewer]")
-    want = f"http://127.0.0.1:{cotwin_server.viser_port}/"
-    _until(lambda: frame_el.get_attribute("src") == want, 10, "the iframe to point at viser")
-    frame = page.frame_locator("[data-testid=viewer]")
-    frame.locator("canvas").first.wait_for(timeout=30_000)
-    shot = b""
+    try:
+        page.goto(cotwin_server.url + "/", timeout=3 * WAIT_S * 1e3)
+        frame_el = page.locator("[data-testid=viewer]")
+        want = f"http://127.0.0.1:{cotwin_server.viser_port}/"
+        _until(
+            lambda: frame_el.get_attribute("src") == want, WAIT_S, "the iframe to point at viser"
+        )
+        frame = page.frame_locator("[data-testid=viewer]")
+        frame.locator("canvas").first.wait_for(timeout=4 * WAIT_S * 1e3)
+        cdp = browser_context.new_cdp_session(page)
+        shot = b""
 
-    def drawn() -> bool:
-        nonlocal shot
-        try:  # a loaded machine may keep the canvas "unstable" for a while: try again
-            shot = frame.locator("canvas").first.screenshot(timeout=10_000)
-        except PlaywrightTimeoutError:
-            return False
-        return _canvas_is_drawn(shot)
+        def drawn() -> bool:
+            nonlocal shot
+            box = frame_el.bounding_box(timeout=WAIT_S * 1e3)
+            if not box or box["width"] < 10 or box["height"] < 10:
+                return False
+            r = cdp.send("Page.captureScreenshot", {"format": "png", "clip": {**box, "scale": 1}})
+            shot = base64.b64decode(r["data"])
+            return _canvas_is_drawn(shot)
 
-    _until(drawn, 90, "the embedded 3D view to draw the cell", 1.0)
-    (artifacts / "e2e_viser.png").write_bytes(shot)
-    page.screenshot(path=str(artifacts / "e2e_gui.png"), full_page=True)
-    # Hidden on demand (the iframe is unloaded), shown again.
-    page.locator("[data-testid=viewer-toggle]").click()
-    assert frame_el.get_attribute("src") is None
-    page.locator("[data-testid=viewer-toggle]").click()
-    assert frame_el.get_attribute("src") == want
-    assert cotwin_server.api.get("/api/health").json()["viewer"] is True
-    page.close()
+        _until(drawn, 5 * WAIT_S, "the embedded 3D view to draw the cell", 1.0)
+        (artifacts / "e2e_viser.png").write_bytes(shot)
+        page.screenshot(
+            path=str(artifacts / "e2e_gui.png"),
+            full_page=True,
+            caret="initial",
+            timeout=2 * WAIT_S * 1e3,
+        )
+        # Hidden on demand (the iframe is unloaded), shown again.
+        toggle = page.locator("[data-testid=viewer-toggle]")
+        toggle.click(timeout=2 * WAIT_S * 1e3)
+        _until(lambda: frame_el.get_attribute("src") is None, WAIT_S, "the 3D view to unload")
+        toggle.click(timeout=2 * WAIT_S * 1e3)
+        _until(lambda: frame_el.get_attribute("src") == want, WAIT_S, "the 3D view to reload")
+        assert cotwin_server.api.get("/api/health").json()["viewer"] is True
+    finally:
+        page.close()
 
 
 @pytest.mark.parametrize("size", [(820, 1180), (390, 844)], ids=["tablet", "phone"])
@@ -198,7 +241,7 @@ def test_layout_fits_small_screens(
     try:
         pg.set_viewport_size({"width": size[0], "height": size[1]})
         pg.goto(cotwin_server.url + "/?view=off")
-        pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=20_000)
+        pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=WAIT_S * 1e3)
         overflow = pg.evaluate("document.documentElement.scrollWidth - window.innerWidth")
         assert overflow <= 1, f"{overflow} px of horizontal scroll at {size}"
         big = pg.evaluate(

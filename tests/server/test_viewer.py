@@ -36,7 +36,9 @@ def viewer_and_twin(twin_factory: Any) -> Any:
         runner.stop()
 
 
-def _wait(cond: Any, timeout: float = 5.0) -> bool:
+def _wait(cond: Any, timeout: float = 60.0) -> bool:
+    """Poll ``cond`` until it holds; the deadline is generous (a loaded machine), never a
+    bound on how fast it happened."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if cond():
@@ -56,19 +58,20 @@ def test_viewer_serves_and_streams(viewer_and_twin: Any) -> None:
     assert viewer.data is not twin.world.data and viewer.model is not twin.world.model
 
     async def client() -> int:
+        """Messages a viser client gets: it keeps getting them (up to 20, 60 s deadline)."""
         proto = f"viser-v{viser.__version__}"
         async with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[proto]) as ws:  # type: ignore[list-item]
             got = 0
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end:
+            end = time.monotonic() + 60.0
+            while got < 20 and (left := end - time.monotonic()) > 0:
                 try:
-                    await asyncio.wait_for(ws.recv(), 0.5)
+                    await asyncio.wait_for(ws.recv(), left)
                     got += 1
                 except TimeoutError:
                     break
             return got
 
-    assert asyncio.run(client()) > 5
+    assert asyncio.run(client()) >= 20  # the scene, then the stream of poses
     assert viewer.clients() == 0 or viewer.clients() == 1
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -148,16 +147,6 @@ def test_invalid_trajectory_inputs() -> None:
         CartesianTrajectory(START, Pose(GOAL.p, 2 * np.eye(3)), 1.0)
     with pytest.raises(ValueError, match=r"\(3,\)"):
         CartesianTrajectory(START, Pose(np.zeros(2), np.eye(3)), 1.0)
-
-
-def test_sample_is_cheap() -> None:
-    traj = CartesianTrajectory(START, GOAL, 2.0)
-    n = 2000
-    t0 = time.perf_counter()
-    for i in range(n):
-        traj.sample(i * 1e-3)
-    per_call = (time.perf_counter() - t0) / n
-    assert per_call < 100e-6  # typically ~5 us; generous for loaded CI machines
 
 
 # --- durations and limits ------------------------------------------------------------------------

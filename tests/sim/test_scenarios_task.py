@@ -1,15 +1,61 @@
-"""Issue 4's claims on the real twin: the Fig. 7 two-screw run, REST mid-run, a seed sweep."""
+"""Issue 4's claims on the real twin: the Fig. 7 two-screw run, REST mid-run, a seed sweep.
+
+The default suite holds one run of each case; the four start together in two worker processes
+(the ``runs`` fixture) and each test waits for its own, so that two cores run them side by side.
+The 20-seed sweep is marked slow (``make test-slow``)."""
 
 from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Any
 
 import pytest
 
 from sim.scenarios.sweep import sweep
 from sim.scenarios.two_screws import run as two_screws
 
+# Each test waits for its run, and may wait for the runs ahead of it on a loaded machine.
+pytestmark = pytest.mark.timeout(1200)
 
-def test_two_screws_end_to_end() -> None:
-    r = two_screws(seed=0)
+CASES: dict[str, tuple[dict[str, str], int]] = {
+    "end_to_end": ({}, 0),
+    "rest_in_S1": ({"rest_in": "S1"}, 1),
+    "rest_in_S2": ({"rest_in": "S2"}, 1),
+    "tilted_15": ({"table.tilt_deg": "15"}, 2),
+}
+
+
+#: the case each test of this module reads (``{param}``: from its parameters)
+CASE_OF_TEST = {
+    "test_two_screws_end_to_end": "end_to_end",
+    "test_rest_mid_run_then_resume": "rest_in_{rest_in}",
+    "test_two_screws_on_a_plate_tilted_15_degrees": "tilted_15",
+}
+
+
+def _selected_cases(request: pytest.FixtureRequest) -> list[str]:
+    """The cases of the tests selected in this session (``-k`` runs only what it needs)."""
+    out = []
+    for item in request.session.items:
+        if item.module is request.module and "runs" in getattr(item, "fixturenames", ()):
+            params = getattr(getattr(item, "callspec", None), "params", {})
+            out.append(CASE_OF_TEST[item.originalname].format(**params))
+    return [c for c in CASES if c in out]
+
+
+@pytest.fixture(scope="module")
+def runs(request: pytest.FixtureRequest) -> Iterator[dict[str, Future[dict[str, Any]]]]:
+    """The two-screw run of each selected case, all started at once on two worker processes
+    (spawned: the test process may hold threads); each test waits for its own."""
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        yield {c: pool.submit(two_screws, *CASES[c]) for c in _selected_cases(request)}
+
+
+def test_two_screws_end_to_end(runs: dict[str, Future[dict[str, Any]]]) -> None:
+    r = runs["end_to_end"].result()
     assert r["success"], r["failure"]
     assert r["fsm_trace"] == ["S1", "S2", "S1", "S2", "S3"]
     for s in r["screws"]:
@@ -23,8 +69,8 @@ def test_two_screws_end_to_end() -> None:
 
 
 @pytest.mark.parametrize("rest_in", ["S1", "S2"])
-def test_rest_mid_run_then_resume(rest_in: str) -> None:
-    r = two_screws({"rest_in": rest_in}, seed=1)
+def test_rest_mid_run_then_resume(runs: dict[str, Future[dict[str, Any]]], rest_in: str) -> None:
+    r = runs[f"rest_in_{rest_in}"].result()
     assert r["success"], r["failure"]
     assert r["rest_at_rest"]
     trace = r["fsm_trace"]
@@ -35,15 +81,30 @@ def test_rest_mid_run_then_resume(rest_in: str) -> None:
     assert r["collision_ticks"] == 0
 
 
+def test_sweep_runs_each_seed_in_a_worker_process() -> None:
+    """The sweep's machinery on a cheap deterministic scenario (the seed sweep of the task is
+    the slow test below): one run per seed, in a process pool, summarised."""
+    r = sweep("screw-physics", 2, workers=2)
+    assert r["workers"] == 2 and r["seeds"] == 2
+    assert sorted(run["seed"] for run in r["runs"]) == [0, 1]
+    assert r["runs"][0]["peak_torque_nm"] == r["runs"][1]["peak_torque_nm"]  # deterministic rig
+    assert r["success_rate"] is None and r["failures"] == []  # no success to report
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)  # 20 two-screw runs: ~6 min on 2 cores, more on a loaded machine
 def test_sweep_over_vision_noise() -> None:
-    """Over 20 seeds at least 19 succeed (issue 4); the failures say why."""
+    """Over 20 seeds at least 19 succeed (issue 4); the failures say why. Slow: ``make
+    test-slow`` (and CI) runs it; the default suite keeps one run of each scenario above."""
     r = sweep("two-screws", 20)
     assert r["success_rate"] >= 0.95, r["failures"]
     assert all(f["cause"] for f in r["failures"])
 
 
-def test_two_screws_on_a_plate_tilted_15_degrees() -> None:
-    r = two_screws({"table.tilt_deg": "15"}, seed=2)
+def test_two_screws_on_a_plate_tilted_15_degrees(
+    runs: dict[str, Future[dict[str, Any]]],
+) -> None:
+    r = runs["tilted_15"].result()
     assert r["success"], r["failure"]
     for s in r["screws"]:
         assert s["normal_error_deg"] < 2.0

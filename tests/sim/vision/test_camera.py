@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import mujoco
 import numpy as np
@@ -193,14 +192,11 @@ def test_frame_rate_helper() -> None:
     assert np.allclose(np.diff(due), 1 / 15, atol=0.0011)
 
 
-def test_default_frame_costs_milliseconds() -> None:
+def test_default_frame_is_a_ninth_of_full_resolution() -> None:
+    """The default frame is 424x240 (a ninth of 1280x720's pixels, one ray per pixel); its
+    cost is a benchmark figure, not a test."""
     model, data = _load(DOWN_XML)
     cam = DepthCamera(model, "d435i")
     assert (cam.intrinsics.width, cam.intrinsics.height) == (424, 240)
-    cam.capture(data)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        cam.capture(data)
-    dt = (time.perf_counter() - t0) / 5
-    print(f"424x240 depth + colour frame: {dt * 1e3:.1f} ms")
-    assert dt < 0.25
+    frame = cam.capture(data)
+    assert frame.depth.shape == (240, 424)

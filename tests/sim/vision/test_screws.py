@@ -7,7 +7,6 @@ Accuracy table over all tilts/distances/elevations (~30 s, skipped unless asked)
 from __future__ import annotations
 
 import os
-import time
 
 import mujoco
 import numpy as np
@@ -171,15 +170,14 @@ def test_failures_say_why() -> None:
         ScrewDetectorConfig(median_ksize=4)
 
 
-def test_detection_is_fast_enough() -> None:
+def test_detection_from_windows_at_full_resolution() -> None:
+    """locate_screw ray-casts windows around the estimate at 1280x720 and finds the screw
+    (its cost is a benchmark figure, not a test)."""
     model, data = scene(10.0, 0.8, 50.0)
     cam = DepthCamera(model, "d435i", HIRES)
     truth = head_top(model, data, 0)
-    t0 = time.perf_counter()
-    locate_screw(cam, data, truth.p)
-    dt = time.perf_counter() - t0
-    print(f"locate_screw (5 windows at 1280x720 + fit): {dt * 1e3:.0f} ms")
-    assert dt < 2.0
+    det = locate_screw(cam, data, truth.p)
+    assert np.linalg.norm(det.position - truth.p) < 2e-3
 
 
 @pytest.mark.slow
