@@ -52,6 +52,7 @@
                 rgba="0.7 0.7 0.75 1" contype="0" conaffinity="0"/>
           <!-- collision of the bit end: the 5 mm hex key seen as its inscribed sphere -->
           <geom name="bit_tip" type="sphere" pos="0 0 0.0675" size="0.0025" rgba="0.7 0.7 0.75 1"
+                condim="1"
                 solref="0.01 1" solimp="0.99 0.999 0.0005"/>
         </body>
       </body>

@@ -57,7 +57,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.list_keys:
         from sim.config import override_keys
 
-        print("\n".join(override_keys()))
+        own = scenarios.list_keys(args.scenario)  # a scenario with keys of its own lists them
+        print("\n".join(own if own is not None else override_keys()))
         return 0
     overrides = _parse_sets(args.set)
     if args.controller is not None:

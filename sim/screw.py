@@ -14,17 +14,27 @@ What this module adds each tick (all in SI units, frames named in each function)
   ``tau_clutch``. It is a MuJoCo actuator (gain + affine velocity bias, forcerange = clutch), so
   the speed term is integrated implicitly: with an explicit speed term the light spindle
   (2e-4 kg m^2) would ring at the step rate.
+- **Axial force.** The net signed wrench of the bit on each screw, from MuJoCo's contact forces
+  (``mj_contactForce`` rotated to world, summed with the sign of the body that receives it);
+  the axial force is its component along the insertion axis (−z of X_S). It is the one figure
+  thread friction, engagement, cam-out and the scenarios use; ``joint_reaction_axial`` infers
+  the same force from the screw's joint equation, for checks. The bit-socket contacts are
+  frictionless (condim 1): the hex flanks' torque is the coupling below, and an off-axis bit
+  would otherwise be dragged by the turning floor into a corner of the socket and wedge there.
 - **Engagement (bit in the socket).** The socket is real geometry (floor + rim, models/screw.xml):
-  an aligned bit drops into it and its walls hold it laterally. Engaged when the bit tip is inside
-  the socket (at least ``insert_engage_m`` below the head top), on the axis within
-  ``lateral_tol_m``, parallel within ``angle_tol_deg``, and pressed with at least
-  ``engage_force_n`` to seat the key; it stays engaged while it stays inserted and aligned.
-  While engaged, bit and screw are coupled by a stiff torsional spring-damper (the hex flanks)
-  acting as a Cartesian torque pair on the spindle and the screw bodies, so the reaction reaches
-  the drill housing, the F/T sensor and the arm.
-- **Cam-out.** The torque the hex can hold before the bit rides out of the socket grows with the
-  axial force: ``tau_cam = cam_base_nm + cam_gain_m * F_axial``. Above it the bit slips (event
-  ``cam_out``); it can re-engage only after 60 deg of relative rotation (hex symmetry).
+  an aligned bit drops into it and its walls hold it laterally (clearance (5.8 − 5.0)/2 =
+  0.4 mm; the rim edges guide an offset bit in when the holder is compliant). Engaged when the
+  bit tip is inside the socket (at least ``insert_engage_m`` below the head top), on the axis
+  within ``lateral_tol_m`` (≤ the clearance), parallel within ``angle_tol_deg``, and pressed with
+  at least ``engage_force_n``. While engaged, bit and screw are coupled by a stiff torsional
+  spring-damper (the hex flanks) acting as a Cartesian torque pair on the spindle and the screw
+  bodies, so the reaction reaches the drill housing, the F/T sensor and the arm.
+- **Cam-out** (each one recorded in ``cam_outs`` with its cause). A hex key fully in its socket
+  has flanks parallel to the axis: torque does not push it out, it rounds the socket above
+  ``strip_torque_nm`` ("strip"). Less than ``full_engage_m`` deep it bears on the chamfered ends
+  and holds ``cam_base_nm + cam_gain_m * F_axial`` ("shallow"). Tilted beyond ``angle_tol_deg``
+  ("tilt") or drawn out of the socket ("lifted") under torque with the drill on, it cams out
+  too. It can re-engage only after 60 deg of relative rotation (hex symmetry).
 - **Thread friction.** Run-down torque ``T0 + mu_r * F_axial`` written into the hinge's
   frictionloss (MuJoCo keeps it implicit and stable). Self-locking: an axial push reflects only
   ``F p / (2 pi)`` onto the hinge (0.024 N m at 150 N), below the friction.
@@ -36,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -54,6 +64,12 @@ class ScrewConfig(BaseModel):
     length_m: float = Field(0.020, gt=0.004, le=0.06, description="shank length L [m]")
     mated_depth_m: float = Field(
         0.002, ge=0, le=0.01, description="depth after the operator's initial thread mating"
+    )
+    socket_depth_m: float = Field(
+        3.0e-3,
+        ge=1.0e-3,
+        le=3.0e-3,
+        description="hex socket depth (3 mm; less: a shallow or fouled socket) [m]",
     )
     rundown_torque_nm: float = Field(0.15, ge=0, le=5, description="thread friction T0 [N m]")
     rundown_load_m: float = Field(
@@ -73,15 +89,30 @@ class DrillConfig(BaseModel):
     no_load_speed_rpm: float = Field(400.0, gt=0, le=3000)
     stall_torque_nm: float = Field(5.0, gt=0, le=10.0)
     clutch_torque_nm: float = Field(1.2, gt=0, le=10.0, description="clutch setting [N m]")
-    lateral_tol_m: float = Field(1.0e-3, gt=0, le=5e-3, description="bit-in-socket offset")
+    lateral_tol_m: float = Field(
+        0.4e-3,
+        gt=0,
+        le=0.4e-3,
+        description="bit-in-socket offset; at most the clearance (5.8 - 5.0 mm) / 2 [m]",
+    )
     angle_tol_deg: float = Field(5.0, gt=0, le=20, description="bit axis vs screw axis")
     engage_force_n: float = Field(1.0, ge=0, le=50)
     coupling_stiffness: float = Field(30.0, gt=0, le=200, description="hex flanks [N m/rad]")
     coupling_damping: float = Field(0.05, ge=0, le=0.2, description="[N m s/rad]")
     insert_engage_m: float = Field(1.0e-3, gt=0, le=3e-3, description="bit depth in socket")
     trigger_ramp_s: float = Field(0.3, ge=0, le=3, description="soft start of the trigger")
-    cam_base_nm: float = Field(0.8, ge=0, le=10, description="torque held at zero axial force")
-    cam_gain_m: float = Field(0.2, ge=0, le=1.0, description="cam-out torque per newton [m]")
+    full_engage_m: float = Field(
+        1.5e-3, gt=0, le=3e-3, description="bit depth in the socket for full flank contact [m]"
+    )
+    cam_base_nm: float = Field(
+        0.8, ge=0, le=10, description="shallow engagement: torque held at zero axial force"
+    )
+    cam_gain_m: float = Field(
+        0.2, ge=0, le=1.0, description="shallow engagement: cam-out torque per newton [m]"
+    )
+    strip_torque_nm: float = Field(
+        20.0, gt=0, le=100, description="fully engaged hex: torque that rounds the socket"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +129,24 @@ class ScrewState:
     axial_force_n: float
     coupling_error_m: float
     lateral_offset_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class CamOut:
+    """One cam-out: the bit left the socket (or slipped in it) while transmitting torque.
+
+    cause: "shallow" (bit less than ``full_engage_m`` deep, torque above what the axial force
+    holds), "tilt" (bit axis beyond ``angle_tol_deg`` under torque), "lifted" (bit pulled out of
+    the socket under torque), "strip" (fully engaged, torque above ``strip_torque_nm``).
+    """
+
+    t: float
+    screw: int
+    cause: str
+    torque_nm: float
+    axial_force_n: float
+    insertion_m: float
+    tilt_deg: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +178,9 @@ class _Screw:
     torque: float = 0.0
     axial: float = 0.0
     lateral: float = 1.0
+    in_contact: bool = False
+    #: net wrench of the bit on the screw, world axes, torque about the head site [N, N m]
+    wrench: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
 class ScrewDrive:
@@ -197,8 +249,11 @@ class ScrewDrive:
         # (kind, screw index) of the latest engagements and cam-outs, for read-out; bounded, as
         # nothing drains it and a ratcheting bit adds one every few ms
         self.events: deque[tuple[str, int]] = deque(maxlen=64)
+        #: every cam-out with its cause (bounded like ``events``)
+        self.cam_outs: deque[CamOut] = deque(maxlen=256)
         self._f6 = np.zeros(6)
         self._axial: dict[int, float] = {}
+        self._work_nv: np.ndarray | None = None
         self.any_placed = False
 
     # ------------------------------------------------------------------ set-up
@@ -283,27 +338,54 @@ class ScrewDrive:
             over = float(data.qpos[s.turn_q]) - sc.length_m / self.c
             preload = 0.9 * sc.seat_stiffness_nm_per_rad * over if over > 0.0 else 0.0
             m.dof_frictionloss[s.turn_v] = (
-                sc.rundown_torque_nm + sc.rundown_load_m * s.axial + preload
+                sc.rundown_torque_nm + sc.rundown_load_m * max(s.axial, 0.0) + preload
             )
-            aligned = s.lateral <= dc.lateral_tol_m and float(-bit_axis @ z_out) >= cos_tol
-            inserted = along <= -dc.insert_engage_m
+            tilt_cos = float(-bit_axis @ z_out)
+            tilted = tilt_cos < cos_tol
+            aligned = s.lateral <= dc.lateral_tol_m and not tilted
+            insertion = -along  # how deep the bit tip is in the socket [m]
+            inserted = insertion >= dc.insert_engage_m
             rel_angle = float(data.qpos[self.spindle_q] - data.qpos[s.turn_q])
+            lost: str | None = None
             if not s.engaged:
                 rearm = not s.slipped or abs(rel_angle - s.slip_ref) >= math.pi / 3.0
                 if aligned and inserted and s.axial >= dc.engage_force_n and rearm:
                     s.engaged, s.slipped, s.offset = True, False, rel_angle
                     self.events.append(("engaged", k))
-            elif not aligned or along > -0.5 * dc.insert_engage_m:
-                s.engaged = False
-                self.events.append(("disengaged", k))
+            elif tilted:
+                lost = "tilt"
+            elif insertion < 0.5 * dc.insert_engage_m:
+                lost = "lifted"
             tau = 0.0
             if s.engaged:
                 d_omega = omega - float(data.qvel[s.turn_v])
                 tau = dc.coupling_stiffness * (rel_angle - s.offset) + dc.coupling_damping * d_omega
-                if abs(tau) > dc.cam_base_nm + dc.cam_gain_m * s.axial:
-                    s.engaged, s.slipped, s.slip_ref = False, True, rel_angle
-                    self.cam_out_count += 1
-                    self.events.append(("cam_out", k))
+                if lost is None:
+                    # Hex flanks are parallel to the axis: a fully inserted key transmits torque
+                    # without pushing itself out (it rounds the socket at the strip torque); a
+                    # shallow one bears on the flanks' chamfered ends, which cam it out unless the
+                    # axial force holds it in.
+                    if insertion < dc.full_engage_m:
+                        if abs(tau) > dc.cam_base_nm + dc.cam_gain_m * max(s.axial, 0.0):
+                            lost = "shallow"
+                    elif abs(tau) > dc.strip_torque_nm:
+                        lost = "strip"
+                if lost is not None:
+                    s.engaged = False
+                    # a bit drawn off a screw with the drill off is a release, not a cam-out
+                    camming = self.on and abs(tau) > 0.5 * dc.cam_base_nm
+                    if camming or lost in ("shallow", "strip"):
+                        s.slipped, s.slip_ref = True, rel_angle
+                        self.cam_out_count += 1
+                        self.events.append(("cam_out", k))
+                        self.cam_outs.append(
+                            CamOut(
+                                float(data.time), k, lost, float(tau), float(s.axial),
+                                float(insertion), math.degrees(math.acos(min(1.0, tilt_cos))),
+                            )
+                        )  # fmt: skip
+                    else:
+                        self.events.append(("disengaged", k))
                     tau = 0.0
             s.torque = tau
             if tau != 0.0:
@@ -322,13 +404,27 @@ class ScrewDrive:
     def measure(self, data: mujoco.MjData) -> None:
         """Read the bit-screw contact forces; call right after mj_step2, while ``efc_force``
         still belongs to this step's contacts (after mj_step1 the rows are rebuilt)."""
-        self._axial = self._axial_forces(data)
+        self._axial = self._contact_wrenches(data)
 
-    def _axial_forces(self, data: mujoco.MjData) -> dict[int, float]:
-        """Force of the bit tip on each screw along the screw axis [N], from MuJoCo's contacts."""
+    def _contact_wrenches(self, data: mujoco.MjData) -> dict[int, float]:
+        """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
+
+        For every contact between ``bit_tip`` and a screw geom, ``mj_contactForce`` gives the
+        force in the contact frame (rows of ``contact.frame``: normal from geom1 to geom2, then
+        two tangents, world axes); it is the force geom1 exerts on geom2, so it is rotated to
+        world and taken with + when the screw is geom2, − when it is geom1, then summed. The
+        result is the net force [N] and torque about the head site [N m] on the screw, in world
+        (``_Screw.wrench``), and the axial force [N] = net force along the screw's insertion axis
+        (−z of X_S, into the hole): signed, > 0 pushing the screw in, < 0 pulling it out. Rim
+        contacts that push sideways or upward cancel instead of adding (the axial force is *not*
+        a sum of magnitudes). Returns {screw index: axial force}.
+        """
         out: dict[int, float] = {}
         f6 = self._f6
         bit = self.bit_geom
+        touching: set[int] = set()
+        for s in self.screws:
+            s.wrench[:] = 0.0
         for i in range(data.ncon):
             con = data.contact[i]
             g1, g2 = int(con.geom1), int(con.geom2)
@@ -340,10 +436,50 @@ class ScrewDrive:
                 continue
             mujoco.mj_contactForce(self.m, data, i, f6)
             frame = con.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
-            z_out = data.site_xmat[self.screws[k].head_site].reshape(3, 3)[:, 2]
-            f_world = frame[0] * f6[0] + frame[1] * f6[1] + frame[2] * f6[2]
-            out[k] = out.get(k, 0.0) + abs(float(f_world @ z_out))
+            f_world = frame.T @ f6[:3]
+            if other == g1:  # the screw is geom1: it receives the opposite force
+                f_world = -f_world
+            s = self.screws[k]
+            lever = con.pos - data.site_xpos[s.head_site]
+            s.wrench[:3] += f_world
+            s.wrench[3:] += np.cross(lever, f_world)
+            if f6[0] > 0.0:
+                touching.add(k)
+        for k, s in enumerate(self.screws):
+            s.in_contact = k in touching
+            if s.placed:
+                z_in = -data.site_xmat[s.head_site].reshape(3, 3)[:, 2]
+                out[k] = float(s.wrench[:3] @ z_in)
         return out
+
+    def joint_reaction_axial(self, data: mujoco.MjData, index: int) -> float:
+        """The axial force of the bit on screw ``index`` [N] inferred from the screw's own joint
+        equation instead of the contacts: along the depth slide (= insertion axis),
+        ``(M q̈ + bias − applied)[depth] − (J^T f)[depth]`` over every constraint row that is not
+        a contact (the thread equality, the seating limit). Equals :meth:`_contact_wrenches`'s
+        axial force when that one is right (sign, frame, summing). Call after mj_step2.
+        """
+        m = self.m
+        s = self.screws[index]
+        if self._work_nv is None or self._work_nv.shape[0] != m.nv:
+            self._work_nv = np.zeros(m.nv)
+        Ma = self._work_nv
+        mujoco.mj_mulM(m, data, Ma, data.qacc)
+        nefc = data.nefc
+        f = data.efc_force[:nefc].copy()
+        contact_types = (
+            mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS,
+            mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL,
+            mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC,
+        )
+        f[np.isin(data.efc_type[:nefc], [int(c) for c in contact_types])] = 0.0
+        jtf = np.zeros(m.nv)
+        if nefc:
+            mujoco.mj_mulJacTVec(m, data, jtf, f)
+        d = s.depth_v
+        return float(
+            Ma[d] + data.qfrc_bias[d] - data.qfrc_applied[d] - data.qfrc_passive[d] - jtf[d]
+        )
 
     # ------------------------------------------------------------------ read-out
     def screw_state(self, data: mujoco.MjData, index: int) -> ScrewState:
@@ -358,7 +494,7 @@ class ScrewDrive:
             engaged=s.engaged,
             seated=self.seated(data, index),
             torque_nm=s.torque,
-            axial_force_n=s.axial,
+            axial_force_n=self._axial.get(index, 0.0) if s.placed else 0.0,
             coupling_error_m=depth - self.c * turn,
             lateral_offset_m=s.lateral,
         )

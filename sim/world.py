@@ -92,7 +92,9 @@ def add_screw(spec: mujoco.MjSpec, site: mujoco.MjsSite, index: int, cfg: ScrewC
     screw.joint("depth").range = [0.0, L + 2e-4]
     # geometry is written for L = 20 mm: shift everything above the shank by L - 0.020
     for g in screw.body("body").geoms:
-        if g.name != "shank":
+        if g.name == "socket_floor":  # a shallower socket: the floor raised
+            g.pos = [0.0, 0.0, g.pos[2] + (L - 0.020) + (0.003 - cfg.socket_depth_m)]
+        elif g.name != "shank":
             g.pos = [g.pos[0], g.pos[1], g.pos[2] + (L - 0.020)]
         else:
             g.pos = [0.0, 0.0, L / 2]

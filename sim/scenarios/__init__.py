@@ -26,3 +26,11 @@ def load(name: str) -> Scenario:
         raise KeyError(f"unknown scenario {name!r}; choose one of: {', '.join(sorted(REGISTRY))}")
     module, func = REGISTRY[name].split(":")
     return getattr(importlib.import_module(module), func)  # type: ignore[no-any-return]
+
+
+def list_keys(name: str) -> list[str] | None:
+    """The ``--set`` keys of a scenario that takes its own (a ``list_keys()`` in its module),
+    else None: the scenario takes the cell config's keys."""
+    module = importlib.import_module(REGISTRY[name].split(":")[0])
+    fn = getattr(module, "list_keys", None)
+    return None if fn is None else list(fn())

@@ -1,50 +1,152 @@
-"""``cotwin run screw-physics``: the thread, clutch and cam-out model on a test rig.
+"""``cotwin run screw-physics``: the thread, clutch, engagement and cam-out model on a test rig.
 
-The rig (models/screw_rig.xml) holds the drill's spindle on a vertical slide above one hole and
-presses it down with a known axial force (its weight is compensated), so the screw model is
-measured without the arm or a controller in the loop. Three trials, each from a fresh rig:
+The rig (models/screw_rig.xml) holds the drill's spindle on a carriage above one hole: a vertical
+slide pressed down with a known axial force (its weight is compensated), and two lateral slides
+on springs (the arm's Cartesian stiffness) whose rest point is the bit's lateral offset from the
+screw axis; the drill can be tilted. So the screw model is measured without the arm or a
+controller in the loop. Units: SI inside, the summary's keys name theirs (``_mm``, ``_nm``, ``_n``).
 
-1. push alone: 150 N for 0.5 s with the drill off → ``self_locking``, ``coupling_error_mm``;
-2. run-down under 30 N with the drill on, to seating and clutch slip → ``advance_per_rev_mm``,
-   ``rundown_torque_nm``, ``seated``, ``seat_depth_mm``, ``clutch_slip_torque_nm`` (the torque
-   the slipping clutch holds) and ``peak_torque_nm`` (the seating transient: the spindle's inertia
-   drives the screw past the clutch setting for a few ms, as on a real hard joint);
-3. low axial force (2 N) on a nearly seated screw → ``cam_out``.
+Every figure is measured from the simulation, none read back from its setting:
+
+1. push alone, 150 N for 0.6 s, drill off → ``self_locking``, ``push_advance_mm``,
+   ``coupling_error_mm`` (depth − p/2π·turn), ``net_axial_vs_reaction_err`` (relative: the net
+   signed axial force of the bit's contacts against the same force inferred from the screw's
+   joint equation, thread and seating reactions; see ScrewDrive.joint_reaction_axial);
+2. run-down under 30 N with the drill on, to seating (found by sim.screw.SeatDetector from the
+   clutch slipping or the screw stalling) and 0.5 s of clutch slip →
+   ``advance_per_rev_mm`` (head-site displacement along the axis over spindle revolutions),
+   ``rundown_torque_nm`` (mean torque the bit transmits in mid run-down),
+   ``contact_losses_per_rundown`` (bit-screw contact lost, from the contact list),
+   ``seated``, ``seat_depth_mm`` (depth when the detector fired), ``seat_overtravel_mm`` (how far
+   the head went past its nominal seat, from the head site), ``clutch_slip_torque_nm`` (mean
+   torque the bit transmits while the clutch slips), ``peak_torque_nm``;
+3. a shallow socket (1.2 mm: less than full flank contact) on a nearly seated screw: 2 N →
+   ``cam_out`` (with ``cam_out_causes``), 40 N → ``cam_out_at_40n`` (the force holds it in);
+4. engagement: the bit starts 1 mm above the head at the rig's offset and tilt and is pushed with
+   30 N, drill on → ``engagement`` = "engaged" (the bit drops into the socket and drives the
+   screw), "refused" (no torque reaches the screw) or "wedged" (torque transmitted while the bit
+   sits on the rim, or an axial force far above the push), with the peaks measured;
+5. impact: the carriage hits a seated screw at ``impact_speed_m_s`` (2 m/s) under 300 N →
+   ``tunnel_depth_mm``, how far the bit's lowest point went below the nominal socket floor of a
+   seated screw (penetration of bit into head, plus head into plate).
+
+``--set``: ``rig.*`` (RigConfig below), ``screw.*`` and ``drill.*`` (the cell's ScrewConfig and
+DrillConfig). Any other key is refused (exit 2, the key named); ``--list-keys`` lists them.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Any
 
 import mujoco
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
-from sim.screw import DrillConfig, ScrewConfig, ScrewDrive, ScrewState
+from sim.config import CellConfig, apply_overrides
+from sim.screw import DrillConfig, ScrewConfig, ScrewDrive, ScrewState, SeatDetector
 from sim.world import MODELS, add_screw, quiet_compile
 
 
-class ScrewRig:
-    """One hole, one screw, the spindle on a slide pushed with a held axial force [N]."""
+class RigConfig(BaseModel):
+    """How the rig holds the drill: lateral offset and tilt of the bit, lateral stiffness."""
 
-    def __init__(self, screw: ScrewConfig | None = None, drill: DrillConfig | None = None) -> None:
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    lateral_offset_mm: float = Field(
+        0.0, ge=0.0, le=3.0, description="bit axis off the screw axis, along x [mm]"
+    )
+    angle_deg: float = Field(0.0, ge=0.0, le=15.0, description="drill tilt about x [deg]")
+    lateral_stiffness_n_per_m: float = Field(
+        1000.0, gt=0.0, le=1e6, description="carriage springs x, y (K_d of the arm) [N/m]"
+    )
+    rundown_force_n: float = Field(30.0, gt=0.0, le=300.0, description="push in trial 2 [N]")
+    impact_speed_m_s: float = Field(2.0, ge=0.0, le=5.0, description="trial 5 [m/s]")
+    impact_force_n: float = Field(300.0, ge=0.0, le=1000.0, description="trial 5 [N]")
+
+
+def list_keys() -> list[str]:
+    """The keys ``--set`` takes here, with their defaults (``cotwin run screw-physics
+    --list-keys``): ``rig.*``, then ``screw.*`` and ``drill.*`` of the cell config."""
+    out = [f"rig.{k} = {json.dumps(v)}" for k, v in RigConfig().model_dump().items()]
+    out += [f"screw.{k} = {json.dumps(v)}" for k, v in ScrewConfig().model_dump().items()]
+    out += [f"drill.{k} = {json.dumps(v)}" for k, v in DrillConfig().model_dump().items()]
+    return out
+
+
+def _split_overrides(
+    overrides: dict[str, str] | None,
+) -> tuple[RigConfig, ScrewConfig, DrillConfig]:
+    rig: dict[str, Any] = {}
+    cell: dict[str, str] = {}
+    for key, value in (overrides or {}).items():
+        if key.startswith("rig."):
+            name = key[4:]
+            if name not in RigConfig.model_fields:
+                raise ValueError(f"unknown config key {key!r} (rig has no {name!r})")
+            rig[name] = value
+        elif key.startswith(("screw.", "drill.", "world.screw.", "world.drill.")):
+            cell[key] = value
+        else:
+            raise ValueError(
+                f"unknown config key {key!r} for screw-physics (accepted: rig.*, screw.*, drill.*)"
+            )
+    cfg = apply_overrides(CellConfig(), cell)
+    return RigConfig.model_validate(rig), cfg.world.screw, cfg.world.drill
+
+
+class ScrewRig:
+    """One hole, one screw, the spindle on a carriage pushed with a held axial force [N]."""
+
+    def __init__(
+        self,
+        screw: ScrewConfig | None = None,
+        drill: DrillConfig | None = None,
+        rig: RigConfig | None = None,
+    ) -> None:
         self.screw_cfg = screw or ScrewConfig()
+        self.rig_cfg = rc = rig or RigConfig()
         spec = mujoco.MjSpec.from_file(str(MODELS / "screw_rig.xml"))
         add_screw(spec, spec.site("hole_0"), 0, self.screw_cfg)
+        # bit down (180 deg about x), then the tilt about x
+        a = math.radians(180.0 + rc.angle_deg) / 2.0
+        spec.body("drill").quat = [math.cos(a), math.sin(a), 0.0, 0.0]
         self.model = quiet_compile(spec)
-        self.data = mujoco.MjData(self.model)
-        self.drive = ScrewDrive(self.model, 1, self.screw_cfg, drill or DrillConfig())
-        j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "rig_z")
-        self.rig_v = int(self.model.jnt_dofadr[j])
-        rig_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rig")
-        self.weight = float(self.model.body_subtreemass[rig_body]) * 9.81
+        m = self.model
+        k = rc.lateral_stiffness_n_per_m
+        for name in ("rig_x", "rig_y"):
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            m.jnt_stiffness[j] = k
+            m.dof_damping[m.jnt_dofadr[j]] = 2.0 * math.sqrt(k * 1.4)  # critical, 1.4 kg carriage
+        self.data = mujoco.MjData(m)
+        self.drive = ScrewDrive(m, 1, self.screw_cfg, drill or DrillConfig())
+        J = mujoco.mjtObj.mjOBJ_JOINT
+        self.rig_v = int(m.jnt_dofadr[mujoco.mj_name2id(m, J, "rig_z")])
+        self.rig_zq = int(m.jnt_qposadr[mujoco.mj_name2id(m, J, "rig_z")])
+        jx = mujoco.mj_name2id(m, J, "rig_x")
+        self.rig_xq = int(m.jnt_qposadr[jx])
+        # the spring's rest point: the commanded lateral offset
+        m.qpos_spring[self.rig_xq] = rc.lateral_offset_mm * 1e-3
+        rig_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "rig")
+        self.weight = float(m.body_subtreemass[rig_body]) * 9.81
+        self.bit_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "bit_tip")
         self.axial_force = 0.0
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_forward(m, self.data)
 
-    def place(self, depth_m: float | None = None) -> None:
-        self.drive.place(self.data, 0, depth_m)
-        mujoco.mj_forward(self.model, self.data)
+    def place(self, depth_m: float | None = None, clearance_m: float | None = None) -> None:
+        """Put the screw in ``depth_m`` deep; with ``clearance_m`` the bit starts that far above
+        the head top (at the rig's offset), else it starts in the socket, on the axis."""
+        d = self.data
+        self.drive.place(d, 0, depth_m)
+        d.qpos[self.rig_xq] = self.rig_cfg.lateral_offset_mm * 1e-3 if clearance_m else 0.0
+        mujoco.mj_forward(self.model, d)
+        if clearance_m is not None:
+            head_z = float(d.site_xpos[self.drive.screws[0].head_site][2])
+            tip_low = float(d.geom_xpos[self.bit_geom][2]) - 0.0025
+            d.qpos[self.rig_zq] += head_z + clearance_m - tip_low
+        mujoco.mj_forward(self.model, d)
 
     def step(self, n: int = 1) -> None:
         m, d = self.model, self.data
@@ -61,80 +163,191 @@ class ScrewRig:
     def state(self) -> ScrewState:
         return self.drive.screw_state(self.data, 0)
 
+    def head_z(self) -> float:
+        return float(self.data.site_xpos[self.drive.screws[0].head_site][2])
 
-def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
-    del overrides, seed  # the rig is deterministic; its parameters are the config defaults
-    wall0 = time.perf_counter()
-    sim_time = 0.0
-    cfg = ScrewConfig()
+    def tip_low_z(self) -> float:
+        """Lowest point of the bit's sphere [m], world z."""
+        return float(self.data.geom_xpos[self.bit_geom][2]) - float(
+            self.model.geom_size[self.bit_geom][0]
+        )
 
-    # 1. Push alone, drill off.
-    rig = ScrewRig()
+
+def _push_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+    rig = ScrewRig(screw, drill, rc)
     rig.place()
     rig.axial_force = 150.0
     rig.step(100)
     d0 = rig.state.depth_m
-    err = 0.0
+    err, num, den = 0.0, 0.0, 0.0
     for _ in range(500):
         rig.step()
-        err = max(err, abs(rig.state.coupling_error_m))
-    push_advance = rig.state.depth_m - d0
-    sim_time += rig.data.time
+        st = rig.state
+        err = max(err, abs(st.coupling_error_m))
+        r = rig.drive.joint_reaction_axial(rig.data, 0)
+        num += abs(st.axial_force_n - r)
+        den += abs(r)
+    return {
+        "self_locking": bool(abs(rig.state.depth_m - d0) < 1e-5),
+        "push_advance_mm": float((rig.state.depth_m - d0) * 1e3),
+        "coupling_error_mm": float(err * 1e3),
+        "push_axial_force_n": float(rig.state.axial_force_n),
+        "net_axial_vs_reaction_err_static": float(num / den) if den else None,
+        "sim_time_s": float(rig.data.time),
+    }
 
-    # 2. Run-down to seating and clutch slip.
-    rig = ScrewRig()
+
+def _rundown_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+    rig = ScrewRig(screw, drill, rc)
     rig.place()
-    rig.axial_force = 30.0
+    rig.axial_force = rc.rundown_force_n
     rig.step(200)
     rig.drive.on = True
-    samples: list[tuple[float, float, float]] = []  # depth, turn, coupling torque
-    seated_at: float | None = None
-    slipping: list[float] = []  # coupling torque while the clutch slips on the seated screw
+    det = SeatDetector(float(rig.model.opt.timestep))
+    sc = rig.drive.screws[0]
+    head0 = rig.head_z()
+    seat_head_z = head0 - (screw.length_m - rig.state.depth_m)  # the head at depth = L
+    rows: list[tuple[float, float, float]] = []  # head z, spindle angle, transmitted torque
+    losses, was_touching = 0, True
+    num, den = 0.0, 0.0
+    seated_depth: float | None = None
+    slipping: list[float] = []
     rig.drive.peak_torque = 0.0
+    min_head = head0
     for _ in range(20000):
         rig.step()
-        s = rig.state
-        if not s.seated:
-            samples.append((s.depth_m, s.angle_rad, s.torque_nm))
+        st = rig.state
+        min_head = min(min_head, rig.head_z())
+        r = rig.drive.joint_reaction_axial(rig.data, 0)
+        num += abs(st.axial_force_n - r)
+        den += abs(r)
+        if seated_depth is None:
+            rows.append((rig.head_z(), float(rig.data.qpos[rig.drive.spindle_q]), st.torque_nm))
+            if was_touching and not sc.in_contact:
+                losses += 1
+            was_touching = sc.in_contact
+            if det.update(st.depth_m, True, st.engaged, rig.drive.clutch_slipping):
+                seated_depth = st.depth_m
             continue
-        if seated_at is None:
-            seated_at = s.depth_m
         if rig.drive.clutch_slipping:
-            slipping.append(abs(s.torque_nm))
+            slipping.append(abs(st.torque_nm))
             if len(slipping) >= 500:
                 break
-    peak = rig.drive.peak_torque
-    # The clutch's holding torque: the last 300 ms of slipping, after the seating transient.
-    slip_torque = float(np.mean(slipping[-300:])) if slipping else 0.0
-    arr = np.array(samples)
-    steady = arr[len(arr) // 4 : (3 * len(arr)) // 4]
-    advance = (steady[-1, 0] - steady[0, 0]) / ((steady[-1, 1] - steady[0, 1]) / (2 * math.pi))
-    rundown = float(np.mean(np.abs(steady[:, 2])))
-    sim_time += rig.data.time
-
-    # 3. Low axial force on a nearly seated screw: the bit cams out when the torque rises.
-    rig = ScrewRig()
-    rig.place(cfg.length_m - 0.0005)
-    rig.axial_force = 2.0
-    rig.step(200)
-    rig.drive.on = True
-    rig.step(2000)
-    cam_out = rig.drive.cam_out_count > 0
-    sim_time += rig.data.time
-
+    arr = np.array(rows)
+    mid = arr[len(arr) // 4 : (3 * len(arr)) // 4]
+    revs = (mid[-1, 1] - mid[0, 1]) / (2.0 * math.pi)
+    advance = (mid[0, 0] - mid[-1, 0]) / revs if revs > 0 else 0.0
     return {
         "advance_per_rev_mm": float(advance * 1e3),
-        "self_locking": bool(abs(push_advance) < 1e-5),
-        "push_advance_mm": float(push_advance * 1e3),
-        "rundown_torque_nm": rundown,
-        "seated": seated_at is not None,
-        "seat_depth_mm": float((seated_at or 0.0) * 1e3),
-        "screw_length_mm": cfg.length_m * 1e3,
-        "clutch_slip_torque_nm": slip_torque,
-        "peak_torque_nm": float(peak),
-        "clutch_setting_nm": DrillConfig().clutch_torque_nm,
-        "cam_out": bool(cam_out),
-        "coupling_error_mm": float(err * 1e3),
-        "sim_time_s": float(sim_time),
-        "wall_time_s": time.perf_counter() - wall0,
+        "rundown_torque_nm": float(np.mean(np.abs(mid[:, 2]))),
+        "contact_losses_per_rundown": losses,
+        "net_axial_vs_reaction_err": float(num / den) if den else None,
+        "seated": seated_depth is not None,
+        "seat_depth_mm": float((seated_depth or 0.0) * 1e3),
+        "seat_overtravel_mm": float((seat_head_z - min_head) * 1e3),
+        "clutch_slip_torque_nm": float(np.mean(slipping[-300:])) if slipping else None,
+        "peak_torque_nm": float(rig.drive.peak_torque),
+        "rundown_cam_outs": rig.drive.cam_out_count,
+        "sim_time_s": float(rig.data.time),
     }
+
+
+def _cam_out_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+    """A shallow socket (1.2 mm, less than full flank contact) on a nearly seated screw: under
+    2 N the seating torque cams the bit out; under 40 N the axial force holds it in."""
+    out: dict[str, Any] = {"sim_time_s": 0.0}
+    shallow = ScrewConfig(**{**screw.model_dump(), "socket_depth_m": 1.2e-3})
+    for force, key in ((2.0, "cam_out"), (40.0, "cam_out_at_40n")):
+        rig = ScrewRig(shallow, drill, rc)
+        rig.place(screw.length_m - 0.0005, clearance_m=1e-3)
+        rig.axial_force = force
+        rig.step(300)
+        rig.drive.on = True
+        rig.step(2000)
+        out[key] = rig.drive.cam_out_count > 0
+        if key == "cam_out":
+            out["cam_out_causes"] = sorted({c.cause for c in rig.drive.cam_outs})
+        out["sim_time_s"] += float(rig.data.time)
+    return out
+
+
+def _engagement_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+    rig = ScrewRig(screw, drill, rc)
+    rig.place(clearance_m=1e-3)
+    rig.axial_force = rc.rundown_force_n
+    d0 = rig.state.depth_m
+    rig.step(300)
+    rig.drive.on = True
+    peak_f, peak_tau, rim_torque = 0.0, 0.0, 0.0
+    engaged_ticks = 0
+    floor_rel = -3e-3  # socket floor below the head top [m]
+    for _ in range(1500):
+        rig.step()
+        st = rig.state
+        peak_f = max(peak_f, st.axial_force_n)
+        peak_tau = max(peak_tau, abs(st.torque_nm))
+        engaged_ticks += st.engaged
+        inserted = rig.tip_low_z() - rig.head_z() < 0.5 * floor_rel
+        if abs(st.torque_nm) > 0.0 and not inserted:
+            rim_torque = max(rim_torque, abs(st.torque_nm))
+    advance = rig.state.depth_m - d0
+    wedged = rim_torque > 0.0 or peak_f > 3.0 * rc.rundown_force_n + 20.0
+    if wedged:
+        outcome = "wedged"
+    elif engaged_ticks and advance > 1e-3:
+        outcome = "engaged"
+    elif advance < 1e-5 and peak_tau == 0.0:
+        outcome = "refused"
+    else:
+        outcome = "partial"
+    return {
+        "engagement": outcome,
+        "engage_lateral_offset_mm": float(rig.state.lateral_offset_m * 1e3),
+        "engage_peak_axial_n": float(peak_f),
+        "engage_peak_torque_nm": float(peak_tau),
+        "engage_advance_mm": float(advance * 1e3),
+        "engage_cam_outs": rig.drive.cam_out_count,
+        "sim_time_s": float(rig.data.time),
+    }
+
+
+def _impact_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+    rig = ScrewRig(screw, drill, RigConfig(**{**rc.model_dump(), "lateral_offset_mm": 0.0}))
+    rig.place(screw.length_m, clearance_m=2e-3)
+    d = rig.data
+    floor_nominal = rig.head_z() - 3e-3  # socket floor of the seated screw
+    rig.axial_force = rc.impact_force_n
+    d.qvel[rig.rig_v] = -rc.impact_speed_m_s
+    deepest = math.inf
+    peak_f = 0.0
+    for _ in range(300):
+        rig.step()
+        deepest = min(deepest, rig.tip_low_z())
+        peak_f = max(peak_f, rig.state.axial_force_n)
+    return {
+        "tunnel_depth_mm": float(max(0.0, floor_nominal - deepest) * 1e3),
+        "impact_peak_axial_n": float(peak_f),
+        "sim_time_s": float(d.time),
+    }
+
+
+def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
+    del seed  # the rig is deterministic
+    wall0 = time.perf_counter()
+    rc, screw, drill = _split_overrides(overrides)
+    out: dict[str, Any] = {}
+    sim_time = 0.0
+    for trial in (_push_trial, _rundown_trial, _cam_out_trial, _engagement_trial, _impact_trial):
+        res = trial(screw, drill, rc)
+        sim_time += res.pop("sim_time_s")
+        out.update(res)
+    out.update(
+        {
+            "screw_length_mm": screw.length_m * 1e3,
+            "clutch_setting_nm": drill.clutch_torque_nm,
+            "rig": rc.model_dump(),
+            "sim_time_s": sim_time,
+            "wall_time_s": time.perf_counter() - wall0,
+        }
+    )
+    return out

@@ -22,11 +22,50 @@ def test_screw_physics_json_contract() -> None:
     for key in (
         "advance_per_rev_mm", "self_locking", "rundown_torque_nm", "seated", "seat_depth_mm",
         "clutch_slip_torque_nm", "cam_out", "coupling_error_mm", "sim_time_s", "wall_time_s",
+        "contact_losses_per_rundown", "net_axial_vs_reaction_err", "seat_overtravel_mm",
+        "tunnel_depth_mm", "engagement", "cam_out_causes",
     ):  # fmt: skip
         assert key in out
-    assert out["advance_per_rev_mm"] == pytest.approx(1.0, rel=1e-3)
+    assert out["advance_per_rev_mm"] == pytest.approx(1.0, rel=2e-3)
     assert out["self_locking"] and out["seated"] and out["cam_out"]
+    assert out["cam_out_causes"] == ["shallow"] and not out["cam_out_at_40n"]
     assert out["coupling_error_mm"] < 0.05
+    assert out["contact_losses_per_rundown"] == 0
+    assert out["net_axial_vs_reaction_err"] < 1e-3
+    assert 0.0 <= out["seat_overtravel_mm"] < 0.25  # the head stops at its seat
+    assert out["engagement"] == "engaged"
+
+
+def _physics(*sets: str) -> dict[str, object]:
+    args = [a for s in sets for a in ("--set", s)]
+    p = _run("run", "screw-physics", "--json", *args)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)  # type: ignore[no-any-return]
+
+
+def test_screw_physics_set_is_honoured() -> None:
+    out = _physics("drill.clutch_torque_nm=1.6", "screw.pitch_m=0.00125")
+    assert out["clutch_slip_torque_nm"] == pytest.approx(1.6, rel=0.03)  # measured
+    assert out["advance_per_rev_mm"] == pytest.approx(1.25, rel=2e-3)  # measured
+    tilted = _physics("rig.angle_deg=3")
+    assert tilted["engagement"] == "engaged" and tilted["contact_losses_per_rundown"] == 0
+    far = _physics("rig.lateral_offset_mm=0.8", "rig.lateral_stiffness_n_per_m=1e6")
+    assert far["engagement"] == "refused"
+
+
+@pytest.mark.parametrize("key", ["kf_z=0.1", "rig.nosuch=1", "table.tilt_deg=5"])
+def test_screw_physics_refuses_keys_it_does_not_use(key: str) -> None:
+    p = _run("run", "screw-physics", "--json", "--set", key)
+    assert p.returncode == 2
+    assert repr(key.split("=")[0]) in p.stderr
+    assert p.stdout == ""
+
+
+def test_screw_physics_lists_its_keys() -> None:
+    p = _run("run", "screw-physics", "--list-keys")
+    assert p.returncode == 0
+    assert "rig.lateral_offset_mm = 0.0" in p.stdout
+    assert "drill.clutch_torque_nm = 1.2" in p.stdout
 
 
 @pytest.mark.parametrize(

@@ -1,12 +1,18 @@
-"""sim.screw on the test rig: thread, self-locking, seating, clutch, cam-out, coupling."""
+"""sim.screw on the test rig: thread, self-locking, seating, clutch, cam-out, contact wrench.
+
+Figures are measured from the simulation (positions of sites, contact forces, joint reactions),
+never from the settings they are compared with.
+"""
 
 from __future__ import annotations
 
 import math
 
+import mujoco
+import numpy as np
 import pytest
 
-from sim.scenarios.screw_physics import ScrewRig
+from sim.scenarios.screw_physics import RigConfig, ScrewRig
 from sim.screw import DrillConfig, ScrewConfig
 
 
@@ -17,16 +23,18 @@ def _run_down(rig: ScrewRig, force: float, ticks: int) -> None:
     rig.step(ticks)
 
 
-def test_advances_one_pitch_per_revolution() -> None:
+def test_advances_one_pitch_per_revolution_of_the_spindle() -> None:
+    """Head-site displacement over spindle revolutions (drill encoder + depth gauge), not the
+    thread's own joint coordinates."""
     rig = ScrewRig()
     rig.place()
     _run_down(rig, 30.0, 300)
-    d0, a0 = rig.state.depth_m, rig.state.angle_rad
+    z0, a0 = rig.head_z(), float(rig.data.qpos[rig.drive.spindle_q])
     rig.step(1000)
-    d1, a1 = rig.state.depth_m, rig.state.angle_rad
+    z1, a1 = rig.head_z(), float(rig.data.qpos[rig.drive.spindle_q])
     revs = (a1 - a0) / (2 * math.pi)
     assert revs > 3.0  # it really turned
-    assert (d1 - d0) / revs == pytest.approx(ScrewConfig().pitch_m, rel=1e-3)
+    assert (z0 - z1) / revs == pytest.approx(1.0e-3, rel=2e-3)  # M6 coarse: 1.0 mm
     assert rig.state.engaged
 
 
@@ -36,9 +44,9 @@ def test_push_alone_does_not_advance(force: float) -> None:
     rig.place()
     rig.axial_force = force
     rig.step(100)
-    d0 = rig.state.depth_m
+    z0 = rig.head_z()
     rig.step(1000)
-    assert abs(rig.state.depth_m - d0) < 1e-5
+    assert abs(rig.head_z() - z0) < 1e-5
 
 
 def test_coupling_error_under_150_newton() -> None:
@@ -49,49 +57,153 @@ def test_coupling_error_under_150_newton() -> None:
     for _ in range(600):
         rig.step()
         worst = max(worst, abs(rig.state.coupling_error_m))
-    assert rig.state.axial_force_n == pytest.approx(150.0, rel=0.05)
     assert worst < 0.05e-3
 
 
-def test_stops_at_seating_and_the_clutch_slips_at_its_setting() -> None:
+def _bit_contacts_abs_axial(rig: ScrewRig) -> float:
+    """What the old model summed: |f . z| per bit-screw contact."""
+    d, m = rig.data, rig.model
+    f6 = np.zeros(6)
+    z = d.site_xmat[rig.drive.screws[0].head_site].reshape(3, 3)[:, 2]
+    total = 0.0
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if rig.bit_geom not in (c.geom1, c.geom2):
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        total += abs(float((c.frame.reshape(3, 3).T @ f6[:3]) @ z))
+    return total
+
+
+def test_net_axial_force_matches_the_joint_reaction_static_and_running() -> None:
+    """The net signed axial force from the contacts equals the one inferred from the screw's
+    joint equation (thread equality + seating limit + inertia): pushing with the drill off, and
+    during run-down with the bit pressed into a wall of the socket."""
+    rig = ScrewRig()
+    rig.place()
+    rig.axial_force = 150.0
+    rig.step(300)
+    for _ in range(50):
+        rig.step()
+        a = rig.state.axial_force_n
+        assert a == pytest.approx(rig.drive.joint_reaction_axial(rig.data, 0), rel=1e-4)
+        assert a == pytest.approx(150.0, rel=0.01)  # the push the rig applies
+
+    # bit off-axis against the rim: several contacts, one of them on a wall
+    rig = ScrewRig(rig=RigConfig(lateral_offset_mm=1.5))
+    rig.place(clearance_m=1e-3)
+    _run_down(rig, 30.0, 600)
+    multi = 0
+    for _ in range(400):
+        rig.step()
+        a = rig.state.axial_force_n
+        r = rig.drive.joint_reaction_axial(rig.data, 0)
+        assert a == pytest.approx(r, rel=1e-3, abs=1e-3)
+        if rig.data.ncon > 1:
+            multi += 1
+    assert multi > 0  # the check ran with rim contacts too
+    assert rig.state.axial_force_n == pytest.approx(30.0, rel=0.1)
+
+
+def test_net_axial_is_not_a_sum_of_magnitudes() -> None:
+    """With friction on the socket contacts (condim 3, as the model had) an off-axis bit is
+    dragged into a corner and the walls carry axial friction both ways: summing |f . z| over the
+    contacts then over-counts, the net signed force still equals the joint reaction."""
+    rig = ScrewRig(rig=RigConfig(lateral_offset_mm=0.3))
+    for g in (rig.bit_geom, *rig.drive.screws[0].geoms):
+        rig.model.geom_condim[g] = 3
+    rig.place(clearance_m=1e-3)
+    _run_down(rig, 30.0, 900)
+    worst_ratio = 0.0
+    for _ in range(300):
+        rig.step()
+        net = rig.state.axial_force_n
+        assert net == pytest.approx(rig.drive.joint_reaction_axial(rig.data, 0), rel=1e-3, abs=1e-3)
+        if net > 1.0:
+            worst_ratio = max(worst_ratio, _bit_contacts_abs_axial(rig) / net)
+    assert worst_ratio > 1.5  # the old sum would have been this far off
+
+
+def test_seats_from_slip_or_stall_and_the_clutch_limits_the_transmitted_torque() -> None:
     clutch = 1.5
     rig = ScrewRig(drill=DrillConfig(clutch_torque_nm=clutch))
     L = rig.screw_cfg.length_m
     rig.place(L - 0.003)
+    seat_head = rig.head_z() - 0.003
     _run_down(rig, 30.0, 4000)
-    s = rig.state
-    assert s.seated
-    assert L - 1e-4 < s.depth_m < L + 1e-4  # no deeper than its length
-    assert rig.drive.clutch_slipping
+    assert rig.state.seated
+    assert abs(rig.head_z() - seat_head) < 2e-4  # the head stops at its seat (measured)
     torques = []
     for _ in range(200):
         rig.step()
         torques.append(abs(rig.state.torque_nm))
+    # the torque the bit transmits to the seated screw, the clutch slipping
     assert sum(torques) / len(torques) == pytest.approx(clutch, rel=0.03)
-    assert abs(rig.state.depth_m - s.depth_m) < 1e-5  # slipping clutch: the screw stays
+    z = rig.head_z()
+    rig.step(200)
+    assert abs(rig.head_z() - z) < 1e-5  # slipping clutch: the screw stays
 
 
-def test_low_axial_force_cams_out_high_force_does_not() -> None:
+def test_hex_cams_out_only_when_shallow_and_lightly_pushed() -> None:
     L = ScrewConfig().length_m
-    low = ScrewRig()
-    low.place(L - 0.0005)
-    _run_down(low, 2.0, 2000)
+    shallow = ScrewConfig(socket_depth_m=1.2e-3)
+
+    def trial(screw: ScrewConfig, force: float) -> ScrewRig:
+        rig = ScrewRig(screw)
+        rig.place(L - 0.0005, clearance_m=1e-3)
+        _run_down(rig, force, 2000)
+        return rig
+
+    low = trial(shallow, 2.0)
     assert low.drive.cam_out_count > 0
-    high = ScrewRig()
-    high.place(L - 0.0005)
-    _run_down(high, 40.0, 2000)
+    assert {c.cause for c in low.drive.cam_outs} == {"shallow"}
+    high = trial(shallow, 40.0)
     assert high.drive.cam_out_count == 0
     assert high.state.seated
+    full = trial(ScrewConfig(), 2.0)  # fully inserted hex: flanks parallel, no cam-out
+    assert full.drive.cam_out_count == 0
+    assert full.state.seated
 
 
-def test_no_torque_without_engagement() -> None:
-    """Bit off the screw axis by more than the socket tolerance: the screw does not turn."""
-    rig = ScrewRig(drill=DrillConfig(lateral_tol_m=1e-3))
-    rig.place()
-    rig.data.qpos[0] += 0.0  # rig is centred; move the screw frame instead: turn the drill off axis
-    rig.axial_force = 0.0  # no contact force -> no engagement
+def test_no_torque_without_contact_force() -> None:
+    """Bit above the head, no push: no engagement, the screw does not turn."""
+    rig = ScrewRig()
+    rig.place(clearance_m=2e-3)
+    rig.axial_force = -rig.weight  # hold the carriage up
     rig.drive.on = True
-    d0 = rig.state.depth_m
+    z0 = rig.head_z()
     rig.step(500)
     assert not rig.state.engaged
-    assert abs(rig.state.depth_m - d0) < 1e-6
+    assert abs(rig.head_z() - z0) < 1e-6
+
+
+@pytest.mark.parametrize(
+    ("offset_mm", "stiffness", "expected"),
+    [(0.3, 1000.0, "engaged"), (0.8, 1000.0, "engaged"), (0.8, 1e6, "refused")],
+)
+def test_lateral_offset_engages_or_refuses_never_wedges(
+    offset_mm: float, stiffness: float, expected: str
+) -> None:
+    """Compliant holder (the arm's 1000 N/m): the rim guides the bit in. Held stiff at 0.8 mm
+    (more than the 0.4 mm clearance): the bit stays on the rim and no torque is transmitted."""
+    from sim.scenarios.screw_physics import _engagement_trial
+
+    rc = RigConfig(lateral_offset_mm=offset_mm, lateral_stiffness_n_per_m=stiffness)
+    res = _engagement_trial(ScrewConfig(), DrillConfig(), rc)
+    assert res["engagement"] == expected
+    assert res["engage_peak_axial_n"] < 1.5 * rc.rundown_force_n
+    assert res["engage_peak_torque_nm"] < DrillConfig().clutch_torque_nm
+
+
+def test_rundown_keeps_contact_with_the_socket_floor() -> None:
+    for rc in (RigConfig(), RigConfig(angle_deg=3.0), RigConfig(lateral_offset_mm=0.3)):
+        rig = ScrewRig(rig=rc)
+        rig.place()
+        _run_down(rig, 30.0, 200)
+        losses, forces = 0, []
+        for _ in range(2000):
+            rig.step()
+            losses += not rig.drive.screws[0].in_contact
+            forces.append(rig.state.axial_force_n)
+        assert losses == 0, rc
+        assert np.std(forces) < 2.0, rc  # no chatter: the push comes through steadily
