@@ -31,6 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.state import Pose, RobotState
+from sim.ft_sensor import FtSensor, FtSensorConfig
 from sim.screw import DrillConfig, DrillState, ScrewConfig, ScrewDrive, ScrewState
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -58,8 +59,14 @@ class WorldConfig(BaseModel):
         (0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05),
         description="residual Coulomb friction left by the inner torque loop [N m]",
     )
-    torque_sensor_noise_nm: float = Field(0.0, ge=0.0, le=1.0, description="tau_J noise std")
-    ft_noise_n: float = Field(0.0, ge=0.0, le=5.0, description="F/T force noise std [N]")
+    torque_sensor_noise_nm: float = Field(
+        0.05,
+        ge=0.0,
+        le=1.0,
+        description="tau_J white noise std per 1 kHz sample [N m] (an assumption for the Panda's "
+        "joint torque sensors; 0 for exact values)",
+    )
+    ft_sensor: FtSensorConfig = FtSensorConfig()
 
 
 def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
@@ -142,6 +149,9 @@ class World:
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
         self.rng = np.random.default_rng(seed)
+        # the sensor's own stream: its bias and noise do not shift the other random draws
+        self.ft_sensor = FtSensor(self.config.ft_sensor, np.random.default_rng([seed, 0xF7]))
+        self.tau_rng = np.random.default_rng([seed, 0x7A])
         m = self.model
         name = mujoco.mj_name2id
         jids = [name(m, mujoco.mjtObj.mjOBJ_JOINT, f"joint{i + 1}") for i in range(N_ARM)]
@@ -253,12 +263,10 @@ class World:
         ft = np.empty(6)
         np.negative(d.sensordata[self.ft_f], out=ft[:3])
         np.negative(d.sensordata[self.ft_t], out=ft[3:])
-        if self.config.ft_noise_n > 0:
-            ft[:3] += self.rng.normal(0.0, self.config.ft_noise_n, 3)
-            ft[3:] += self.rng.normal(0.0, self.config.ft_noise_n * 0.01, 3)
+        reading = self.ft_sensor.read(ft)  # range, saturation, bias, noise (sim.ft_sensor)
         tau_J = self._tau_J.copy()
         if self.config.torque_sensor_noise_nm > 0:
-            tau_J += self.rng.normal(0.0, self.config.torque_sensor_noise_nm, N_ARM)
+            tau_J += self.tau_rng.normal(0.0, self.config.torque_sensor_noise_nm, N_ARM)
         return RobotState(
             q=d.qpos[self.qs].copy(),
             dq=dq,
@@ -273,8 +281,9 @@ class World:
             J_E=JE,
             J_C=JC,
             v_C=JC @ dq,
-            ft_T=ft,
+            ft_T=reading.wrench,
             t=float(d.time),
+            ft_saturated=reading.saturated,
         )
 
     # ------------------------------------------------------------------ inputs

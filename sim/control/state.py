@@ -42,6 +42,8 @@ class RobotState:
     ft_T:       F/T sensor reading in X_T: [force (3) N, torque (3) N·m], raw: the wrench the
                 tool exerts on the sensor, about the X_T origin (at rest = the tool weight)
     t:          simulation time [s]
+    ft_saturated: True when any axis of the F/T reading is at the sensor's calibrated range
+                (the reading is clipped there: the true wrench may be larger; sim.ft_sensor)
     """
 
     q: Vec
@@ -59,3 +61,4 @@ class RobotState:
     v_C: Vec
     ft_T: Vec
     t: float
+    ft_saturated: bool = False

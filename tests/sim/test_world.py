@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim.ft_sensor import FtSensorConfig
 from sim.world import N_ARM, Q_HOME, World, WorldConfig
+
+#: exact sensors: these tests compare readings with the model to the 0.05 N m / N level
+EXACT = WorldConfig(torque_sensor_noise_nm=0.0, ft_sensor=FtSensorConfig(enabled=False))
 
 # Modified DH (Craig) of the Panda, from the Franka documentation: (a, d, alpha) per joint.
 DH = [
@@ -45,7 +49,7 @@ def dh_flange(q: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def world() -> World:
-    return World()
+    return World(EXACT)
 
 
 def test_forward_kinematics_matches_dh_table(world: World) -> None:
@@ -124,3 +128,26 @@ def test_plate_tilt_tilts_the_holes() -> None:
     w = World(WorldConfig.model_validate({"table": {"tilt_deg": 12.0}}))
     z = w.hole_frame(0).R[:, 2]
     assert np.degrees(np.arccos(z @ [0, 0, 1.0])) == pytest.approx(12.0, abs=1e-6)
+
+
+def test_default_cell_sensors_are_noisy_and_the_ft_saturates() -> None:
+    """The cell's default: F/T with Mini45 noise, bias and range; tau_J with noise."""
+    w = World()
+    readings = []
+    for _ in range(200):
+        st = w.robot_state()
+        readings.append(st.ft_T.copy())
+        assert not st.ft_saturated
+        w.set_arm_torque(st.gravity)
+        w.step()
+    r = np.array(readings[20:])  # after the first ticks (sensors settle from the reset)
+    assert 0.08 < r[:, 2].std() < 0.2  # 1/8 N noise on Fz
+    assert np.all(r.std(axis=0)[3:] > 1e-3)
+    # a 700 N push along the tool axis: beyond the Mini45's 580 N on Fz
+    w.set_human_wrench("tool", w.robot_state().X_T.R @ np.array([0.0, 0.0, 700.0]))
+    w.set_arm_torque(w.robot_state().gravity)
+    w.step()
+    st = w.robot_state()
+    assert st.ft_saturated
+    assert np.all(np.abs(st.ft_T) <= np.array([290, 290, 580, 10, 10, 10.0]))
+    assert np.any(np.abs(st.ft_T) == np.array([290, 290, 580, 10, 10, 10.0]))  # held at range
