@@ -152,6 +152,7 @@ class World:
         # the sensor's own stream: its bias and noise do not shift the other random draws
         self.ft_sensor = FtSensor(self.config.ft_sensor, np.random.default_rng([seed, 0xF7]))
         self.tau_rng = np.random.default_rng([seed, 0x7A])
+        self.ft_saturated = False  # of the latest robot_state()
         m = self.model
         name = mujoco.mj_name2id
         jids = [name(m, mujoco.mjtObj.mjOBJ_JOINT, f"joint{i + 1}") for i in range(N_ARM)]
@@ -264,6 +265,7 @@ class World:
         np.negative(d.sensordata[self.ft_f], out=ft[:3])
         np.negative(d.sensordata[self.ft_t], out=ft[3:])
         reading = self.ft_sensor.read(ft)  # range, saturation, bias, noise (sim.ft_sensor)
+        self.ft_saturated = reading.saturated
         tau_J = self._tau_J.copy()
         if self.config.torque_sensor_noise_nm > 0:
             tau_J += self.tau_rng.normal(0.0, self.config.torque_sensor_noise_nm, N_ARM)

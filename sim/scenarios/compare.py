@@ -2,8 +2,10 @@
 
 Runs ``insert`` once with the impedance controller (the paper's "stiff K_f") and once per K_f z
 value with the contact-adaptive controller, in worker processes (one per core), and returns a
-table of the ``insert`` summaries; ``plot`` writes the axial force curves (F_ext^T along the
-screw axis, 50 Hz low-passed as in the summaries) and the E term in one figure.
+table of the ``insert`` summaries (per run ``peak_force_z_raw_n``, the 1 kHz peak, and
+``peak_force_z_n``, the same signal through the filter named in ``ft_filter``); ``plot`` writes
+the axial force curves (F_ext^T along the screw axis: the filtered 1 kHz signal the summary's
+peak comes from, every 10th sample, with the raw signal faint behind it) and the E term.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from sim.scenarios.insert import run as run_insert
-from sim.scenarios.signals import FT_FILTER_HZ, lowpass
+from sim.scenarios.signals import FT_FILTER_HZ
 
 DEFAULT_KF = (0.001, 0.002, 0.003, 0.005)
 
@@ -54,8 +56,11 @@ def run_compare(
     paper = next((r for r in runs[1:] if abs(r["kf_z"] - 0.003) < 1e-12), None)
     result: dict[str, Any] = {
         "runs": [{k: v for k, v in r.items() if k != "curve"} for r in runs],
+        "ft_filter": runs[0]["ft_filter"],
         "impedance_peak_n": imp,
+        "impedance_peak_raw_n": runs[0]["peak_force_z_raw_n"],
         "adaptive_peak_n_at_paper_kf": paper["peak_force_z_n"] if paper else None,
+        "adaptive_peak_raw_n_at_paper_kf": paper["peak_force_z_raw_n"] if paper else None,
         "ratio_adaptive_to_impedance": (paper["peak_force_z_n"] / imp) if paper and imp else None,
         "plot": plot,
         "wall_time_s": time.perf_counter() - wall0,
@@ -76,11 +81,11 @@ def _plot(runs: list[dict[str, Any]], path: str) -> None:
         if c.size == 0:
             continue
         label = "impedance" if r["controller"] == "impedance" else f"adaptive K_f z={r['kf_z']}"
-        # the summary's F/T filter, on the 100 Hz curve
-        f = lowpass(c[:, 1], 0.01, FT_FILTER_HZ, y0=float(c[0, 1]))
-        ax_f.plot(c[:, 0], f, label=label, lw=1.2)
-        ax_e.plot(c[:, 0], c[:, 2] * 1e3, lw=1.2)
-    ax_f.set_ylabel("F_ext^T along screw axis [N]")
+        # columns: t, raw, filtered (the summary's filter on the 1 kHz signal), E
+        (line,) = ax_f.plot(c[:, 0], c[:, 2], label=label, lw=1.2)
+        ax_f.plot(c[:, 0], c[:, 1], lw=0.5, alpha=0.3, color=line.get_color())
+        ax_e.plot(c[:, 0], c[:, 3] * 1e3, lw=1.2)
+    ax_f.set_ylabel(f"F_ext^T along screw axis [N]\n({FT_FILTER_HZ:g} Hz low-pass; raw faint)")
     ax_f.legend(fontsize=8)
     ax_f.grid(alpha=0.3)
     ax_e.set_ylabel("E along axis [mm]")

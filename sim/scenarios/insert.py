@@ -6,10 +6,15 @@ the contact-adaptive controller (K_f z on the screw axis) or the plain impedance
 (K_f = 0, the paper's "stiff K_f" baseline). Runs on the real :class:`~sim.twin.Twin`, vision
 off (the screw frame is the true one: this trial is about the controller, not the detection).
 
-Summary keys: controller, kf_z, peak_force_z_n / final_force_z_n (F_ext^T along the screw axis,
-what the paper plots; final = mean of the last 0.5 s), peak_contact_force_n (ground truth of
-the bit-head contact, for reference), screw_seated, time_to_seat_s (from the stroke start),
-screw_depth_mm, over_damage_limit, damage_limit_n, curve (t, F_z, E_z samples at 100 Hz).
+Summary keys: controller, kf_z; F_ext^T along the screw axis (what the paper plots, from the
+F/T sensor model's 1 kHz reading through the controller's compensation): peak_force_z_raw_n (the
+1 kHz peak), peak_force_z_n (the same signal through the filter named in ``ft_filter``),
+final_force_z_n (mean of the last 0.5 s); over_damage_limit (raw 1 kHz peak above
+damage_limit_n, as a real sensor at 1 kHz would see it); peak_contact_force_n (ground truth: the
+net axial force of the bit on the screw, sim.screw); contact_losses (bit-screw contact lost
+during the stroke, before seating); cam_outs with cam_out_causes; screw_seated, time_to_seat_s
+(from the stroke start), screw_depth_mm; curve (t, F_z raw, F_z filtered, E_z: every 10th
+sample of the 1 kHz signals, so the plot and the summary show the same filtered signal).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import numpy as np
 
 from sim.config import apply_overrides, load_config
 from sim.planner import T_screw_above, T_screw_bottom, Target
-from sim.scenarios.signals import FT_FILTER_HZ, lowpass
+from sim.scenarios.signals import FT_FILTER_HZ, FT_FILTER_NAME, lowpass, lowpass_alpha
 from sim.screw import SeatDetector
 from sim.twin import Twin
 
@@ -67,23 +72,32 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     t_stroke = w.t
     w.set_drill(True)
     z = X_S.R[:, 2]
-    curve: list[tuple[float, float, float]] = []
+    curve: list[tuple[float, float, float, float]] = []
+    alpha = lowpass_alpha(tw.dt, FT_FILTER_HZ)
+    f_filt = 0.0
+    losses, touching = 0, False
     peak, peak_contact = 0.0, 0.0
     seated_t: float | None = None
     seat = SeatDetector(tw.dt)
     drill_off_t: float | None = None
     cam_before_seat = 0
     n = int((plan.trajectory.duration + tail_s) / tw.dt)
+    saturated = 0
     forces = np.zeros(n)
     sc = w.drive.screws[HOLE]
     for i in range(n):
         tw.advance()
         out = tw.last_output
         assert out is not None
+        saturated += w.ft_saturated
         f = float(out.F_ext_T[:3] @ z)  # the screw pushing the bit back along its axis (>0)
         forces[i] = f
+        f_filt += alpha * (f - f_filt)  # the summary's filter, causal, on the 1 kHz signal
         peak = max(peak, f)
-        peak_contact = max(peak_contact, sc.axial)
+        peak_contact = max(peak_contact, w.drive.screw_state(w.data, HOLE).axial_force_n)
+        if seated_t is None:
+            losses += touching and not sc.in_contact
+            touching = sc.in_contact
         if seated_t is None and w.drive.seated(w.data, HOLE):
             seated_t = w.t - t_stroke
             cam_before_seat = w.drive.cam_out_count
@@ -93,20 +107,20 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             w.set_drill(False)
             drill_off_t = w.t - t_stroke
         if i % 10 == 0:
-            curve.append((round(w.t - t_stroke, 3), round(f, 3), round(float(out.E[:3] @ z), 6)))
+            e_z = round(float(out.E[:3] @ z), 6)
+            curve.append((round(w.t - t_stroke, 3), round(f, 3), round(f_filt, 3), e_z))
         if tw.fault:
             raise RuntimeError(f"simulation fault during the insert trial: {tw.fault}")
     w.set_drill(False)
     final = float(np.mean(forces[-500:]))
-    # The F/T signal as a force plot shows it (see sim.scenarios.signals); the raw 1 kHz peak
-    # (bit impacts of a few ms) is reported too.
-    filt = lowpass(forces, tw.dt, FT_FILTER_HZ)
+    filt = lowpass(forces, tw.dt, FT_FILTER_HZ)  # = the curve's filtered column
     st = w.drive.screw_state(w.data, HOLE)
     return {
         "controller": mode,
         "kf_z": float(kf_S[2]),
-        "peak_force_z_n": float(filt.max()),
         "peak_force_z_raw_n": float(peak),
+        "peak_force_z_n": float(filt.max()),
+        "ft_filter": FT_FILTER_NAME,
         "ft_filter_hz": FT_FILTER_HZ,
         "final_force_z_n": final,
         "peak_contact_force_n": float(peak_contact),
@@ -114,14 +128,18 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "time_to_seat_s": seated_t,
         "screw_depth_mm": st.depth_m * 1e3,
         "coupled_before_stroke": bool(coupled),
-        "over_damage_limit": bool(filt.max() > cfg.damage_limit_n),
+        "over_damage_limit": bool(peak > cfg.damage_limit_n),
         "damage_limit_n": cfg.damage_limit_n,
         "stroke_m": cfg.planner.stroke_m,
         "stroke_duration_s": plan.trajectory.duration,
         "drill_stopped_at_s": drill_off_t,
         "cam_outs": w.drive.cam_out_count,
+        "cam_out_causes": sorted({c.cause for c in w.drive.cam_outs}),
+        "contact_losses": losses,
         "cam_outs_before_seating": cam_before_seat if seated_t is not None else None,
         "peak_force_t_s": float(np.argmax(filt) * tw.dt),
+        "peak_force_raw_t_s": float(np.argmax(forces) * tw.dt),
+        "ft_saturated_ticks": saturated,
         "curve": curve,
         "sim_time_s": w.t,
         "wall_time_s": time.perf_counter() - wall0,

@@ -9,6 +9,8 @@ from numpy.typing import NDArray
 
 #: the F/T signal low-passed as the Mini45's acquisition filter would (first order) [Hz]
 FT_FILTER_HZ = 50.0
+#: how the summaries name it (the filter of every ``peak_force_z_n``)
+FT_FILTER_NAME = "first-order low-pass 50 Hz, causal, on the 1 kHz signal"
 
 
 def lowpass_alpha(dt: float, hz: float) -> float:

@@ -13,10 +13,12 @@ operator presses GO again and the cell resumes (S1 to the same screw, coupling, 
 The second screw is placed after that trial.
 
 Summary: ``success``, ``seed``, ``fsm_trace``, ``screws`` (per screw: ``seated``,
-``peak_force_z_n`` (F_ext^T along the screw axis in S2, 50 Hz low-passed), ``final_force_z_n``,
+``peak_force_z_raw_n`` / ``peak_force_z_n`` (F_ext^T along the screw axis in S2: the 1 kHz
+peak / through the filter named in ``ft_filter``), ``cam_outs`` with causes, ``final_force_z_n``,
 ``detection_error_mm``, ``normal_error_deg``, ``skeleton_error_mm``, ``human_correction_mm``),
 ``force_curve_similarity`` (0..1: Pearson correlation of the two S2 force curves, resampled on
-the normalised S2 time, clipped at 0), ``over_damage_limit``, ``failure`` (why, if not success),
+the normalised S2 time, clipped at 0), ``over_damage_limit`` (a raw 1 kHz peak above the limit),
+``cam_outs_per_screw``, ``failure`` (why, if not success),
 ``rest_at_rest`` (the REST trial reached the rest pose), ``min_clearance_m`` (bit tip above the
 plate outside S2), ``collision_ticks`` (ticks with the robot or drill touching table or plate).
 """
@@ -30,7 +32,7 @@ import numpy as np
 
 from sim.config import load_config
 from sim.fsm import FsmState, Phase
-from sim.scenarios.signals import FT_FILTER_HZ, lowpass_alpha
+from sim.scenarios.signals import FT_FILTER_HZ, FT_FILTER_NAME, lowpass_alpha
 from sim.twin import Twin
 
 HOLES = (1, 4)
@@ -60,6 +62,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     dt = tw.dt
     alpha = lowpass_alpha(dt, FT_FILTER_HZ)
     curves: dict[int, list[float]] = {h: [] for h in HOLES}
+    raw_peak: dict[int, float] = {h: 0.0 for h in HOLES}
     f_filt = 0.0
     coupled: set[int] = set()
     detected: dict[int, dict[str, Any]] = {}
@@ -85,9 +88,11 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         out = tw.last_output
         if out is not None and fo.state is FsmState.S2 and fo.phase is Phase.DRIVING:
             z = w.screw_frame(cur).R[:, 2] if cur is not None else np.array([0, 0, 1.0])
-            f_filt += alpha * (float(out.F_ext_T[:3] @ z) - f_filt)
+            f_raw = float(out.F_ext_T[:3] @ z)
+            f_filt += alpha * (f_raw - f_filt)
             if cur is not None:
                 curves[cur].append(f_filt)
+                raw_peak[cur] = max(raw_peak[cur], f_raw)
         # clearance of the bit tip above the plate outside S2 (no collision on the way)
         if fo.state is not FsmState.S2:
             tip = w.pose(w.site_C).p
@@ -144,7 +149,10 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             {
                 "hole": h,
                 "seated": bool(w.drive.seated(w.data, h)),
+                "peak_force_z_raw_n": raw_peak[h] if c.size else None,
                 "peak_force_z_n": float(c.max()) if c.size else None,
+                "cam_outs": sum(1 for co in w.drive.cam_outs if co.screw == h),
+                "cam_out_causes": sorted({co.cause for co in w.drive.cam_outs if co.screw == h}),
                 "final_force_z_n": float(c[-200:].mean()) if c.size else None,
                 "detection_error_mm": det.get("detection_error_mm"),
                 "normal_error_deg": det.get("normal_error_deg"),
@@ -154,7 +162,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
                 else None,
             }
         )
-    peaks = [s["peak_force_z_n"] or 0.0 for s in screws]
+    peaks = [raw_peak[h] for h in HOLES]  # raw 1 kHz, as the sensor sees it
     over = any(p > cfg.damage_limit_n for p in peaks)
     if failure is None and not all(seated):
         failure = f"screws not seated: {[h for h, s in zip(HOLES, seated, strict=True) if not s]}"
@@ -181,6 +189,8 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         "min_clearance_m": float(min_clear),
         "collision_ticks": collisions,
         "cam_outs": w.drive.cam_out_count,
+        "cam_outs_per_screw": w.drive.cam_out_count / len(HOLES),
+        "ft_filter": FT_FILTER_NAME,
         "events": [e.message for e in tw.events if e.kind in ("fsm", "ignored", "fault")][-40:],
         "sim_time_s": w.t,
         "wall_time_s": time.perf_counter() - wall0,
