@@ -8,12 +8,13 @@ reaction of the motor torque on the drill housing.
 
 What this module adds each tick (all in SI units, frames named in each function):
 
-- **Drill motor + clutch.** Spindle torque ``tau_m = tau_stall * (u - omega / omega_0)`` (DC motor
-  line, u = 1 while the trigger is on), clipped at the clutch setting ``tau_clutch``: when the
-  motor would give more than the clutch transmits, the clutch slips and the spindle gets
-  ``tau_clutch``. It is a MuJoCo actuator (gain + affine velocity bias, forcerange = clutch), so
-  the speed term is integrated implicitly: with an explicit speed term the light spindle
-  (2e-4 kg m^2) would ring at the step rate.
+- **Drill motor + clutch.** Motor torque ``tau_m = tau_stall * (u - omega_r / omega_0)`` (DC
+  motor line, u = 1 while the trigger is on) on the drive train ``drill_rotor`` (motor rotor
+  inertia reflected through the gearbox). The clutch couples the rotor to the spindle (chuck +
+  bit) by Coulomb friction on the spindle hinge, ``frictionloss = tau_clutch``: MuJoCo bounds
+  the torque it transmits and the spindle slips against it when the load needs more. The
+  slip is measured (spindle speed relative to the rotor), never inferred from the motor line.
+  The motor is a MuJoCo actuator (gain + affine velocity bias), so its speed term is implicit.
 - **Axial force.** The net signed wrench of the bit on each screw, from MuJoCo's contact forces
   (``mj_contactForce`` rotated to world, summed with the sign of the body that receives it);
   the axial force is its component along the insertion axis (−z of X_S). It is the one figure
@@ -26,9 +27,14 @@ What this module adds each tick (all in SI units, frames named in each function)
   0.4 mm; the rim edges guide an offset bit in when the holder is compliant). Engaged when the
   bit tip is inside the socket (at least ``insert_engage_m`` below the head top), on the axis
   within ``lateral_tol_m`` (≤ the clearance), parallel within ``angle_tol_deg``, and pressed with
-  at least ``engage_force_n``. While engaged, bit and screw are coupled by a stiff torsional
-  spring-damper (the hex flanks) acting as a Cartesian torque pair on the spindle and the screw
-  bodies, so the reaction reaches the drill housing, the F/T sensor and the arm.
+  at least ``engage_force_n``. While engaged, the hex flanks lock the spindle's angle to the
+  screw's: a MuJoCo tendon equality on ``rotor + spindle - turn`` (add_hex_couplings), stiff and
+  solved implicitly, so a screw with its real inertia (6e-8 kg m^2) stays stable at 1 kHz. Its
+  constraint force is the torque the bit transmits (``torque_nm``). The equality acts in joint
+  space, so its reaction would land on the drill housing through the hinges; a torque on the
+  housing, equal to the one the spindle receives (from the previous step), puts it back where it
+  belongs: the screw resists the bit, the housing feels the motor's reaction, and so do the F/T
+  sensor and the arm.
 - **Cam-out** (each one recorded in ``cam_outs`` with its cause). A hex key fully in its socket
   has flanks parallel to the axis: torque does not push it out, it rounds the socket above
   ``strip_torque_nm`` ("strip"). Less than ``full_engage_m`` deep it bears on the chamfered ends
@@ -38,8 +44,10 @@ What this module adds each tick (all in SI units, frames named in each function)
 - **Thread friction.** Run-down torque ``T0 + mu_r * F_axial`` written into the hinge's
   frictionloss (MuJoCo keeps it implicit and stable). Self-locking: an axial push reflects only
   ``F p / (2 pi)`` onto the hinge (0.024 N m at 150 N), below the friction.
-- **Seating.** Once the head seats (depth = shank length L) the joint clamps: further turning
-  needs ``k_seat * (turn - turn_seat)`` (steep tightening torque), applied on the hinge.
+- **Seating.** At depth = L the head bears on the plate: the depth joint's limit (implicit) stops
+  it, and its force is the clamp force F_c (measured from the constraint, one step old). Turning
+  further needs ``(p/2pi + seat_friction_m) * F_c`` (thread lead + head and thread friction,
+  the torque-tension relation of a bolt), so the screw tightens until the clutch slips.
 """
 
 from __future__ import annotations
@@ -75,10 +83,13 @@ class ScrewConfig(BaseModel):
     rundown_load_m: float = Field(
         0.0015, ge=0, le=0.01, description="extra thread friction per newton of axial load [m]"
     )
-    seat_stiffness_nm_per_rad: float = Field(
-        6.0, gt=0, le=500, description="tightening torque rise after seating [N m/rad]"
+    seat_friction_m: float = Field(
+        1.0e-3,
+        ge=0,
+        le=0.01,
+        description="head + thread friction torque per newton of clamp force, seated [m] "
+        "(nut factor K = 0.2: K d - p/2pi = 1.04e-3 m for M6)",
     )
-    seat_damping: float = Field(0.02, ge=0, description="[N m s/rad] after seating")
 
 
 class DrillConfig(BaseModel):
@@ -97,8 +108,9 @@ class DrillConfig(BaseModel):
     )
     angle_tol_deg: float = Field(5.0, gt=0, le=20, description="bit axis vs screw axis")
     engage_force_n: float = Field(1.0, ge=0, le=50)
-    coupling_stiffness: float = Field(30.0, gt=0, le=200, description="hex flanks [N m/rad]")
-    coupling_damping: float = Field(0.05, ge=0, le=0.2, description="[N m s/rad]")
+    slip_speed_rad_s: float = Field(
+        0.5, gt=0, le=10, description="spindle speed relative to the rotor read as clutch slip"
+    )
     insert_engage_m: float = Field(1.0e-3, gt=0, le=3e-3, description="bit depth in socket")
     trigger_ramp_s: float = Field(0.3, ge=0, le=3, description="soft start of the trigger")
     full_engage_m: float = Field(
@@ -113,6 +125,27 @@ class DrillConfig(BaseModel):
     strip_torque_nm: float = Field(
         20.0, gt=0, le=100, description="fully engaged hex: torque that rounds the socket"
     )
+
+
+def add_hex_couplings(spec: mujoco.MjSpec, n_screws: int) -> None:
+    """The bit-screw hex lock of each screw (call after attaching the drill and the screws):
+    a fixed tendon ``s<i>_hex`` = drill_rotor + spindle − s<i>_turn [rad] (the bit's angle
+    relative to the screw's) and an equality ``s<i>_hex_lock`` holding it at the value it had
+    when the bit engaged; inactive until ScrewDrive engages it. Stiff (solref 2 ms, 2 steps)."""
+    for i in range(n_screws):
+        t = spec.add_tendon()
+        t.name = f"s{i}_hex"
+        t.wrap_joint("drill_rotor", 1.0)
+        t.wrap_joint("spindle", 1.0)
+        t.wrap_joint(f"s{i}_turn", -1.0)
+        eq = spec.add_equality()
+        eq.name = f"s{i}_hex_lock"
+        eq.type = mujoco.mjtEq.mjEQ_TENDON
+        eq.name1 = f"s{i}_hex"
+        eq.active = False
+        eq.data[:5] = [0.0, 0.0, 0.0, 0.0, 0.0]
+        eq.solref = [0.002, 1.0]
+        eq.solimp = [0.99, 0.999, 0.001, 0.5, 2.0]
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,9 +203,12 @@ class _Screw:
     turn_q: int
     depth_v: int
     turn_v: int
+    depth_jnt: int
+    tendon: int  # rotor + spindle - turn [rad]
+    eq: int  # the hex lock: tendon equality, active while engaged
     placed: bool = False
     engaged: bool = False
-    offset: float = 0.0  # spindle - screw angle at engagement [rad]
+    clamp: float = 0.0  # clamp force of the seated head on the plate [N]
     slip_ref: float = 0.0  # relative angle at the last cam-out [rad]
     slipped: bool = False
     torque: float = 0.0
@@ -202,15 +238,19 @@ class ScrewDrive:
         self.c = screw.pitch_m / TWO_PI  # depth per radian [m/rad]
         J = mujoco.mjtObj.mjOBJ_JOINT
         sp = mujoco.mj_name2id(model, J, "spindle")
-        self.spindle_q = int(model.jnt_qposadr[sp])
+        ro = mujoco.mj_name2id(model, J, "drill_rotor")
+        self.spindle_q = int(model.jnt_qposadr[sp])  # relative to the rotor: the clutch's slip
         self.spindle_v = int(model.jnt_dofadr[sp])
+        self.rotor_q = int(model.jnt_qposadr[ro])
+        self.rotor_v = int(model.jnt_dofadr[ro])
         self.spindle_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "spindle")
+        self.housing_body = int(model.body_parentid[model.body_parentid[self.spindle_body]])
         self.motor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "drill_motor")
         self.omega0 = drill.no_load_speed_rpm * TWO_PI / 60.0
         model.actuator_gainprm[self.motor, 0] = drill.stall_torque_nm
         model.actuator_biasprm[self.motor, :3] = (0.0, 0.0, -drill.stall_torque_nm / self.omega0)
-        model.actuator_forcerange[self.motor] = (-drill.clutch_torque_nm, drill.clutch_torque_nm)
-        model.actuator_forcelimited[self.motor] = 1
+        model.actuator_forcelimited[self.motor] = 0
+        model.dof_frictionloss[self.spindle_v] = drill.clutch_torque_nm  # the clutch
         self.tcp = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
         self.bit_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "bit_tip")
         self.screws: list[_Screw] = []
@@ -229,21 +269,25 @@ class ScrewDrive:
                     turn_q=int(model.jnt_qposadr[tj]),
                     depth_v=int(model.jnt_dofadr[dj]),
                     turn_v=int(model.jnt_dofadr[tj]),
+                    depth_jnt=int(dj),
+                    tendon=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, f"s{i}_hex"),
+                    eq=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"s{i}_hex_lock"),
                 )
             )
         self._geom_screw = {g: k for k, s in enumerate(self.screws) for g in s.geoms}
-        # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights,
-        # ignoring the polynomial coefficient; the light hinge (1/5e-4 = 2000) then makes the
-        # thread soft (0.6 mm under 150 N). Its true share in this constraint is
-        # (p/2pi)^2 / I ~ 5e-5, so the hinge's weight is set to the slide's (about 1): the
-        # coupling error drops to micrometres and the friction row (self-locking) stiffens too.
+        # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
+        # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
+        # real 6e-8 kg m^2) would then make the thread as soft as a rubber band. Its true share
+        # in this constraint is c^2/I (c = p/2pi), so the hinge's weight is scaled by c^2: the
+        # regulariser matches the row's real inverse mass and the coupling error stays small.
         for s in self.screws:
-            model.dof_invweight0[s.turn_v] = model.dof_invweight0[s.depth_v]
+            model.dof_invweight0[s.turn_v] *= self.c**2
         self.on = False  # the trigger
         self._was_on = False
         self.on_since = 0.0
         self.motor_torque = 0.0
         self.clutch_slipping = False
+        self._housing_torque = np.zeros(3)  # the hex lock's reaction put back (see module doc)
         self.cam_out_count = 0
         self.peak_torque = 0.0
         # (kind, screw index) of the latest engagements and cam-outs, for read-out; bounded, as
@@ -265,13 +309,15 @@ class ScrewDrive:
         data.qpos[s.turn_q] = depth / self.c
         data.qvel[s.depth_v] = 0.0
         data.qvel[s.turn_v] = 0.0
-        s.placed, s.engaged, s.slipped, s.torque = True, False, False, 0.0
+        s.placed, s.engaged, s.slipped, s.torque, s.clamp = True, False, False, 0.0, 0.0
+        data.eq_active[s.eq] = 0
         self.any_placed = True
         self._set_visible(index, True)
 
     def remove(self, data: mujoco.MjData, index: int) -> None:
         s = self.screws[index]
         s.placed = s.engaged = False
+        data.eq_active[s.eq] = 0
         self.any_placed = any(x.placed for x in self.screws)
         data.qpos[s.depth_q] = 0.0
         data.qpos[s.turn_q] = 0.0
@@ -291,19 +337,25 @@ class ScrewDrive:
         s = self.screws[index]
         return bool(s.placed and data.qpos[s.depth_q] >= self.cfg.length_m - 2e-5)
 
+    def spindle_angle(self, data: mujoco.MjData) -> float:
+        """The spindle's (bit's) angle relative to the housing [rad]: rotor + clutch slip."""
+        return float(data.qpos[self.rotor_q] + data.qpos[self.spindle_q])
+
+    def spindle_speed(self, data: mujoco.MjData) -> float:
+        """[rad/s] relative to the housing."""
+        return float(data.qvel[self.rotor_v] + data.qvel[self.spindle_v])
+
     # ------------------------------------------------------------------ per tick
     def apply(self, data: mujoco.MjData, qfrc: np.ndarray) -> None:
-        """Compute this tick's drill/screw torques (after mj_step1).
+        """Set this tick's trigger, thread friction and bit engagement (after mj_step1).
 
-        Cartesian torques go into ``data.xfrc_applied`` (so MuJoCo's force/torque sensors see
-        them, which they don't for generalized forces); the seating torque, on the screw's own
-        hinge, is added to ``qfrc``. The caller zeroes both before the tick.
+        The hex lock's reaction torque on the housing goes into ``data.xfrc_applied`` (so
+        MuJoCo's force/torque sensors see it); ``qfrc`` (the caller's generalized forces, zeroed
+        before the tick) gets nothing today. The caller zeroes both before the tick.
         """
+        del qfrc
         dc, sc = self.drill_cfg, self.cfg
         m = self.m
-        omega = float(data.qvel[self.spindle_v])
-        # Drill motor along its speed-torque line, clutch-limited (the actuator does the maths;
-        # here only the trigger and the read-out).
         if self.on and not self._was_on:
             self.on_since = float(data.time)
         self._was_on = self.on
@@ -313,9 +365,9 @@ class ScrewDrive:
         else:
             u = 0.0
         data.ctrl[self.motor] = u
-        demand = dc.stall_torque_nm * (u - omega / self.omega0)
-        self.clutch_slipping = self.on and demand > dc.clutch_torque_nm
-        self.motor_torque = min(max(demand, -dc.clutch_torque_nm), dc.clutch_torque_nm)
+        self.motor_torque = dc.stall_torque_nm * (u - float(data.qvel[self.rotor_v]) / self.omega0)
+        # measured: the spindle turning against the rotor through the clutch
+        self.clutch_slipping = abs(float(data.qvel[self.spindle_v])) > dc.slip_speed_rad_s
 
         if not self.any_placed:
             return
@@ -323,6 +375,7 @@ class ScrewDrive:
         tip = data.site_xpos[self.tcp]
         bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
         cos_tol = math.cos(math.radians(dc.angle_tol_deg))
+        spindle = self.spindle_angle(data)
         for k, s in enumerate(self.screws):
             if not s.placed:
                 continue
@@ -332,34 +385,35 @@ class ScrewDrive:
             along = float(rel @ z_out)
             s.lateral = float(np.linalg.norm(rel - along * z_out))
             s.axial = axial.get(k, 0.0)
-            # Thread friction grows with axial load (Coulomb on the flanks); once seated the clamp
-            # preload adds head and thread friction of ~90 % of the tightening torque, so a
-            # tightened screw holds (it does not unwind when the drill lets go).
-            over = float(data.qpos[s.turn_q]) - sc.length_m / self.c
-            preload = 0.9 * sc.seat_stiffness_nm_per_rad * over if over > 0.0 else 0.0
+            # Thread friction grows with the load on the flanks: the bit's push during run-down,
+            # the clamp force of the seated head (+ head friction) once seated.
             m.dof_frictionloss[s.turn_v] = (
-                sc.rundown_torque_nm + sc.rundown_load_m * max(s.axial, 0.0) + preload
+                sc.rundown_torque_nm
+                + sc.rundown_load_m * max(s.axial, 0.0)
+                + sc.seat_friction_m * s.clamp
             )
             tilt_cos = float(-bit_axis @ z_out)
             tilted = tilt_cos < cos_tol
             aligned = s.lateral <= dc.lateral_tol_m and not tilted
             insertion = -along  # how deep the bit tip is in the socket [m]
             inserted = insertion >= dc.insert_engage_m
-            rel_angle = float(data.qpos[self.spindle_q] - data.qpos[s.turn_q])
+            rel_angle = spindle - float(data.qpos[s.turn_q])
             lost: str | None = None
             if not s.engaged:
                 rearm = not s.slipped or abs(rel_angle - s.slip_ref) >= math.pi / 3.0
                 if aligned and inserted and s.axial >= dc.engage_force_n and rearm:
-                    s.engaged, s.slipped, s.offset = True, False, rel_angle
+                    s.engaged, s.slipped = True, False
+                    # lock rotor + spindle - turn at its present value
+                    t = s.tendon
+                    data.eq_active[s.eq] = 1
+                    m.eq_data[s.eq, 0] = float(data.ten_length[t] - m.tendon_length0[t])
                     self.events.append(("engaged", k))
             elif tilted:
                 lost = "tilt"
             elif insertion < 0.5 * dc.insert_engage_m:
                 lost = "lifted"
-            tau = 0.0
             if s.engaged:
-                d_omega = omega - float(data.qvel[s.turn_v])
-                tau = dc.coupling_stiffness * (rel_angle - s.offset) + dc.coupling_damping * d_omega
+                tau = s.torque  # transmitted last step (measure)
                 if lost is None:
                     # Hex flanks are parallel to the axis: a fully inserted key transmits torque
                     # without pushing itself out (it rounds the socket at the strip torque); a
@@ -372,6 +426,7 @@ class ScrewDrive:
                         lost = "strip"
                 if lost is not None:
                     s.engaged = False
+                    data.eq_active[s.eq] = 0
                     # a bit drawn off a screw with the drill off is a release, not a cam-out
                     camming = self.on and abs(tau) > 0.5 * dc.cam_base_nm
                     if camming or lost in ("shallow", "strip"):
@@ -386,25 +441,42 @@ class ScrewDrive:
                         )  # fmt: skip
                     else:
                         self.events.append(("disengaged", k))
-                    tau = 0.0
-            s.torque = tau
-            if tau != 0.0:
-                # Torque pair about the screw axis (into the hole = -z_out): the screw gets +tau,
-                # the spindle body -tau; the spindle's reaction reaches the housing and F/T sensor.
-                torque = -tau * z_out
-                data.xfrc_applied[s.body, 3:] += torque
-                data.xfrc_applied[self.spindle_body, 3:] -= torque
-                self.peak_torque = max(self.peak_torque, abs(tau))
-            # Seated: the clamped joint resists further turning steeply.
-            if over > 0.0:
-                qfrc[s.turn_v] -= sc.seat_stiffness_nm_per_rad * over + sc.seat_damping * float(
-                    data.qvel[s.turn_v]
-                )
+        if any(s.engaged for s in self.screws):
+            data.xfrc_applied[self.housing_body, 3:] += self._housing_torque
 
     def measure(self, data: mujoco.MjData) -> None:
         """Read the bit-screw contact forces; call right after mj_step2, while ``efc_force``
         still belongs to this step's contacts (after mj_step1 the rows are rebuilt)."""
         self._axial = self._contact_wrenches(data)
+        self._constraint_forces(data)
+
+    def _constraint_forces(self, data: mujoco.MjData) -> None:
+        """Per screw, from this step's constraint rows: the torque the hex lock transmits
+        (``torque``, + = tightening) and the clamp force of the seat limit (``clamp``, N)."""
+        lock = {s.eq: s for s in self.screws if s.engaged}
+        limit = {s.depth_jnt: s for s in self.screws if s.placed}
+        for s in self.screws:
+            s.torque, s.clamp = 0.0, 0.0
+        n = data.nefc
+        types, ids, force = data.efc_type[:n], data.efc_id[:n], data.efc_force[:n]
+        EQ, LIM = (
+            int(mujoco.mjtConstraint.mjCNSTR_EQUALITY),
+            int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT),
+        )
+        axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
+        self._housing_torque[:] = 0.0
+        for r in range(n):
+            t = int(types[r])
+            if t == EQ and int(ids[r]) in lock:
+                s = lock[int(ids[r])]
+                f = float(force[r])  # on the tendon rotor + spindle - turn
+                s.torque = -f  # the turn dof receives -f
+                # the spindle receives +f about its axis; the hinges put -f on the housing,
+                # which the housing must not feel (the screw, not the housing, resists the bit)
+                self._housing_torque += f * axis
+                self.peak_torque = max(self.peak_torque, abs(f))
+            elif t == LIM and int(ids[r]) in limit:
+                limit[int(ids[r])].clamp = abs(float(force[r]))
 
     def _contact_wrenches(self, data: mujoco.MjData) -> dict[int, float]:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
@@ -503,7 +575,7 @@ class ScrewDrive:
         eng = next((k for k, s in enumerate(self.screws) if s.engaged), None)
         return DrillState(
             on=self.on,
-            speed_rpm=float(data.qvel[self.spindle_v]) * 60.0 / TWO_PI,
+            speed_rpm=self.spindle_speed(data) * 60.0 / TWO_PI,
             motor_torque_nm=self.motor_torque,
             clutch_slipping=self.clutch_slipping,
             engaged_screw=eng,

@@ -32,7 +32,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.state import Pose, RobotState
 from sim.ft_sensor import FtSensor, FtSensorConfig
-from sim.screw import DrillConfig, DrillState, ScrewConfig, ScrewDrive, ScrewState
+from sim.screw import (
+    DrillConfig,
+    DrillState,
+    ScrewConfig,
+    ScrewDrive,
+    ScrewState,
+    add_hex_couplings,
+)
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 N_ARM = 7
@@ -89,6 +96,7 @@ def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
         cell.attach(panda, site=cell.site("robot_mount"), prefix="")
         for i, site in enumerate(holes):
             add_screw(cell, site, i, cfg.screw)
+        add_hex_couplings(cell, len(holes))
     return quiet_compile(cell), len(holes)
 
 
@@ -96,7 +104,7 @@ def add_screw(spec: mujoco.MjSpec, site: mujoco.MjsSite, index: int, cfg: ScrewC
     """Attach models/screw.xml at ``site`` as screw ``index`` (names ``s<index>_*``)."""
     screw = mujoco.MjSpec.from_file(str(MODELS / "screw.xml"))
     L = cfg.length_m
-    screw.joint("depth").range = [0.0, L + 2e-4]
+    screw.joint("depth").range = [0.0, L]  # the head seats on the plate at L
     # geometry is written for L = 20 mm: shift everything above the shank by L - 0.020
     for g in screw.body("body").geoms:
         if g.name == "socket_floor":  # a shallower socket: the floor raised

@@ -46,7 +46,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.config import CellConfig, apply_overrides
-from sim.screw import DrillConfig, ScrewConfig, ScrewDrive, ScrewState, SeatDetector
+from sim.screw import (
+    DrillConfig,
+    ScrewConfig,
+    ScrewDrive,
+    ScrewState,
+    SeatDetector,
+    add_hex_couplings,
+)
 from sim.world import MODELS, add_screw, quiet_compile
 
 
@@ -110,6 +117,7 @@ class ScrewRig:
         self.rig_cfg = rc = rig or RigConfig()
         spec = mujoco.MjSpec.from_file(str(MODELS / "screw_rig.xml"))
         add_screw(spec, spec.site("hole_0"), 0, self.screw_cfg)
+        add_hex_couplings(spec, 1)
         # bit down (180 deg about x), then the tilt about x
         a = math.radians(180.0 + rc.angle_deg) / 2.0
         spec.body("drill").quat = [math.cos(a), math.sin(a), 0.0, 0.0]
@@ -222,7 +230,7 @@ def _rundown_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dic
         num += abs(st.axial_force_n - r)
         den += abs(r)
         if seated_depth is None:
-            rows.append((rig.head_z(), float(rig.data.qpos[rig.drive.spindle_q]), st.torque_nm))
+            rows.append((rig.head_z(), rig.drive.spindle_angle(rig.data), st.torque_nm))
             if was_touching and not sc.in_contact:
                 losses += 1
             was_touching = sc.in_contact

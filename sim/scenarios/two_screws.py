@@ -63,6 +63,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     alpha = lowpass_alpha(dt, FT_FILTER_HZ)
     curves: dict[int, list[float]] = {h: [] for h in HOLES}
     raw_peak: dict[int, float] = {h: 0.0 for h in HOLES}
+    raw_peak_i: dict[int, int] = {h: 0 for h in HOLES}  # sample of the raw peak in the S2 curve
     f_filt = 0.0
     coupled: set[int] = set()
     detected: dict[int, dict[str, Any]] = {}
@@ -92,7 +93,8 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             f_filt += alpha * (f_raw - f_filt)
             if cur is not None:
                 curves[cur].append(f_filt)
-                raw_peak[cur] = max(raw_peak[cur], f_raw)
+                if f_raw > raw_peak[cur]:
+                    raw_peak[cur], raw_peak_i[cur] = f_raw, len(curves[cur]) - 1
         # clearance of the bit tip above the plate outside S2 (no collision on the way)
         if fo.state is not FsmState.S2:
             tip = w.pose(w.site_C).p
@@ -151,6 +153,9 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
                 "seated": bool(w.drive.seated(w.data, h)),
                 "peak_force_z_raw_n": raw_peak[h] if c.size else None,
                 "peak_force_z_n": float(c.max()) if c.size else None,
+                "peak_raw_t_s": raw_peak_i[h] * dt if c.size else None,
+                "peak_filtered_t_s": float(np.argmax(c)) * dt if c.size else None,
+                "s2_duration_s": c.size * dt,
                 "cam_outs": sum(1 for co in w.drive.cam_outs if co.screw == h),
                 "cam_out_causes": sorted({co.cause for co in w.drive.cam_outs if co.screw == h}),
                 "final_force_z_n": float(c[-200:].mean()) if c.size else None,

@@ -29,9 +29,9 @@ def test_advances_one_pitch_per_revolution_of_the_spindle() -> None:
     rig = ScrewRig()
     rig.place()
     _run_down(rig, 30.0, 300)
-    z0, a0 = rig.head_z(), float(rig.data.qpos[rig.drive.spindle_q])
+    z0, a0 = rig.head_z(), rig.drive.spindle_angle(rig.data)
     rig.step(1000)
-    z1, a1 = rig.head_z(), float(rig.data.qpos[rig.drive.spindle_q])
+    z1, a1 = rig.head_z(), rig.drive.spindle_angle(rig.data)
     revs = (a1 - a0) / (2 * math.pi)
     assert revs > 3.0  # it really turned
     assert (z0 - z1) / revs == pytest.approx(1.0e-3, rel=2e-3)  # M6 coarse: 1.0 mm
@@ -106,10 +106,11 @@ def test_net_axial_force_matches_the_joint_reaction_static_and_running() -> None
 
 
 def test_net_axial_is_not_a_sum_of_magnitudes() -> None:
-    """With friction on the socket contacts (condim 3, as the model had) an off-axis bit is
-    dragged into a corner and the walls carry axial friction both ways: summing |f . z| over the
-    contacts then over-counts, the net signed force still equals the joint reaction."""
-    rig = ScrewRig(rig=RigConfig(lateral_offset_mm=0.3))
+    """With friction on the socket contacts (condim 3, as the model had), a bit tilted 8 deg
+    (beyond the engagement tolerance) pressed into the socket bears on the floor and the rim
+    with friction both ways along the axis: summing |f . z| over the contacts over-counts, the
+    net signed force still equals the joint reaction."""
+    rig = ScrewRig(rig=RigConfig(lateral_offset_mm=0.3, angle_deg=8.0))
     for g in (rig.bit_geom, *rig.drive.screws[0].geoms):
         rig.model.geom_condim[g] = 3
     rig.place(clearance_m=1e-3)
