@@ -14,8 +14,9 @@ specifications, metric calibrations table):
   noise-limited step the system resolves; it is read here as the standard deviation of white
   noise at the 1 kHz sample rate (one reading; the actual noise depends on the DAQ and filter);
 - bias: the sensor is tared before use, so the bias is what is left of the zero offset after the
-  tare (thermal drift, mounting): *an assumption*, not a datasheet figure: 0.3 N and 0.005 N·m
-  standard deviation per axis, drawn once per sensor from the seed (or given exactly).
+  tare (thermal drift over a session, mounting): *an assumption*, not a datasheet figure, of
+  0.1 N and 0.002 N·m standard deviation per axis (a little under one resolution step), drawn
+  once per sensor from the seed (or given exactly). An untared sensor is off by far more.
 
 Off (``enabled=False``) it returns the true wrench unchanged: unit tests that need exact values
 turn it off; the cell has it on by default (sim.world.WorldConfig).
@@ -46,7 +47,7 @@ class FtSensorConfig(BaseModel):
         description="white noise std per 1 kHz sample = the datasheet resolution",
     )
     bias_std: Vec6 = Field(
-        (0.3, 0.3, 0.3, 0.005, 0.005, 0.005),
+        (0.1, 0.1, 0.1, 0.002, 0.002, 0.002),
         description="residual zero offset after the tare, std (assumption)",
     )
     bias: Vec6 | None = Field(None, description="exact bias; None: drawn from bias_std")

@@ -34,7 +34,8 @@ def test_noise_and_bias_statistics() -> None:
     cfg = FtSensorConfig()
     sensors = [FtSensor(cfg, np.random.default_rng(k)) for k in range(200)]
     biases = np.array([s.bias for s in sensors])
-    assert biases[:, :3].std() == pytest.approx(0.3, rel=0.15)
+    assert biases[:, :3].std() == pytest.approx(0.1, rel=0.15)
+    assert biases[:, 3:].std() == pytest.approx(0.002, rel=0.15)
     s = sensors[0]
     samples = np.array([s.read(np.zeros(6)).wrench for _ in range(4000)])
     assert samples.mean(axis=0) == pytest.approx(s.bias, abs=0.01)

@@ -300,9 +300,14 @@ def test_planner_builds_each_target() -> None:
     drive = planner.plan(PlanRequest(Target.SCREW_BOTTOM, 2, "S2", "a", X_S_TILTED), goal)
     assert np.allclose(drive.kf_S, cfg.kf_S)
     assert np.allclose(drive.kf_B, kf_to_base(cfg.kf_S, X_S_TILTED.R))
-    assert drive.trajectory.duration == pytest.approx(
-        max(1.875 * 0.18 / 0.05, math.sqrt(5.7735 * 0.18 / 0.25)), rel=1e-4
-    )
+    # the stroke under the insert limits (0.05 m/s, 0.25 m/s^2), and no slower than needed:
+    # the sampled speed reaches its limit (the binding one for 18 cm), acceleration stays under
+    lim = cfg.insert_limits
+    v_pk, a_pk, _, _ = sampled_peaks(drive.trajectory)
+    assert v_pk == pytest.approx(lim.v_lin, rel=2e-3)
+    assert a_pk <= lim.a_lin * (1 + 1e-6)
+    dist = float(np.linalg.norm(drive.trajectory.sample(1e9).pose.p - goal.p))
+    assert dist == pytest.approx(0.18, rel=1e-9)  # clearance 3 cm + stroke 15 cm
     bottom = drive.trajectory.sample(1e9).pose
     assert np.allclose(bottom.p, X_S_TILTED.p - cfg.stroke_m * z_S)
     assert np.allclose(bottom.R, goal.R)  # no spin about the axis

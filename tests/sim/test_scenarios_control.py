@@ -34,18 +34,22 @@ def test_free_space_move_tracked_within_2mm() -> None:
 
 
 def test_forces_on_the_tool_leave_x_d_alone(check: dict) -> None:
+    """A 10 N push on the drill: F^E = F^T, so F_H is sensor noise (F/T and joint torque sensor
+    models on), a tenth of the push, well under the 1.5 N deadband, and x_d never moves."""
     for name in ("A", "B1", "B2"):
         ph = check["phases"][name]
-        assert ph["x_d_change_m"] < 1e-4, name
-        assert ph["F_H_norm_max"] < 1.5, name  # below the deadband: F^E = F^T
+        assert ph["x_d_change_m"] == 0.0, name
+        assert ph["F_H_norm_max"] < 1.0, name
 
 
 def test_compliant_along_the_axis_stiff_across(check: dict) -> None:
     assert check["z_over_x_compliance"] >= 3.0
     assert check["z_over_y_compliance"] >= 3.0
-    # stiff across: ~ 1/K_d = 1 mm/N, nothing from x_q
-    assert check["phases"]["A"]["deflection_per_newton_m"][0] < 1.5e-3
-    assert check["phases"]["A"]["x_q_max"] < 5e-3
+    # stiff across: the impedance alone, 1/K_d = 1 mm/N at K_d = 1000 N/m
+    assert check["phases"]["A"]["deflection_per_newton_m"][0] == pytest.approx(1e-3, rel=0.05)
+    assert check["phases"]["B1"]["deflection_per_newton_m"][1] == pytest.approx(1e-3, rel=0.05)
+    # along the axis, x_q adds K_f: 1/K_d + K_f4 (+ the integral) >= 1 + 3 mm/N
+    assert check["phases"]["B2"]["deflection_per_newton_m"][2] > 4e-3
 
 
 def test_human_push_moves_the_robot_and_it_stays(check: dict) -> None:
@@ -63,6 +67,12 @@ def test_fig6_adaptive_keeps_the_force_low() -> None:
     assert imp["controller"] == "impedance" and ada["controller"] == "adaptive"
     assert imp["screw_seated"] and ada["screw_seated"]
     assert ada["peak_force_z_n"] <= 0.25 * imp["peak_force_z_n"]
+    # raw 1 kHz peaks too (the sensor model on): the paper's ~110 N for the impedance
+    # controller, the adaptive one under 30 N even at its sharpest
+    assert imp["peak_force_z_raw_n"] == pytest.approx(110.0, rel=0.25)
+    assert ada["peak_force_z_raw_n"] <= 30.0
+    assert ada["ft_saturated_ticks"] == 0 and imp["ft_saturated_ticks"] == 0
+    assert ada["cam_outs"] == 0
     assert imp["over_damage_limit"] and not ada["over_damage_limit"]
     # at the end of the stroke: the impedance keeps pushing, the adaptive only keeps contact
     assert imp["final_force_z_n"] > 80.0

@@ -86,11 +86,14 @@ def test_human_push_integrates_and_stays() -> None:
     F = wrench(f=(0.0, 10.0, 0.0))
     n = 500  # 0.5 s
     x_d, x_q, _ = run(law, F, Z6, KF_Z, n)
-    f_eff = 10.0 - cfg.deadband_force  # the deadband shrinks the magnitude
-    expected_int = n * f_eff / cfg.K_f1_trans  # per tick F_H / K_f1
-    np.testing.assert_allclose(law.x_d_int[1], expected_int, rtol=1e-9)
-    np.testing.assert_allclose(x_d[1], expected_int + f_eff / cfg.K_f2_trans, rtol=1e-9)
-    np.testing.assert_allclose(law.v_offset[1], f_eff / (cfg.K_f1_trans * DT), rtol=1e-9)
+    # The paper's gains, read as in PAPER_NOTES.md (K_f1 = 1e5: per-tick damping, i.e.
+    # 100 N s/m at 1 kHz; K_f2 = 5000 N/m), with the 1.5 N deadband: a 10 N push acts as 8.5 N.
+    # Hand numbers: 0.5 s at 8.5 N / (100 N s/m) = 42.5 mm integrated; + 8.5/5000 = 1.7 mm
+    # proportional; speed 8.5/100 = 85 mm/s.
+    np.testing.assert_allclose(law.x_d_int[1], 0.0425, rtol=1e-9)
+    np.testing.assert_allclose(x_d[1], 0.0425 + 0.0017, rtol=1e-9)
+    np.testing.assert_allclose(law.v_offset[1], 0.085, rtol=1e-9)
+    expected_int = 0.0425
     assert not x_q.any()  # the tool term does not see the human
     # let go: the proportional part vanishes, the integral stays for good
     for _ in range(2000):
@@ -158,8 +161,9 @@ def test_tool_force_moves_only_x_q_and_only_where_compliant() -> None:
     along = x_q[:3] @ z_S
     assert along > 0.0  # backs off, away from the screw
     np.testing.assert_allclose(x_q[:3], along * z_S, atol=1e-15)  # nothing across the axis
-    # K_f3 ·dt reading plus K_f4: x_q = K_f (F dt n + F)
-    np.testing.assert_allclose(along, 0.003 * 20.0 * (100 * DT + 1.0), rtol=1e-9)
+    # Eq. (8) with K_f = 0.003 m/N (the paper's K_f z) and 20 N for 0.1 s, by hand:
+    # proportional K_f4 F = 60 mm, integral K_f3 F t = 6 mm (integrated with dt), 66 mm in all
+    np.testing.assert_allclose(along, 0.066, rtol=1e-9)
     # a lateral push on the tool: K_f = 0 across the screw axis -> stiff, no x_q at all
     law2 = AdaptiveLaw()
     _, x_q2, _ = run(law2, Z6, wrench(f=15.0 * R_S_B[:, 0]), kf, 100)

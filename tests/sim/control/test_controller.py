@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from sim.control.adaptive import PAPER_KF_S, AdaptiveConfig, kf_to_base
 from sim.control.controller import ContactAdaptiveController, ControllerConfig
-from sim.control.estimator import ToolCompensator, ToolParams
+from sim.control.estimator import ToolParams
 from sim.control.impedance import CartesianImpedance, ImpedanceConfig, so3_exp
 from sim.control.state import Pose, RobotState
 
@@ -44,7 +44,6 @@ class LinearArm:
         self.tau_J = G0.copy()
         self.wall = wall
         self.wall_z = float(P0[2])  # screw head at the tip's start
-        self.weight = ToolCompensator(TOOL)  # the sensor reads the tool's weight (tool on sensor)
         self.F_tip_last = np.zeros(6)
         self._frames()
 
@@ -69,7 +68,11 @@ class LinearArm:
         X_C, X_T = self.X_C, self.X_T
         f_T = X_T.R.T @ F_tip[:3]
         m_T = X_T.R.T @ (F_tip[3:] + np.cross(X_C.p - X_T.p, F_tip[:3]))
-        return self.weight.weight_wrench_T(X_T.R) + np.concatenate((f_T, m_T))
+        # the tool's weight as the sensor reads it (tool on sensor), written out here rather
+        # than taken from the controller's own compensator: force m g in X_T, moment c x f
+        w_f = X_T.R.T @ np.array([0.0, 0.0, -9.81 * TOOL.mass_kg])
+        w_m = np.cross(np.asarray(TOOL.com_T), w_f)
+        return np.concatenate((w_f + f_T, w_m + m_T))
 
     def state(self, F_tip: np.ndarray, t: float) -> RobotState:
         """Like sim.world (mj_step1/mj_step2): τ_J and the F/T sample belong to the last step."""

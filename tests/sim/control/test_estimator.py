@@ -308,10 +308,45 @@ def test_two_point_fast_path_matches_external_at() -> None:
     np.testing.assert_allclose(F12[6:], comp.external_at(raw, X_T, X_C.p), atol=1e-12)
 
 
-def test_human_wrench_cancels_tool_contact_seen_by_both() -> None:
-    F_tool = np.array([0.0, 0.0, 20.0, 0.1, 0.0, 0.0])
-    F_hand = np.array([5.0, 0.0, 0.0, 0.0, 0.3, 0.0])
-    np.testing.assert_allclose(human_wrench(F_tool + F_hand, F_tool), F_hand)
+def test_human_wrench_separates_hand_from_tool_contact_in_the_cell() -> None:
+    """The assembled cell, exact sensors, arm held still: a hand pushes on the flange while a
+    force acts on the drill (a tool contact). F^E from the joint torque sensors sees both, the
+    F/T sensor only the tool's; their difference, Eq. (7), is the hand's wrench about X_E."""
+    from sim.ft_sensor import FtSensorConfig
+    from sim.world import Q_HOME, World, WorldConfig
+
+    w = World(WorldConfig(torque_sensor_noise_nm=0.0, ft_sensor=FtSensorConfig(enabled=False)))
+    f_hand = np.array([6.0, -4.0, 3.0])
+    f_tool = np.array([0.0, 5.0, 25.0])  # at the drill's centre of mass
+    drill = w.model.body("drill").id
+    apply_drive = w.drive.apply
+
+    def with_tool_force(data: mujoco.MjData, qfrc: np.ndarray) -> None:
+        apply_drive(data, qfrc)
+        data.xfrc_applied[drill, :3] += f_tool
+
+    w.drive.apply = with_tool_force  # type: ignore[method-assign]
+    w.drive.any_placed = True  # World clears xfrc_applied each tick only then
+    w.set_human_wrench("flange", f_hand)
+    for _ in range(1500):  # stiff joint PD: quasi-static
+        st = w.robot_state()
+        w.set_arm_torque(st.bias + 2000.0 * (Q_HOME - st.q) - 40.0 * st.dq)
+        w.step()
+    st = w.robot_state()
+    assert np.abs(st.dq).max() < 1e-4
+    p_E = st.X_E.p
+    F_E = wrench_from_joint_torques(st.J_E, st.gravity - st.tau_J)  # about X_E, in X_B
+    tool = ToolParams(mass_kg=w.tool_mass, com_T=tuple(w.tool_com_T()))
+    comp = ToolCompensator(tool)
+    F_T = comp.external_at(st.ft_T, st.X_T, p_E)
+    F_H = human_wrench(F_E, F_T)
+    touch = w.data.site_xpos[w.touch_site["flange"]]
+    expected = np.concatenate((f_hand, np.cross(touch - p_E, f_hand)))
+    np.testing.assert_allclose(F_H, expected, atol=0.05)
+    # and the tool force is in F^T, not in F_H
+    com = w.data.xipos[drill]
+    np.testing.assert_allclose(F_T[:3], f_tool, atol=0.05)
+    np.testing.assert_allclose(F_T[3:], np.cross(com - p_E, f_tool), atol=0.01)
 
 
 def test_inertial_compensation_of_accelerating_tool() -> None:
