@@ -28,7 +28,8 @@ Every figure is measured from the simulation, none read back from its setting:
    sits on the rim, or an axial force far above the push), with the peaks measured;
 5. impact: the carriage hits a seated screw at ``impact_speed_m_s`` (2 m/s) under 300 N →
    ``tunnel_depth_mm``, how far the bit's lowest point went below the nominal socket floor of a
-   seated screw (penetration of bit into head, plus head into plate).
+   seated screw (penetration of bit into head, plus head into plate), at the cell's 1 kHz, and
+   ``tunnel_depth_mm_by_substeps`` with the rig's physics stepped 2 and 4 times finer.
 
 ``--set``: ``rig.*`` (RigConfig below), ``screw.*`` and ``drill.*`` (the cell's ScrewConfig and
 DrillConfig). Any other key is refused (exit 2, the key named); ``--list-keys`` lists them.
@@ -319,24 +320,43 @@ def _engagement_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> 
     }
 
 
-def _impact_trial(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+def _impact_trial(
+    screw: ScrewConfig, drill: DrillConfig, rc: RigConfig, substeps: int = 1
+) -> dict[str, Any]:
+    """The carriage hits a seated screw at ``impact_speed_m_s`` under ``impact_force_n``; the
+    physics stepped at 1 ms / ``substeps``. How deep the bit's lowest point goes below the
+    nominal socket floor [mm]: penetration of bit into head plus head into plate."""
     rig = ScrewRig(screw, drill, RigConfig(**{**rc.model_dump(), "lateral_offset_mm": 0.0}))
+    rig.model.opt.timestep = 0.001 / substeps
     rig.place(screw.length_m, clearance_m=2e-3)
     d = rig.data
-    floor_nominal = rig.head_z() - 3e-3  # socket floor of the seated screw
+    floor_nominal = rig.head_z() - screw.socket_depth_m  # socket floor of the seated screw
     rig.axial_force = rc.impact_force_n
     d.qvel[rig.rig_v] = -rc.impact_speed_m_s
     deepest = math.inf
     peak_f = 0.0
-    for _ in range(300):
+    for _ in range(300 * substeps):
         rig.step()
         deepest = min(deepest, rig.tip_low_z())
         peak_f = max(peak_f, rig.state.axial_force_n)
     return {
         "tunnel_depth_mm": float(max(0.0, floor_nominal - deepest) * 1e3),
         "impact_peak_axial_n": float(peak_f),
+        "impact_rest_depth_mm": float(max(0.0, floor_nominal - rig.tip_low_z()) * 1e3),
         "sim_time_s": float(d.time),
     }
+
+
+def _impact_by_substeps(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
+    """The 1 kHz figure, and the same with the physics stepped 2 and 4 times finer. It does
+    not shrink: what sets it is the contact's time constant (solref 2 ms, the shortest MuJoCo
+    keeps stable at a 1 ms step): a soft contact stops a body arriving at v within about
+    v * t_c / e = 1.5 mm at 2 m/s, where real steel stops within micrometres."""
+    out = _impact_trial(screw, drill, rc)
+    out["tunnel_depth_mm_by_substeps"] = {
+        str(n): _impact_trial(screw, drill, rc, n)["tunnel_depth_mm"] for n in (2, 4)
+    }
+    return out
 
 
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
@@ -345,7 +365,13 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     rc, screw, drill = _split_overrides(overrides)
     out: dict[str, Any] = {}
     sim_time = 0.0
-    for trial in (_push_trial, _rundown_trial, _cam_out_trial, _engagement_trial, _impact_trial):
+    for trial in (
+        _push_trial,
+        _rundown_trial,
+        _cam_out_trial,
+        _engagement_trial,
+        _impact_by_substeps,
+    ):
         res = trial(screw, drill, rc)
         sim_time += res.pop("sim_time_s")
         out.update(res)
