@@ -62,9 +62,12 @@
             <geom name="bit" type="cylinder" pos="0 0 0.0455" size="0.0025 0.0215"
                   rgba="0.7 0.7 0.75 1" contype="0" conaffinity="0"/>
             <!-- collision of the bit end: the 5 mm hex key seen as its inscribed sphere;
-                 frictionless (the hex flanks' torque is sim.screw's coupling) -->
+                 frictionless (the hex flanks' torque is sim.screw's hex lock). Contact time
+                 constant 5 ms: it stands for the axial compliance of bit, chuck and gearbox
+                 bearings (about 1e6 N/m in the rig); at 3 ms the adaptive loop at
+                 K_f z = 0.005 falls into a contact limit cycle -->
             <geom name="bit_tip" type="sphere" pos="0 0 0.0675" size="0.0025"
-                  rgba="0.7 0.7 0.75 1" condim="1" solref="0.002 1" solimp="0.99 0.999 0.0005"/>
+                  rgba="0.7 0.7 0.75 1" condim="1" solref="0.005 1" solimp="0.99 0.999 0.0005"/>
           </body>
         </body>
       </body>

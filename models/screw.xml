@@ -37,19 +37,19 @@
            four boxes; the bit tip drops into it when aligned, the walls hold it laterally -->
       <geom name="socket_floor" type="box" pos="0 0 0.020" size="0.0029 0.0029 0.003"
             contype="1" conaffinity="2" condim="1" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
-            solref="0.002 1" solimp="0.99 0.999 0.0005" group="3"/>
+            solref="0.005 1" solimp="0.99 0.999 0.0005" group="3"/>
       <geom name="rim_xp" type="box" pos="0.00395 0 0.0245" size="0.00105 0.005 0.0015"
             contype="1" conaffinity="2" condim="1" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
-            solref="0.002 1" solimp="0.99 0.999 0.0005" group="3"/>
+            solref="0.005 1" solimp="0.99 0.999 0.0005" group="3"/>
       <geom name="rim_xn" type="box" pos="-0.00395 0 0.0245" size="0.00105 0.005 0.0015"
             contype="1" conaffinity="2" condim="1" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
-            solref="0.002 1" solimp="0.99 0.999 0.0005" group="3"/>
+            solref="0.005 1" solimp="0.99 0.999 0.0005" group="3"/>
       <geom name="rim_yp" type="box" pos="0 0.00395 0.0245" size="0.0029 0.00105 0.0015"
             contype="1" conaffinity="2" condim="1" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
-            solref="0.002 1" solimp="0.99 0.999 0.0005" group="3"/>
+            solref="0.005 1" solimp="0.99 0.999 0.0005" group="3"/>
       <geom name="rim_yn" type="box" pos="0 -0.00395 0.0245" size="0.0029 0.00105 0.0015"
             contype="1" conaffinity="2" condim="1" friction="0.3 0.005 0.0001" rgba="0 0 0 0"
-            solref="0.002 1" solimp="0.99 0.999 0.0005" group="3"/>
+            solref="0.005 1" solimp="0.99 0.999 0.0005" group="3"/>
       <site name="head_site" pos="0 0 0.026" size="0.002" rgba="1 1 1 0"/>
     </body>
   </worldbody>

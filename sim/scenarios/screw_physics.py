@@ -349,9 +349,10 @@ def _impact_trial(
 
 def _impact_by_substeps(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -> dict[str, Any]:
     """The 1 kHz figure, and the same with the physics stepped 2 and 4 times finer. It does
-    not shrink: what sets it is the contact's time constant (solref 2 ms, the shortest MuJoCo
-    keeps stable at a 1 ms step): a soft contact stops a body arriving at v within about
-    v * t_c / e = 1.5 mm at 2 m/s, where real steel stops within micrometres."""
+    not shrink: what sets it is the bit contact's time constant t_c (solref 5 ms, see
+    models/drill.xml; MuJoCo keeps no less than 2 ms stable at a 1 ms step): a soft contact
+    stops a body arriving at v within about v * t_c / e (3.7 mm at 2 m/s for 5 ms, 1.5 mm for
+    2 ms), where bare steel would stop within micrometres."""
     out = _impact_trial(screw, drill, rc)
     out["tunnel_depth_mm_by_substeps"] = {
         str(n): _impact_trial(screw, drill, rc, n)["tunnel_depth_mm"] for n in (2, 4)

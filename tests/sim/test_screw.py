@@ -208,3 +208,15 @@ def test_rundown_keeps_contact_with_the_socket_floor() -> None:
             forces.append(rig.state.axial_force_n)
         assert losses == 0, rc
         assert np.std(forces) < 2.0, rc  # no chatter: the push comes through steadily
+
+
+def test_impact_at_arm_speed_does_not_pass_through() -> None:
+    """2 m/s onto a seated screw under 300 N: the bit is stopped inside the head (was 11.8 mm
+    through floor and plate) and rests on the floor afterwards."""
+    from sim.scenarios.screw_physics import _impact_trial
+
+    res = _impact_trial(ScrewConfig(), DrillConfig(), RigConfig())
+    # the soft contact's stopping distance, ~ v t_c / e at t_c = 5 ms (see models/drill.xml)
+    assert res["tunnel_depth_mm"] < 3.5
+    assert res["impact_rest_depth_mm"] < 0.5
+    assert res["impact_peak_axial_n"] > 1000.0  # a real impact, not a slow press
