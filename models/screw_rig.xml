@@ -34,7 +34,7 @@
                    solreffriction="0.002 1" solimpfriction="0.99 0.999 0.001"/>
             <inertial pos="0 0 0" mass="0.1" diaginertia="2.0e-4 2.0e-4 2.0e-5"/>
             <geom name="bit_tip" type="sphere" pos="0 0 0.0025" size="0.0025" contype="2"
-                  condim="1" conaffinity="1" solref="0.002 1" solimp="0.99 0.999 0.0005"/>
+                  condim="1" conaffinity="1" solref="0.005 1" solimp="0.99 0.999 0.0005"/>
           </body>
         </body>
       </body>
