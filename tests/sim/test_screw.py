@@ -221,3 +221,37 @@ def test_impact_at_arm_speed_does_not_pass_through() -> None:
     assert res["tunnel_depth_mm"] < 5.0
     assert res["impact_rest_depth_mm"] < 0.5
     assert res["impact_peak_axial_n"] > 1000.0  # a real impact, not a slow press
+
+
+def test_the_housing_feels_the_torque_the_bit_transmits() -> None:
+    """The hex lock is a joint-space constraint; its reaction must still reach the drill housing
+    (and so the F/T sensor and the arm), as the screw's resistance does on a real drill: the
+    torque the carriage passes into the drill subtree about the axis equals the torque the bit
+    transmits to the screw."""
+    rig = ScrewRig()
+    rig.place()
+    _run_down(rig, 30.0, 800)
+    m, d = rig.model, rig.data
+    drill = m.body("drill").id
+    seen = []
+    for _ in range(200):
+        rig.step()
+        mujoco.mj_rnePostConstraint(m, d)
+        seen.append((float(d.cfrc_int[drill][2]), rig.state.torque_nm))
+    arr = np.array(seen)
+    assert arr[:, 1].mean() > 0.1  # running down: the rundown torque
+    assert np.abs(arr[:, 0]).mean() == pytest.approx(arr[:, 1].mean(), rel=0.05)
+
+
+def test_the_clutch_slips_the_motor_keeps_turning() -> None:
+    """Seated: the spindle (bit) stands still with the screw while the drive train behind the
+    clutch keeps turning: the slip is measured between the two, the torque is the clutch's."""
+    rig = ScrewRig()
+    L = rig.screw_cfg.length_m
+    rig.place(L - 0.001)
+    _run_down(rig, 30.0, 1500)
+    assert rig.state.seated and rig.drive.clutch_slipping
+    d = rig.data
+    assert abs(rig.drive.spindle_speed(d)) < 0.05  # the bit: stopped with the screw
+    assert d.qvel[rig.drive.rotor_v] > 5.0  # the motor side: still turning [rad/s]
+    assert rig.state.torque_nm == pytest.approx(DrillConfig().clutch_torque_nm, rel=0.02)
