@@ -15,7 +15,7 @@ latched in ``FAULT``) until an explicit recover. Each reflex has its own thresho
 | ``torque_limit``         | a joint torque sits at its limit too long      | 0.2 s              |
 | ``collision``            | a robot/tool geom presses a cell geom (table,  | 60 N               |
 |                          | plate, fixtures, buttons, the operator's body) |                    |
-| ``ft_range``             | the F/T reading reaches its calibrated range   | Mini45 SI-290-10   |
+| ``ft_range``             | the F/T reading reaches its calibrated range   | sim.ft_sensor      |
 | ``estop``                | the operator pressed the emergency stop        |                    |
 
 Before a joint reaches its limit, :func:`joint_limit_torque` gives a soft repulsive torque
@@ -41,8 +41,6 @@ Vec = NDArray[np.float64]
 PANDA_DQ_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
 #: Panda datasheet: maximum Cartesian speed of the end effector [m/s]
 PANDA_V_MAX = 1.7
-#: ATI Mini45, calibration SI-290-10: ±290 N Fx/Fy, ±580 N Fz, ±10 N·m Tx/Ty/Tz
-MINI45_RANGE = (290.0, 290.0, 580.0, 10.0, 10.0, 10.0)
 
 FT_AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 CAUSES = (
@@ -88,9 +86,6 @@ class ReflexConfig(BaseModel):
     collision_force_n: float = Field(
         60.0, gt=0, le=500, description="robot/tool on the cell: normal force that trips [N]"
     )
-    ft_range: tuple[float, ...] = Field(
-        MINI45_RANGE, description="F/T calibrated range (6,) [N ×3, N·m ×3]: the reading saturates"
-    )
     auto_recover_s: float | None = Field(
         None,
         gt=0,
@@ -109,13 +104,6 @@ class ReflexConfig(BaseModel):
         v = _seven(v, "dq_max")
         if any(a > b for a, b in zip(v, PANDA_DQ_MAX, strict=True)):
             raise ValueError(f"dq_max must be at or below the Panda's {PANDA_DQ_MAX}, got {v}")
-        return v
-
-    @field_validator("ft_range")
-    @classmethod
-    def _ft(cls, v: tuple[float, ...]) -> tuple[float, ...]:
-        if len(v) != 6 or not all(np.isfinite(x) and x > 0 for x in v):
-            raise ValueError(f"ft_range must be 6 positive numbers, got {v}")
         return v
 
 
@@ -196,13 +184,16 @@ class ReflexMonitor:
     timer and the joint-limit overshoot remembered at a recover (so that a robot recovered
     slightly past a limit may move back but not further out)."""
 
-    def __init__(self, cfg: ReflexConfig, q_min: Vec, q_max: Vec, tau_max: Vec, dt: float):
+    def __init__(
+        self, cfg: ReflexConfig, q_min: Vec, q_max: Vec, tau_max: Vec, ft_range: Vec, dt: float
+    ):
+        """``ft_range``: the F/T sensor's calibrated range (6,) (sim.ft_sensor owns it)."""
         self.cfg = cfg
         self.q_min = np.asarray(q_min, float)
         self.q_max = np.asarray(q_max, float)
         self.tau_max = np.asarray(tau_max, float)
         self.dq_max = np.asarray(cfg.dq_max, float)
-        self.ft_range = np.asarray(cfg.ft_range, float)
+        self.ft_range = np.asarray(ft_range, float)
         self._sat_ticks = max(1, round(cfg.tau_saturated_s / dt))
         self._sat_count = np.zeros(7, dtype=int)
         self._q_allow = np.zeros(7)
@@ -220,14 +211,6 @@ class ReflexMonitor:
         if q is not None:
             over = np.maximum(self.q_min - q, q - self.q_max)
             np.maximum(self._q_allow, over + 0.005, out=self._q_allow)
-
-    def saturate_ft(self, ft: Vec) -> bool:
-        """Clip the F/T reading (6,) in place to the sensor's range; True if it saturated."""
-        r = self.ft_range
-        if (np.abs(ft) < r).all():
-            return False
-        np.clip(ft, -r, r, out=ft)
-        return True
 
     def margins(self) -> dict[str, float | str]:
         """How close the run came to each threshold (see :class:`Peaks`), as numbers."""
@@ -341,7 +324,7 @@ class ReflexMonitor:
         k = int(rf.argmax())
         if rf[k] > pk.ft_fraction:
             pk.ft_fraction, pk.ft_axis = float(rf[k]), FT_AXES[k]
-        if ft_saturated:
+        if ft_saturated or rf[k] >= 1.0:  # the sensor's status bit, or a reading at its range
             return Reflex(
                 "ft_range",
                 f"F/T sensor saturated: {FT_AXES[k]} at its range {self.ft_range[k]:.0f}",

@@ -19,7 +19,7 @@ Per tick (order matters, documented once here):
    compensation until :meth:`Twin.recover`; then physics: ``World.step()``.
 
 Before the limits, a soft joint-limit torque (``sim.safety.joint_limit_torque``) is projected
-into the impedance's nullspace. The F/T reading saturates at the sensor's range.
+into the impedance's nullspace. The F/T reading saturates at the sensor's range (sim.ft_sensor).
 
 New plans start from the current command x_c = x_p ⊕ x_d ⊕ x_q (the adaptive integrals are
 folded into the new plan's start, so nothing jumps and nothing is counted twice). The S2 stroke
@@ -174,7 +174,9 @@ class Twin:
         self._event_seq = 0
         self.fault: Reflex | None = None
         w = self.world
-        self.reflexes = ReflexMonitor(cfg.safety, w.q_min, w.q_max, TAU_MAX, self.dt)
+        self.reflexes = ReflexMonitor(
+            cfg.safety, w.q_min, w.q_max, TAU_MAX, w.ft_sensor.range, self.dt
+        )
         self._brake_q = np.zeros(7)
         self._still_since = 0.0
         self._pending: list[Event] = []
@@ -443,7 +445,6 @@ class Twin:
         w = self.world
         t = w.t
         state = w.robot_state()
-        ft_sat = self.reflexes.saturate_ft(state.ft_T)
         if self.fault is None and not w.is_finite():
             self._trip(Reflex("non_finite", "physics diverged (non-finite state)", t))
             state = w.robot_state()
@@ -477,7 +478,7 @@ class Twin:
             w.tau_cmd,
             math.sqrt(float(state.v_C[:3] @ state.v_C[:3])),
             math.sqrt(float(v_E @ v_E)),
-            ft_sat,
+            state.ft_saturated,
             state.ft_T,
             w.cell_contact(),
         )

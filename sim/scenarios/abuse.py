@@ -40,6 +40,8 @@ from sim.planner import T_screw_above
 from sim.twin import CommandError, Twin
 
 HOLE = 1
+#: the detection error of the "GO without coupling" case [m] (beside the 10 mm head's socket)
+GO_UNCOUPLED_ERROR_M = 0.004
 #: a stretched elbow: joint 4 close to its upper limit (−0.0698 rad), the arm reaching out
 Q_STRETCHED = np.array([0.0, 0.55, 0.0, -0.35, 0.0, 1.1, 0.785398])
 
@@ -151,10 +153,13 @@ def _spike(tw: Twin, wt: Watch) -> str:
     return "held by the impedance"
 
 
-def _at_coupling(tw: Twin, wt: Watch) -> None:
-    """Screw placed and detected (true pose), GO: the robot waits above it for the coupling."""
+def _at_coupling(tw: Twin, wt: Watch, error_m: float = 0.0) -> None:
+    """Screw placed and detected (true pose, shifted by ``error_m`` along its x as a bad
+    detection would be), GO: the robot waits above it for the coupling."""
     tw.world.place_screw(HOLE)
-    tw.register_detection(HOLE, tw.world.screw_frame(HOLE), {"source": "truth"})
+    X = tw.world.screw_frame(HOLE)
+    X_S = Pose(X.p + error_m * X.R[:, 0], X.R)
+    tw.register_detection(HOLE, X_S, {"source": "truth", "error_mm": 1e3 * error_m})
     tw.press("GO")
     for _ in range(200):
         wt.tick(50)
@@ -171,13 +176,15 @@ def _drive_until_done(tw: Twin, wt: Watch, seconds: float) -> None:
 
 
 def _go_uncoupled(tw: Twin, wt: Watch) -> str:
-    _at_coupling(tw, wt)
+    """A detection 4 mm off (the coupling would have corrected it) and GO straight away: S2
+    strokes down beside the head, the bit lands on the plate."""
+    _at_coupling(tw, wt, error_m=GO_UNCOUPLED_ERROR_M)
     tw.press("GO")  # S2 with the bit 3 cm above the head: nobody coupled it
     _drive_until_done(tw, wt, 20.0)
     drives = [e for e in tw.events if e.kind == "drive"]
     seated = tw.world.drive.seated(tw.world.data, HOLE)
     queued = f"screw-{HOLE}" in tw.fsm.outputs.queue
-    verdict = drives[-1].message if drives else "no verdict"
+    verdict = drives[-1].message if drives else "no drive verdict"
     return f"drive ended: {verdict}; seated={seated}; still queued={queued}"
 
 

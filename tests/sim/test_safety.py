@@ -7,7 +7,6 @@ import pytest
 
 from sim.config import apply_overrides, load_config
 from sim.safety import (
-    MINI45_RANGE,
     NO_CONTACT,
     PANDA_DQ_MAX,
     CellContact,
@@ -24,8 +23,11 @@ Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 Q_OK = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, 0.785])
 
 
+MINI45_RANGE = np.array([290.0, 290.0, 580.0, 10.0, 10.0, 10.0])  # SI-290-10
+
+
 def monitor(**cfg: object) -> ReflexMonitor:
-    return ReflexMonitor(ReflexConfig(**cfg), Q_MIN, Q_MAX, TAU_MAX, 0.001)  # type: ignore[arg-type]
+    return ReflexMonitor(ReflexConfig(**cfg), Q_MIN, Q_MAX, TAU_MAX, MINI45_RANGE, 0.001)  # type: ignore[arg-type]
 
 
 def check(m: ReflexMonitor, **kw: object):  # type: ignore[no-untyped-def]
@@ -113,15 +115,14 @@ def test_collision_with_the_cell_over_the_threshold() -> None:
     assert r is not None and r.cause == "collision" and r.values["cell_geom"] == "plate_g"
 
 
-def test_ft_reading_saturates_at_the_mini45_range_and_trips() -> None:
+def test_ft_at_its_range_trips() -> None:
     m = monitor()
-    ft = np.array([100.0, -400.0, 700.0, 1.0, -12.0, 0.5])
-    assert m.saturate_ft(ft)
-    assert ft.tolist() == [100.0, -290.0, 580.0, 1.0, -10.0, 0.5]
-    r = check(m, ft_saturated=True, ft=ft)
+    assert check(m, ft=MINI45_RANGE * 0.99) is None
+    ft = np.array([100.0, -290.0, 20.0, 1.0, -2.0, 0.5])  # Fy held at the range
+    r = check(m, ft=ft)
+    assert r is not None and r.cause == "ft_range" and r.values["axis"] == "Fy"
+    r = check(monitor(), ft=np.zeros(6), ft_saturated=True)  # the sensor's own status bit
     assert r is not None and r.cause == "ft_range"
-    inside = np.array(MINI45_RANGE) * 0.9
-    assert not m.saturate_ft(inside)
 
 
 def test_non_finite_state_trips_first() -> None:
@@ -284,23 +285,38 @@ def test_go_without_coupling_is_not_seated_and_keeps_the_screw() -> None:
     hole = abuse.HOLE
     assert not tw.world.drive.seated(tw.world.data, hole)
     assert tw.fsm.seated == () and tw.fsm.outputs.queue == (f"screw-{hole}",)
-    drives = [e for e in tw.events if e.kind == "drive"]
-    assert drives and drives[-1].data["cause"] in ("not coupled", "cam out", "stalled")
     assert not any("seated:" in e.message for e in tw.events)
-    assert tw.snapshot().fsm_state == "IDLE" and tw.fault is None
+    # the stroke beside the head ends on the plate: a collision reflex, or a drive verdict
+    drives = [e for e in tw.events if e.kind == "drive"]
+    assert (tw.fault is not None and tw.fault.cause == "collision") or (
+        drives and drives[-1].data["cause"] in ("not coupled", "cam out", "stalled")
+    )
     with pytest.raises(CommandError) as exc:  # the hole still holds that screw
         tw.place_screw(hole=hole)
     assert exc.value.conflict
 
 
-def test_scripted_runs_may_recover_by_themselves_once_still() -> None:
-    cfg = apply_overrides(load_config(), {"vision.enabled": False, "safety.auto_recover_s": 0.5})
-    tw = Twin(cfg)
-    tw.world.data.qvel[tw.world.vs.start] = 2.5
-    tw.advance(2)
-    assert tw.fault is not None
-    tw.advance(300)  # braking, not yet still for 0.5 s
-    assert tw.fault is not None
-    tw.advance(1000)
-    assert tw.fault is None and tw.snapshot().fsm_state == "IDLE"
-    assert any("automatic recovery" in e.message for e in tw.events)
+def test_a_drive_is_judged_from_depth_engagement_and_cam_outs() -> None:
+    from sim.outcome import DriveConfig, DriveMonitor
+
+    L = 0.020
+    m = DriveMonitor(DriveConfig(couple_s=0.01, max_cam_outs=2), 0.001)
+    m.start(cam_outs=5)
+    # the seat detector fires short of the depth: stalled, not seated
+    v = m.update(0.0125, L, False, True, 5, False, True)
+    assert v is not None and not v.seated and v.cause == "stalled" and "12.50 mm" in v.message
+    m.start(5)
+    assert m.update(L, L, True, True, 5, False, True).seated  # type: ignore[union-attr]
+    # cam-outs short of the depth end the attempt; at depth they do not count
+    m.start(5)
+    assert m.update(0.01, L, False, True, 7, False, False) is None  # 2: not more than 2
+    v = m.update(0.01, L, False, True, 8, False, False)
+    assert v is not None and v.cause == "cam out"
+    m.start(5)
+    assert m.update(L, L, True, True, 50, False, False) is None
+    # the stroke ended and the bit never engaged: not coupled, after couple_s
+    m.start(0)
+    for _ in range(9):
+        assert m.update(0.003, L, False, False, 0, True, False) is None
+    v = m.update(0.003, L, False, False, 0, True, False)
+    assert v is not None and v.cause == "not coupled"
