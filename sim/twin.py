@@ -137,6 +137,8 @@ class Twin:
 
     MAX_EVENTS = 200
 
+    #: the start-up tare begins at this tick (the controller has settled at home by then)
+    TARE_START = 50
     #: distance from T_rest beyond which the robot no longer counts as at rest [m, rad]
     REST_TOL_M, REST_TOL_RAD = 0.005, 0.02
 
@@ -153,8 +155,12 @@ class Twin:
         self.world = World(cfg.world, seed)
         self.dt = self.world.dt
         self.tool = ToolParams(mass_kg=self.world.tool_mass, com_T=tuple(self.world.tool_com_T()))
+        self._ft_tare = np.zeros(6)
         self.controller = self._make_controller()
         state = self.world.robot_state()
+        # the cell's start-up tare: the F/T readings of ticks TARE_START.. (robot held still at
+        # home, nothing on the tool) are averaged, then their offset is taken off every reading
+        self._tare_buf: list[np.ndarray] | None = [] if cfg.controller.ft_tare_samples else None
         home = state.X_C
         rest_q = np.zeros(4)
         mujoco.mju_mat2Quat(rest_q, np.ascontiguousarray(home.R).ravel())
@@ -194,7 +200,9 @@ class Twin:
     def _make_controller(self) -> ContactAdaptiveController:
         """The configured controller, with the drill's mass properties from the model."""
         data = {**self.config.controller.model_dump(), "tool": self.tool.model_dump()}
-        return ContactAdaptiveController(ControllerConfig.model_validate(data))
+        ctrl = ContactAdaptiveController(ControllerConfig.model_validate(data))
+        ctrl.tool.tare = self._ft_tare.copy()  # the start-up tare survives gain changes
+        return ctrl
 
     def _make_planner(self) -> InteractionPlanner:
         """The configured planner; T_rest is the robot's start pose (its home)."""
@@ -451,6 +459,8 @@ class Twin:
         if self.fault is not None:
             self._brake(state)
             return
+        if self._tare_buf is not None and self._tick >= self.TARE_START:
+            self._tare(state)
         plan = self.plan
         kf_B = None
         if plan is not None:
@@ -488,6 +498,20 @@ class Twin:
             return
         self._sense_and_decide(t)
         self._physics_step()
+
+    def _tare(self, state: Any) -> None:
+        """Collect one reading for the start-up tare; at the last, tare the sensor. Skipped
+        (no tare) when something moves the robot or touches the tool meanwhile."""
+        buf = self._tare_buf
+        assert buf is not None
+        if self.operator.pushes or self.plan is not None or np.abs(state.dq).max() > 1e-3:
+            self._tare_buf = None  # not still: the cell keeps the sensor untared
+            return
+        buf.append(state.ft_T.copy())
+        if len(buf) >= self.config.controller.ft_tare_samples:
+            self._ft_tare = self.controller.tool.tare_from(np.array(buf), state.X_T.R)
+            self._tare_buf = None
+            self._event("tare", "F/T sensor tared", {"tare": [float(v) for v in self._ft_tare]})
 
     def _physics_step(self) -> None:
         w = self.world

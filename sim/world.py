@@ -31,7 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.state import Pose, RobotState
-from sim.ft_sensor import FtSensor, FtSensorConfig
+from sim.ft_sensor import FtReading, FtSensor, FtSensorConfig
 from sim.safety import NO_CONTACT, CellContact
 from sim.screw import (
     DrillConfig,
@@ -276,6 +276,16 @@ class World:
         out[3:] = self._Jr[:, self.vs]
         return out
 
+    def ft_reading(self) -> FtReading:
+        """One F/T sample now, as the sensor reports it (tool on sensor, X_T; sim.ft_sensor)."""
+        d = self.data
+        # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
+        # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
+        ft = np.empty(6)
+        np.negative(d.sensordata[self.ft_f], out=ft[:3])
+        np.negative(d.sensordata[self.ft_t], out=ft[3:])
+        return self.ft_sensor.read(ft)
+
     def robot_state(self) -> RobotState:
         """What the controller measures this tick (valid after mj_step1, i.e. between steps)."""
         m, d = self.model, self.data
@@ -293,10 +303,7 @@ class World:
         dq = qvel[self.vs].copy()
         # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
         # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
-        ft = np.empty(6)
-        np.negative(d.sensordata[self.ft_f], out=ft[:3])
-        np.negative(d.sensordata[self.ft_t], out=ft[3:])
-        reading = self.ft_sensor.read(ft)  # range, saturation, bias, noise (sim.ft_sensor)
+        reading = self.ft_reading()  # range, saturation, bias, noise (sim.ft_sensor)
         self.ft_saturated = reading.saturated
         tau_J = self._tau_J.copy()
         if self.config.torque_sensor_noise_nm > 0:

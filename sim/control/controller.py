@@ -90,6 +90,13 @@ class ControllerConfig(BaseModel):
         " to 0.003 (cotwin compare)",
     )
     mode: Mode = "adaptive"
+    ft_tare_samples: int = Field(
+        100,
+        ge=0,
+        le=10000,
+        description="F/T readings averaged at start-up, robot still, to tare the sensor (its"
+        " zero offset = mean reading − the tool's modelled weight); 0: no tare",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> ControllerConfig:

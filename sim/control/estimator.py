@@ -310,6 +310,9 @@ class ToolCompensator:
         self._F12T_43 = self._F12T.reshape(4, 3)
         self._F12B = np.zeros(12)
         self._F12B_43 = self._F12B.reshape(4, 3)
+        #: the sensor's zero offset found at start-up (X_T, 6,), taken off every reading
+        self.tare = np.zeros(6)
+        self._ft_tared = np.zeros(6)
 
     def weight_wrench_T(self, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
         """Tool-on-sensor wrench of the unloaded tool (6,) in X_T at X_T: A R_TBᵀ (g − a).
@@ -322,8 +325,17 @@ class ToolCompensator:
         return self._A @ (R_T_B.T @ g)
 
     def external_T(self, ft_T: Vec, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
-        """F_ext^T in X_T at X_T (6,): s·ft_T − W_T."""
-        return self.sign * np.asarray(ft_T, dtype=float) - self.weight_wrench_T(R_T_B, a_com_B)
+        """F_ext^T in X_T at X_T (6,): s·(ft_T − tare) − W_T."""
+        ft = np.asarray(ft_T, dtype=float) - self.tare
+        return self.sign * ft - self.weight_wrench_T(R_T_B, a_com_B)
+
+    def tare_from(self, readings: Vec, R_T_B: Vec) -> Vec:
+        """Tare the sensor as a cell does at start-up, robot still and nothing touching the
+        tool: the zero offset = mean reading (n, 6) − the tool's modelled weight wrench (the
+        sensor's true value is never used). Returns and keeps it in :attr:`tare`."""
+        mean = np.asarray(readings, dtype=float).mean(axis=0)
+        self.tare = mean - self.sign * self.weight_wrench_T(R_T_B)
+        return self.tare.copy()
 
     def external_at(
         self, ft_T: Vec, X_T: Pose, p_ref: Vec, a_com_B: Vec | None = None, out: Vec | None = None
@@ -361,7 +373,7 @@ class ToolCompensator:
         """[F_ext^T about p_a ; F_ext^T about p_b] (12,) in X_B, for the points of
         :meth:`bind_points` (internal buffer). Four small matrix products per tick."""
         F = self._F12T
-        _dot(self._S12, ft_T, F)  # s·Ad ft
+        _dot(self._S12, _sub(ft_T, self.tare, self._ft_tared), F)  # s·Ad (ft − tare)
         if a_com_B is None and self._gz_only:
             _dot(self._G12, R_T_B[2], self._g12)  # Ad W_T
         else:
@@ -372,7 +384,8 @@ class ToolCompensator:
         return self._F12B
 
     def _to_base(self, ft_T: Vec, R: Vec, a_com_B: Vec | None, F: Vec) -> None:
-        """F = rotate(s·ft_T − W_T) into X_B, still about the sensor origin."""
+        """F = rotate(s·(ft_T − tare) − W_T) into X_B, still about the sensor origin."""
+        ft_T = _sub(ft_T, self.tare, self._ft_tared)
         W = self._W
         if a_com_B is None and self._gz_only:
             _dot(self._A_gz, R[2], W)

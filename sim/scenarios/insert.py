@@ -46,6 +46,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     tail_s = float(ov.pop("tail_s", "3.0"))
     cfg = apply_overrides(load_config(ov), {"vision.enabled": False})
     tw = Twin(cfg, seed)
+    tw.advance(200)  # held still at home: the start-up F/T tare (Twin.TARE_START ..)
     w = tw.world
     w.place_screw(HOLE)
     X_S = w.screw_frame(HOLE)
