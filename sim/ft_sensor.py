@@ -71,12 +71,28 @@ class FtSensor:
             self.bias = np.asarray(config.bias, dtype=float)
         else:
             self.bias = rng.normal(0.0, 1.0, 6) * np.asarray(config.bias_std, dtype=float)
+        self._block = np.zeros((0, 6))
+        self._k = self.BLOCK
+
+    BLOCK = 1024  # noise samples drawn at once (one draw per second of readings, not per tick)
+
+    def _noise(self) -> NDArray[np.float64]:
+        if self._k >= self.BLOCK:
+            self._block = self.rng.standard_normal((self.BLOCK, 6)) * self.noise_std
+            self._k = 0
+        row = self._block[self._k]
+        self._k += 1
+        return row
 
     def read(self, true_wrench: NDArray[np.float64]) -> FtReading:
         """The reading for the true wrench (6,) the tool exerts on the sensor, in X_T."""
         w = np.asarray(true_wrench, dtype=float)
         if not self.config.enabled:
             return FtReading(w.copy(), False)
-        y = w + self.bias + self.rng.normal(0.0, 1.0, 6) * self.noise_std
-        np.clip(y, -self.range, self.range, out=y)
-        return FtReading(y, bool(np.any(np.abs(y) >= self.range)))
+        y = w + self.bias
+        y += self._noise()
+        r = self.range
+        if (np.abs(y) < r).all():
+            return FtReading(y, False)
+        np.clip(y, -r, r, out=y)
+        return FtReading(y, True)

@@ -219,6 +219,10 @@ class _Screw:
     wrench: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
+_EQ = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+_LIM = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
+
+
 class ScrewDrive:
     """Drill motor, clutch, bit engagement and the screws' state-dependent torques.
 
@@ -453,21 +457,19 @@ class ScrewDrive:
     def _constraint_forces(self, data: mujoco.MjData) -> None:
         """Per screw, from this step's constraint rows: the torque the hex lock transmits
         (``torque``, + = tightening) and the clamp force of the seat limit (``clamp``, N)."""
-        lock = {s.eq: s for s in self.screws if s.engaged}
-        limit = {s.depth_jnt: s for s in self.screws if s.placed}
         for s in self.screws:
             s.torque, s.clamp = 0.0, 0.0
+        self._housing_torque[:] = 0.0
+        if not self.any_placed:
+            return  # no screw: no row to read (the common case between screws)
+        lock = {s.eq: s for s in self.screws if s.engaged}
+        limit = {s.depth_jnt: s for s in self.screws if s.placed}
         n = data.nefc
         types, ids, force = data.efc_type[:n], data.efc_id[:n], data.efc_force[:n]
-        EQ, LIM = (
-            int(mujoco.mjtConstraint.mjCNSTR_EQUALITY),
-            int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT),
-        )
-        axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
-        self._housing_torque[:] = 0.0
-        for r in range(n):
-            t = int(types[r])
-            if t == EQ and int(ids[r]) in lock:
+        if lock:
+            axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
+            rows = np.flatnonzero((types == _EQ) & np.isin(ids, list(lock)))
+            for r in rows.tolist():
                 s = lock[int(ids[r])]
                 f = float(force[r])  # on the tendon rotor + spindle - turn
                 s.torque = -f  # the turn dof receives -f
@@ -475,8 +477,9 @@ class ScrewDrive:
                 # which the housing must not feel (the screw, not the housing, resists the bit)
                 self._housing_torque += f * axis
                 self.peak_torque = max(self.peak_torque, abs(f))
-            elif t == LIM and int(ids[r]) in limit:
-                limit[int(ids[r])].clamp = abs(float(force[r]))
+        rows = np.flatnonzero((types == _LIM) & np.isin(ids, list(limit)))
+        for r in rows.tolist():
+            limit[int(ids[r])].clamp = abs(float(force[r]))
 
     def _contact_wrenches(self, data: mujoco.MjData) -> dict[int, float]:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.

@@ -181,6 +181,7 @@ class AdaptiveLaw:
         #: factor on the integrated human term, set by the caller each tick (1: unrestricted;
         #: the twin lowers it as the joints near their speed limits, sim.safety.guide_scale)
         self.guide_scale = 1.0
+        self._moved = False  # the human term added an increment on the last update
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
         # state
@@ -278,6 +279,8 @@ class AdaptiveLaw:
         Returns the correction (6,) taken off x_d_int (and so off x_d and E), or None.
         Call after :meth:`update`."""
         corr: Vec | None = None
+        if not self._moved:
+            return None  # inside the deadband: no increment to take back
         for sl, lim in ((slice(0, 3), self._lag_lin), (slice(3, 6), self._lag_rot)):
             e = lag[sl]
             n = math.sqrt(float(e @ e))
@@ -317,6 +320,7 @@ class AdaptiveLaw:
         """
         v_off = self._v_offset
         moving = False  # does the human term contribute a velocity this tick?
+        self._moved = False
         if self._human:  # Eq. (7)
             f0, f1, f2, m0, m1, m2 = F_H.tolist()
             ff = f0 * f0 + f1 * f1 + f2 * f2
@@ -326,7 +330,7 @@ class AdaptiveLaw:
                 self._O_inc.fill(0.0)
                 x_d = self._xd_int.copy()
             else:
-                moving = True
+                moving = self._moved = True
                 nf, nm = math.sqrt(ff), math.sqrt(mm)
                 # deadband, then saturation: the effective magnitude min(|f| − db, f_max)
                 ef = min(nf - self._db_f, self._gf) if nf > self._db_f else 0.0
