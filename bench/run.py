@@ -35,10 +35,45 @@ def headless(ticks: int = 5000) -> dict[str, float]:
     return {
         "rtf_headless": dt / full,
         "rtf_bare_mj_step": dt / bare,
+        "ratio_headless_to_bare": bare / full,
         "us_per_tick": full * 1e6,
         "us_per_bare_step": bare * 1e6,
         "ticks": float(ticks),
     }
+
+
+#: the stages of a tick (sim.twin.Twin._tick_once), by the function that does each
+STAGES = {
+    "world_measure": ("sim/world.py", "robot_state"),
+    "controller": ("sim/control/controller.py", "update"),
+    "reflexes": ("sim/safety.py", "check"),
+    "operator_vision_fsm": ("sim/twin.py", "_sense_and_decide"),
+    "world_step": ("sim/world.py", "step"),
+}
+
+
+def tick_profile(ticks: int = 3000) -> dict[str, float]:
+    """Share of each stage in the profiled tick (cProfile cumulative time; the profiler slows
+    every call, so the shares, not the absolute times, are the figure)."""
+    import cProfile
+    import pstats
+
+    cfg = apply_overrides(load_config(), {"vision.enabled": False})
+    tw = Twin(cfg)
+    tw.world.place_screw(1)  # a screw in the cell: its contacts and constraint rows count
+    tw.advance(200)
+    prof = cProfile.Profile()
+    prof.enable()
+    tw.advance(ticks)
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    total = sum(v[3] for k, v in stats.items() if k[2] == "_tick_once")
+    out: dict[str, float] = {}
+    for name, (path, func) in STAGES.items():
+        cum = sum(v[3] for k, v in stats.items() if k[0].endswith(path) and k[2] == func)
+        out[f"{name}_share"] = cum / total if total else 0.0
+    out["rest_share"] = max(0.0, 1.0 - sum(out.values()))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     result: dict[str, object] = {"headless": headless(args.ticks)}
     result.update(result["headless"])  # type: ignore[arg-type]
+    result["tick_profile"] = tick_profile()
     if not args.no_live:
         try:
             from bench.live import run_live_bench
