@@ -6,8 +6,9 @@ them in the reverse order on shutdown. ``serve(host, port, viser_port, speed)`` 
 ``cotwin serve`` calls.
 
 Layout: ``/`` the operator page (``frontend/index.html``), ``/src/*`` its ES modules,
-``/vendor/uplot/*`` uPlot from ``frontend/node_modules`` (installed by npm), ``/api/*`` REST
-(OpenAPI at ``/docs``), ``/ws`` the telemetry/command WebSocket; the 3D view on its own port.
+``/vendor/uplot/*`` uPlot and ``/vendor/swagger-ui/*`` swagger-ui-dist from
+``frontend/node_modules`` (installed by npm), ``/api/*`` REST (OpenAPI at ``/docs``, served
+offline), ``/ws`` the telemetry/command WebSocket; the 3D view on its own port.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -142,6 +144,7 @@ def create_app(
         description="Digital twin of the collaborative screwing cell: REST, WebSocket `/ws`, "
         "operator GUI at `/`, 3D view on the viser port.",
         lifespan=lifespan,
+        docs_url=None,  # served below from the local swagger-ui-dist (no CDN)
     )
     app.state.settings = settings
 
@@ -180,6 +183,22 @@ def _mount_frontend(app: FastAPI, settings: ServerSettings) -> None:
         app.mount("/vendor/uplot", StaticFiles(directory=settings.uplot_dir), name="uplot")
     else:
         log.warning("uPlot missing at %s: run `make install` (npm ci)", settings.uplot_dir)
+    swagger = settings.swagger_dir
+    if swagger.is_dir():
+        app.mount("/vendor/swagger-ui", StaticFiles(directory=swagger), name="swagger-ui")
+    else:
+        log.warning("swagger-ui-dist missing at %s: run `make install` (npm ci)", swagger)
+
+    @app.get("/docs", include_in_schema=False)
+    def _docs() -> Any:
+        """Swagger UI from the local swagger-ui-dist: the API docs work offline."""
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title="cotwin API",
+            swagger_js_url="/vendor/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url="/vendor/swagger-ui/swagger-ui.css",
+            swagger_favicon_url="/vendor/swagger-ui/favicon-32x32.png",
+        )
 
 
 def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:

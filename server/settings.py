@@ -67,6 +67,11 @@ class ServerSettings(BaseModel):
         return cls.model_validate(env)
 
     @property
+    def swagger_dir(self) -> Path:
+        """swagger-ui-dist, installed by ``npm ci``: ``/docs`` works without internet."""
+        return self.frontend_dir / "node_modules" / "swagger-ui-dist"
+
+    @property
     def uplot_dir(self) -> Path:
         """uPlot's distribution folder, installed by ``npm ci`` (never copied into the repo)."""
         return self.frontend_dir / "node_modules" / "uplot" / "dist"

@@ -37,7 +37,13 @@ def test_static_gui_and_docs(client: TestClient) -> None:
     assert client.get("/src/main.js").status_code == 200
     assert client.get("/src/style.css").status_code == 200
     assert client.get("/vendor/uplot/uPlot.esm.js").status_code == 200
-    assert client.get("/docs").status_code == 200
+    docs = client.get("/docs")
+    assert docs.status_code == 200
+    # Swagger UI from the local swagger-ui-dist, nothing from a CDN: /docs works offline
+    assert "/vendor/swagger-ui/swagger-ui-bundle.js" in docs.text
+    assert "http" not in docs.text.replace("http-equiv", "")
+    assert client.get("/vendor/swagger-ui/swagger-ui-bundle.js").status_code == 200
+    assert client.get("/vendor/swagger-ui/swagger-ui.css").status_code == 200
     paths = client.get("/openapi.json").json()["paths"]
     for p in ("/api/buttons/go", "/api/screws", "/api/human/force", "/api/sim/speed"):
         assert p in paths
