@@ -189,26 +189,14 @@ class GainRefused(ValueError):
 
 
 def _gain_refusal(exc: ValueError, changes: dict[str, Any]) -> ValueError:
-    """What the twin raised → :class:`GainRefused`: ``loc`` ``["impedance", "K_trans"]`` for
-    ``{"impedance": {"K_trans": 1e7}}``, ``msg`` the twin's ``GainRangeError`` text (with the
-    range); for a value its config schema refused, pydantic's reason plus the stable range in
-    ``sim.gains.RANGES``. An unknown key (no field named) is left as it is."""
+    """What the twin raised → :class:`GainRefused` with ``loc`` in the client's spelling of
+    the key (``["impedance", "K_trans"]`` for ``{"impedance": {"K_trans": 1e7}}``); the twin's
+    message already names the key and its stable range (sim.gains). An error naming no field
+    (an unknown key) or a conflict is left as it is."""
     field = getattr(exc, "field", None)
-    msg = str(exc)
-    cause = exc.__cause__
-    if isinstance(cause, ValidationError) and cause.errors():
-        first = cause.errors(include_url=False)[0]
-        path = ".".join(str(p) for p in first["loc"])
-        field = field or path
-        msg = f"{path} = {first.get('input')!r}: {first['msg']}"
     if not field or getattr(exc, "conflict", False):
         return exc
-    from sim.gains import RANGES
-
-    if field in RANGES and "stable range" not in msg:
-        lo, hi, unit = RANGES[field]
-        msg += f" (stable range: {'> 0' if lo is None else f'≥ {lo:g}'} and ≤ {hi:g} {unit})"
-    return GainRefused(msg, _gain_loc(str(field), changes))
+    return GainRefused(str(exc), _gain_loc(str(field), changes))
 
 
 def _gain_loc(field: str, changes: dict[str, Any]) -> list[str | int]:

@@ -77,6 +77,16 @@ class GainRangeError(ValueError):
         self.allowed = allowed
 
 
+def range_text(key: str) -> str | None:
+    """The stable range of a dotted gain key in words ("> 0 and ≤ 5000 N/m"); None if the key
+    has no range here."""
+    if key not in RANGES:
+        return None
+    lo, hi, unit = RANGES[key]
+    low = "> 0" if lo is None else f"≥ {lo:g}"
+    return f"{low} and ≤ {hi:g} {unit}"
+
+
 def _get(data: dict[str, Any], key: str) -> Any:
     node: Any = data
     for part in key.split(".")[1:]:
@@ -93,12 +103,11 @@ def check_gains(
     ``changed``: the dotted keys just changed; a combined bound names one of them.
     """
     data = {"controller": controller.model_dump()}
-    for key, (lo, hi, unit) in RANGES.items():
+    for key, (lo, hi, _) in RANGES.items():
         v = float(_get(data, "x." + key))
         ok = math.isfinite(v) and (v > 0 if lo is None else v >= lo) and v <= hi
         if not ok:
-            low = "> 0" if lo is None else f"≥ {lo:g}"
-            raise GainRangeError(key, v, f"{low} and ≤ {hi:g} {unit}")
+            raise GainRangeError(key, v, range_text(key) or "")
     imp = controller.impedance
     for j, (v, top) in enumerate(zip(imp.tau_max, PANDA_TAU_MAX, strict=True)):
         if not (math.isfinite(v) and 0 < v <= top):

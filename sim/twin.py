@@ -56,7 +56,7 @@ from sim.fsm import (
     ScrewSeated,
     TrajectoryDone,
 )
-from sim.gains import check_gains
+from sim.gains import check_gains, range_text
 from sim.operator import PUSH_MAX_N, PUSH_MAX_NM, PUSH_MAX_S, Operator
 from sim.outcome import DriveMonitor
 from sim.perception import Perception
@@ -351,7 +351,11 @@ class Twin:
         except ValidationError as exc:  # pydantic: the first error's location, dotted
             err = exc.errors(include_url=False)[0]
             loc = ".".join(str(p) for p in err["loc"])
-            raise CommandError(f"{loc}: {err['msg']}", loc or None) from exc
+            msg = f"{loc} = {err.get('input')!r}: {err['msg']}"
+            allowed = range_text(loc)
+            if allowed:
+                msg += f" (stable range: {allowed})"
+            raise CommandError(msg, loc or None) from exc
         except ValueError as exc:  # GainRangeError names its key and range
             raise CommandError(str(exc), getattr(exc, "field", None)) from exc
         self.config = new
