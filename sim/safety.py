@@ -43,16 +43,6 @@ PANDA_DQ_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
 PANDA_V_MAX = 1.7
 
 FT_AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
-CAUSES = (
-    "non_finite",
-    "joint_position_limit",
-    "joint_velocity_limit",
-    "cartesian_speed",
-    "torque_limit",
-    "collision",
-    "ft_range",
-    "estop",
-)
 
 
 def _seven(v: tuple[float, ...], name: str) -> tuple[float, ...]:
