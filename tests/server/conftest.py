@@ -22,6 +22,18 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.settings import ServerSettings
 
+#: The tokens the test servers run with (issue 11's contract: ``COTWIN_OPERATOR_TOKEN`` and
+#: ``COTWIN_VIEWER_TOKEN``; REST ``Authorization: Bearer``, WebSocket ``?token=``).
+OPERATOR_TOKEN = "test-operator-token"
+VIEWER_TOKEN = "test-viewer-token"
+OP_HEADERS = {"Authorization": f"Bearer {OPERATOR_TOKEN}"}
+VIEWER_HEADERS = {"Authorization": f"Bearer {VIEWER_TOKEN}"}
+
+
+def with_token(ws_url: str, token: str = OPERATOR_TOKEN) -> str:
+    """A WebSocket URL carrying ``?token=``."""
+    return f"{ws_url}{'&' if '?' in ws_url else '?'}token={token}"
+
 
 def free_port() -> int:
     with socket.socket() as s:
