@@ -2,7 +2,8 @@
 
     cotwin run SCENARIO [--json] [--seed N] [--controller adaptive|impedance] [--set KEY=VALUE ...]
     cotwin compare [--json] [--plot FILE.png] [--kf 0.001,0.003,...]
-    cotwin sweep SCENARIO [--seeds 20] [--workers N] [--json] [--set KEY=VALUE ...]
+    cotwin sweep SCENARIO [--seeds 20] [--grid KEY=V1,V2 ...] [--controller C] [--workers N]
+                 [--executor local|ray] [--address HOST:PORT] [--json] [--set KEY=VALUE ...]
     cotwin serve [--host 127.0.0.1] [--port 8000] [--viser-port 8080] [--speed 1.0]
 
 ``run`` and ``compare`` are headless (no server, no web imports): one JSON object on stdout with
@@ -78,12 +79,91 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_grid(items: list[str]) -> dict[str, list[Any]]:
+    grid: dict[str, list[Any]] = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        if not sep or not key.strip() or not values.strip():
+            raise ValueError(f"--grid expects KEY=V1,V2,..., got {item!r}")
+        grid[key.strip()] = [_scalar(v.strip()) for v in values.split(",") if v.strip()]
+    return grid
+
+
+def _scalar(text: str) -> Any:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        return text
+    return value if isinstance(value, bool | int | float | str) else text
+
+
+def _progress(enabled: bool) -> Any:
+    """A tqdm bar on stderr (``--json`` output on stdout stays clean)."""
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, unit="run", file=sys.stderr, desc="sweep")
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    return bar, update
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from sim.scenarios.sweep import sweep
 
-    result = sweep(args.scenario, args.seeds, _parse_sets(args.set), args.workers)
+    overrides = _parse_sets(args.set)
+    bar, update = _progress(not args.no_progress)
+    try:
+        if not args.grid:
+            if args.controller is not None:
+                overrides["controller"] = args.controller
+            seeds = 20 if args.seeds is None else args.seeds
+            result = sweep(
+                args.scenario, seeds, overrides, args.workers, args.executor, args.address, update
+            )
+        else:
+            result = _grid_sweep(args, overrides, update)
+    finally:
+        if bar is not None:
+            bar.close()
     _print(result, args.json)
     return 0
+
+
+def _grid_sweep(args: argparse.Namespace, overrides: dict[str, str], update: Any) -> Any:
+    from sim.runs.executor import make_executor
+    from sim.runs.spec import SweepSpec
+    from sim.runs.sweep import run_sweep
+
+    grid = _parse_grid(args.grid)
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+        grid.setdefault("seed", list(range(args.seeds)))
+    spec = SweepSpec.model_validate(
+        {
+            "scenario": args.scenario,
+            "controller": args.controller,
+            "overrides": overrides,
+            "grid": grid,
+        }
+    )
+    spec.expand()  # a bad key fails here, before any worker starts
+    ex = make_executor(args.executor, args.address, args.workers)
+    try:
+        out = run_sweep(spec, ex, update)
+    finally:
+        ex.shutdown()
+    for r in out["runs"]:
+        if r["summary"] is not None:
+            r["summary"].pop("events", None)
+            r["summary"].pop("curve", None)
+    return out
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -119,10 +199,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     c.set_defaults(func=_cmd_compare)
 
-    w = sub.add_parser("sweep", help="run a scenario over seeds 0..N-1 in worker processes")
+    w = sub.add_parser(
+        "sweep", help="run a scenario over seeds and a grid of overrides, in worker processes"
+    )
     w.add_argument("scenario", choices=sorted(REGISTRY))
-    w.add_argument("--seeds", type=int, default=20)
+    w.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 20, no grid)")
+    w.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="a grid axis (repeatable): an override key, `seed` or `controller`",
+    )
+    w.add_argument("--controller", choices=["adaptive", "impedance"], default=None)
     w.add_argument("--workers", type=int, default=None, help="default: one per core")
+    w.add_argument("--executor", choices=["local", "ray"], default="local")
+    w.add_argument(
+        "--address", default=None, help="Ray cluster address (default $COTWIN_RAY_ADDRESS)"
+    )
+    w.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     w.add_argument("--json", action="store_true")
     w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     w.set_defaults(func=_cmd_sweep)

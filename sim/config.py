@@ -55,7 +55,8 @@ ALIASES: dict[str, str] = {
 }
 
 
-def _resolve(key: str) -> str:
+def resolve_key(key: str) -> str:
+    """The dotted config key an alias stands for (``kf_z`` → ``planner.kf_S.2``)."""
     if key in ALIASES:
         return ALIASES[key]
     for prefix, target in ALIASES.items():
@@ -84,7 +85,7 @@ def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:
     """
     data = cfg.model_dump(mode="json")  # tuples as lists, so that an index can be assigned
     for raw_key, raw in overrides.items():
-        key = _resolve(raw_key)
+        key = resolve_key(raw_key)
         value = _parse(raw) if isinstance(raw, str) else raw
         parts = key.split(".")
         node: Any = data
@@ -97,7 +98,7 @@ def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:
             else:
                 node = node[index]
     new = CellConfig.model_validate(data)
-    check_gains(new.controller, new.planner.kf_S, {_resolve(k) for k in overrides})
+    check_gains(new.controller, new.planner.kf_S, {resolve_key(k) for k in overrides})
     return new
 
 

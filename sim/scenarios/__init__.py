@@ -35,3 +35,10 @@ def list_keys(name: str) -> list[str] | None:
     module = importlib.import_module(REGISTRY[name].split(":")[0])
     fn = getattr(module, "list_keys", None)
     return None if fn is None else list(fn())
+
+
+def own_keys(name: str) -> dict[str, type]:
+    """The keys a scenario reads itself before the cell config sees the rest (its module's
+    ``OWN_KEYS``), with their types; ``controller`` is always one."""
+    module = importlib.import_module(REGISTRY[name].split(":")[0])
+    return dict(getattr(module, "OWN_KEYS", {}))

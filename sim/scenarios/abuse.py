@@ -261,6 +261,10 @@ def safe(row: dict[str, Any]) -> bool:
     )
 
 
+#: the keys this scenario reads itself (the rest go to the cell config), with their types
+OWN_KEYS: dict[str, type] = {"cases": str}
+
+
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
     wall0 = time.perf_counter()
     ov = dict(overrides or {})

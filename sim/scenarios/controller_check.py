@@ -100,6 +100,16 @@ def _phase(
     return res
 
 
+#: the keys this scenario reads itself (the rest go to the cell config), with their types
+OWN_KEYS: dict[str, type] = {
+    "force_n": float,
+    "push_c_n": float,
+    "torque_d_nm": float,
+    "push_s": float,
+    "settle_s": float,
+}
+
+
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
     wall0 = time.perf_counter()
     ov = dict(overrides or {})

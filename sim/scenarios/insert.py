@@ -37,6 +37,10 @@ def _settle(tw: Twin, seconds: float) -> None:
     tw.advance(int(seconds / tw.dt))
 
 
+#: the keys this scenario reads itself (the rest go to the cell config), with their types
+OWN_KEYS: dict[str, type] = {"tail_s": float}
+
+
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
     wall0 = time.perf_counter()
     ov = dict(overrides or {})

@@ -84,7 +84,7 @@ def list_keys() -> list[str]:
     return out
 
 
-def _split_overrides(
+def split_overrides(
     overrides: dict[str, str] | None,
 ) -> tuple[RigConfig, ScrewConfig, DrillConfig]:
     rig: dict[str, Any] = {}
@@ -363,7 +363,7 @@ def _impact_by_substeps(screw: ScrewConfig, drill: DrillConfig, rc: RigConfig) -
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
     del seed  # the rig is deterministic
     wall0 = time.perf_counter()
-    rc, screw, drill = _split_overrides(overrides)
+    rc, screw, drill = split_overrides(overrides)
     out: dict[str, Any] = {}
     sim_time = 0.0
     for trial in (

@@ -1,28 +1,22 @@
-"""``cotwin sweep SCENARIO --seeds N``: one scenario over many seeds, in worker processes.
+"""``cotwin sweep SCENARIO --seeds N``: one scenario over many seeds, on an executor.
 
-The runs go to a local process pool (one worker per core by default); a cluster engine can
-stand behind the same :func:`sweep` signature later. Summary: ``runs`` (each run's summary, its
-``events`` left out), ``success_rate`` (for scenarios that report ``success``), ``failures``
-(seed and cause), ``wall_time_s``.
+A thin form of :func:`sim.runs.sweep.run_sweep` (which also takes grids of gains and
+controllers): the runs go to a local process pool (one worker per core by default) or to Ray
+(``executor="ray"``). Summary: ``runs`` (each run's scenario summary, its ``events`` and
+``curve`` left out, with its ``seed``), ``success_rate`` (for scenarios that report
+``success``), ``failures`` (seed and cause), ``table`` (mean/min/max per figure),
+``wall_time_s``.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from sim import scenarios
-
-
-def _one(args: tuple[str, dict[str, str], int]) -> dict[str, Any]:
-    name, overrides, seed = args
-    out = scenarios.load(name)(overrides=dict(overrides), seed=seed)
-    out.pop("events", None)
-    out.pop("curve", None)
-    out.setdefault("seed", seed)
-    return out
+from sim.runs.executor import make_executor
+from sim.runs.spec import SweepSpec
+from sim.runs.sweep import Progress, run_sweep
 
 
 def sweep(
@@ -30,28 +24,45 @@ def sweep(
     seeds: int,
     overrides: dict[str, str] | None = None,
     workers: int | None = None,
+    executor: str = "local",
+    address: str | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     if seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
-    scenarios.load(name)  # unknown names fail here, before any worker starts
-    wall0 = time.perf_counter()
-    jobs = [(name, dict(overrides or {}), s) for s in range(seeds)]
+    ov = dict(overrides or {})
+    controller = ov.pop("controller", None)
+    spec = SweepSpec.model_validate(
+        {
+            "scenario": name,
+            "controller": controller,
+            "overrides": ov,
+            "grid": {"seed": list(range(seeds))},
+        }
+    )
+    spec.expand()  # a bad key fails here, before any worker starts
     n = max(1, min(workers or (os.cpu_count() or 1), seeds))
-    if n == 1:
-        runs = [_one(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(max_workers=n) as pool:
-            runs = list(pool.map(_one, jobs))
+    wall0 = time.perf_counter()
+    ex = make_executor(executor, address, n)
+    try:
+        out = run_sweep(spec, ex, progress)
+    finally:
+        ex.shutdown()
+    runs = []
+    for r in out["runs"]:
+        s = dict(r["summary"] or {"success": False, "failure": r["error"]})
+        s.pop("events", None)
+        s.pop("curve", None)
+        s.setdefault("seed", r["spec"]["seed"])
+        runs.append(s)
     ok = [r["success"] for r in runs if "success" in r]
     return {
         "scenario": name,
         "seeds": seeds,
+        "executor": executor,
         "success_rate": (sum(ok) / len(ok)) if ok else None,
-        "failures": [
-            {"seed": r["seed"], "cause": r.get("failure")}
-            for r in runs
-            if r.get("success") is False
-        ],
+        "failures": out["summary"]["failures"],
+        "table": out["summary"]["groups"],
         "runs": runs,
         "workers": n,
         "wall_time_s": time.perf_counter() - wall0,

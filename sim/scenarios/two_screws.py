@@ -50,6 +50,10 @@ def _similarity(a: np.ndarray, b: np.ndarray) -> float:
     return max(0.0, float(np.corrcoef(fa, fb)[0, 1]))
 
 
+#: the keys this scenario reads itself (the rest go to the cell config), with their types
+OWN_KEYS: dict[str, type] = {"rest_in": str}
+
+
 def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any]:
     wall0 = time.perf_counter()
     ov = dict(overrides or {})

@@ -77,6 +77,10 @@ def test_screw_physics_lists_its_keys() -> None:
         (["run", "insert", "--set", "novalue"], "KEY=VALUE"),
         (["compare", "--kf", "0,-1"], "K_f z values must be > 0"),
         (["sweep", "two-screws", "--seeds", "0"], "--seeds must be >= 1"),
+        (["sweep", "insert", "--grid", "nokey=1,2"], "overrides.nokey"),
+        (["sweep", "insert", "--grid", "kf_z=0.001,-1"], "overrides.kf_z"),
+        (["sweep", "insert", "--grid", "kf_z"], "--grid expects KEY=V1,V2"),
+        (["sweep", "insert", "--grid", "seed=0", "--executor", "dask"], "invalid choice"),
     ],
 )
 def test_bad_input_is_a_message_not_a_traceback(args: list[str], message: str) -> None:

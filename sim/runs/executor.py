@@ -1,0 +1,106 @@
+"""Where runs execute: one small interface, two implementations used for real.
+
+``Executor.submit(spec) -> Future[RunResult]``, ``cancel(future) -> bool`` (a queued run is
+dropped; a running one is stopped: its worker process is terminated), ``shutdown()``.
+
+* :class:`LocalExecutor`: a local process pool (pebble's ``ProcessPool``, one worker per core by
+  default). Workers are fresh processes, so a run never shares the live twin's thread or GIL.
+* :class:`RayExecutor`: a Ray cluster (``address`` or ``$COTWIN_RAY_ADDRESS``; ``"local"`` starts
+  one in this process, as a test does) for when one machine is not enough: ``ray start --head``
+  on one machine, ``ray start --address HEAD:6379`` on the others. Needs ``pip install .[ray]``.
+
+:func:`make_executor` picks one by name (``local`` | ``ray``).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import Future
+from typing import Any, Protocol
+
+from sim.runs.execute import RunResult, execute
+from sim.runs.spec import RunSpec
+
+
+class Executor(Protocol):
+    name: str
+
+    def submit(self, spec: RunSpec) -> Future[RunResult]: ...
+
+    def cancel(self, future: Future[RunResult]) -> bool: ...
+
+    def shutdown(self) -> None: ...
+
+
+class LocalExecutor:
+    """A process pool on this machine (pebble: cancelling a running future kills its worker)."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        from pebble import ProcessPool
+
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self._pool = ProcessPool(max_workers=self.workers)
+
+    def submit(self, spec: RunSpec) -> Future[RunResult]:
+        fut: Future[RunResult] = self._pool.schedule(execute, args=(spec.model_dump(),))
+        return fut
+
+    def cancel(self, future: Future[RunResult]) -> bool:
+        return bool(future.cancel())
+
+    def shutdown(self) -> None:
+        self._pool.stop()
+        self._pool.join()
+
+
+class RayExecutor:
+    """Runs as Ray tasks (one CPU each) on the cluster at ``address``."""
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None) -> None:
+        try:
+            import ray
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise ValueError("the ray executor needs Ray: pip install '.[ray]'") from exc
+        self._ray = ray
+        address = address or os.environ.get("COTWIN_RAY_ADDRESS") or "local"
+        self._own = not ray.is_initialized()
+        if self._own:
+            kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            if address == "local":
+                kw["num_cpus"] = num_cpus or os.cpu_count() or 1
+                ray.init(**kw)
+            else:
+                ray.init(address=address, **kw)
+        self._task = ray.remote(num_cpus=1, max_retries=0)(execute)
+        self._refs: dict[int, Any] = {}
+
+    def submit(self, spec: RunSpec) -> Future[RunResult]:
+        ref = self._task.remote(spec.model_dump())
+        fut: Future[RunResult] = ref.future()
+        self._refs[id(fut)] = ref
+        fut.add_done_callback(lambda f: self._refs.pop(id(f), None))
+        return fut
+
+    def cancel(self, future: Future[RunResult]) -> bool:
+        ref = self._refs.get(id(future))
+        if ref is None or future.done():
+            return False
+        self._ray.cancel(ref, force=True)
+        return True
+
+    def shutdown(self) -> None:
+        if self._own:
+            self._ray.shutdown()
+
+
+def make_executor(name: str, address: str | None = None, workers: int | None = None) -> Executor:
+    """``local`` (default) or ``ray``; ``ValueError`` for any other name."""
+    if name == "local":
+        return LocalExecutor(workers)
+    if name == "ray":
+        return RayExecutor(address, num_cpus=workers)
+    raise ValueError(f"unknown executor {name!r}; choose local or ray")
