@@ -64,9 +64,34 @@ def _cmd_run(args: argparse.Namespace) -> int:
     overrides = _parse_sets(args.set)
     if args.controller is not None:
         overrides["controller"] = args.controller
-    fn = scenarios.load(args.scenario)
-    result = fn(overrides=overrides, seed=args.seed)
-    _print(result, args.json)
+    if not args.record:
+        result = scenarios.load(args.scenario)(overrides=overrides, seed=args.seed)
+        _print(result, args.json)
+        return 0
+    from sim.runs.execute import execute
+    from sim.runs.export import FORMATS, write
+    from sim.runs.spec import RunSpec
+
+    for path in args.record:
+        if not path.endswith(FORMATS):
+            raise ValueError(f"--record: the file must end in one of {', '.join(FORMATS)}: {path}")
+    controller = overrides.pop("controller", None)
+    spec = RunSpec.model_validate(
+        {
+            "scenario": args.scenario,
+            "controller": controller,
+            "overrides": overrides,
+            "seed": args.seed,
+        }
+    ).check()
+    res = execute(spec, record_hz=args.record_hz)
+    if res.status != "done" or res.summary is None:
+        raise ValueError(f"the run failed: {res.error}")
+    if res.telemetry is None:
+        raise ValueError(f"{args.scenario} drives no twin: nothing to record")
+    for path in args.record:
+        write(path, res.telemetry, title=f"{args.scenario} seed {args.seed}")
+    _print(res.summary, args.json)
     return 0
 
 
@@ -190,6 +215,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--controller", choices=["adaptive", "impedance"], default=None)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     r.add_argument("--list-keys", action="store_true", help="list the keys --set accepts")
+    r.add_argument(
+        "--record",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="record the run's telemetry to FILE (.npz, .csv, .mcap or .png; repeatable)",
+    )
+    r.add_argument("--record-hz", type=float, default=100.0, help="record rate (default 100 Hz)")
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("compare", help="Fig. 6: impedance vs contact-adaptive for several K_f z")

@@ -30,8 +30,9 @@ the detected screw origin, which carries the vision error.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import mujoco
 import numpy as np
@@ -136,6 +137,8 @@ class Twin:
     """The whole cell, stepped by the caller. See the module docstring for the tick."""
 
     MAX_EVENTS = 200
+    #: called with each new Twin at the end of its construction (``sim.runs.record``)
+    on_create: ClassVar[list[Callable[[Twin], None]]] = []
 
     #: the start-up tare begins at this tick (the controller has settled at home by then)
     TARE_START = 50
@@ -147,7 +150,11 @@ class Twin:
         check_gains(self.config.controller, self.config.planner.kf_S)
         self._configured = self.config  # what reset() returns to (live gain changes undone)
         self.seed = seed
+        #: called with the twin after each tick (a recorder); kept across ``reset``
+        self.observers: list[Callable[[Twin], None]] = []
         self._build(seed)
+        for hook in list(Twin.on_create):
+            hook(self)
 
     # ------------------------------------------------------------------ construction
     def _build(self, seed: int) -> None:
@@ -449,8 +456,11 @@ class Twin:
 
     def advance(self, n: int = 1) -> None:
         """Advance n ticks without building a snapshot (headless runs)."""
+        observers = self.observers
         for _ in range(n):
             self._tick_once()
+            for obs in observers:
+                obs(self)
         self._snapshot = None
 
     def _tick_once(self) -> None:

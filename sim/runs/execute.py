@@ -16,7 +16,7 @@ import time
 from importlib import metadata
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from sim.runs.spec import RunSpec
 
@@ -48,17 +48,28 @@ class RunResult(BaseModel):
     sim_time_s: float | None = None
     versions: dict[str, str]
     worker: str
+    #: the run's telemetry (:mod:`sim.runs.record` blob) when recorded; not in its JSON
+    telemetry: bytes | None = Field(None, exclude=True, repr=False)
 
 
-def execute(spec: RunSpec | dict[str, Any]) -> RunResult:
-    """Run ``spec``'s scenario headless here; never raises for a failure of the run itself."""
+def execute(spec: RunSpec | dict[str, Any], record_hz: float | None = None) -> RunResult:
+    """Run ``spec``'s scenario headless here; never raises for a failure of the run itself.
+    ``record_hz``: record the twin's telemetry at this rate (``RunResult.telemetry``)."""
     from sim import scenarios
+    from sim.runs.record import recording
 
     spec = RunSpec.model_validate(spec)
     wall0 = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
+    blob: bytes | None = None
     try:
-        summary = scenarios.load(spec.scenario)(overrides=spec.scenario_overrides(), seed=spec.seed)
+        fn = scenarios.load(spec.scenario)
+        if record_hz is None:
+            summary = fn(overrides=spec.scenario_overrides(), seed=spec.seed)
+        else:
+            with recording(record_hz) as rec:
+                summary = fn(overrides=spec.scenario_overrides(), seed=spec.seed)
+            blob = rec.to_npz() if rec.rows else None
     except Exception as exc:  # a failed run is a result, recorded with its cause
         return RunResult(
             spec=spec,
@@ -77,6 +88,7 @@ def execute(spec: RunSpec | dict[str, Any]) -> RunResult:
         sim_time_s=float(sim_t) if isinstance(sim_t, int | float) else None,
         versions=versions(),
         worker=worker,
+        telemetry=blob,
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -78,6 +79,7 @@ def test_screw_physics_lists_its_keys() -> None:
         (["compare", "--kf", "0,-1"], "K_f z values must be > 0"),
         (["sweep", "two-screws", "--seeds", "0"], "--seeds must be >= 1"),
         (["sweep", "insert", "--grid", "nokey=1,2"], "overrides.nokey"),
+        (["run", "insert", "--record", "out.txt"], "--record: the file must end in one of"),
         (["sweep", "insert", "--grid", "kf_z=0.001,-1"], "overrides.kf_z"),
         (["sweep", "insert", "--grid", "kf_z"], "--grid expects KEY=V1,V2"),
         (["sweep", "insert", "--grid", "seed=0", "--executor", "dask"], "invalid choice"),
@@ -96,3 +98,17 @@ def test_list_keys() -> None:
     assert p.returncode == 0
     assert "world.table.tilt_deg = 0.0" in p.stdout
     assert "kf_z -> planner.kf_S.2" in p.stdout
+
+
+def test_run_records_its_telemetry_to_csv_and_mcap(tmp_path: Path) -> None:
+    csv_path, mcap_path = tmp_path / "insert.csv", tmp_path / "insert.mcap"
+    p = _run(
+        "run", "insert", "--json", "--set", "tail_s=0.3",
+        "--record", str(csv_path), "--record", str(mcap_path), "--record-hz", "50",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    lines = csv_path.read_text(encoding="utf-8").splitlines()
+    assert lines[0].startswith("t [s],q.0 [rad]")
+    assert abs((len(lines) - 1) - summary["sim_time_s"] * 50) <= 2
+    assert mcap_path.read_bytes()[:8] == b"\x89MCAP0\r\n"
