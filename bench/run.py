@@ -81,10 +81,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="bench.json")
     p.add_argument("--ticks", type=int, default=5000)
     p.add_argument("--no-live", action="store_true")
+    p.add_argument("--no-runs", action="store_true", help="skip the scripted-run figures")
     args = p.parse_args(argv)
     result: dict[str, object] = {"headless": headless(args.ticks)}
     result.update(result["headless"])  # type: ignore[arg-type]
     result["tick_profile"] = tick_profile()
+    if not args.no_runs:
+        from bench.runs import run_runs_bench
+
+        result.update(run_runs_bench())
     if not args.no_live:
         try:
             from bench.live import run_live_bench

@@ -4,7 +4,9 @@
 dropped; a running one is stopped: its worker process is terminated), ``shutdown()``.
 
 * :class:`LocalExecutor`: a local process pool (pebble's ``ProcessPool``, one worker per core by
-  default). Workers are fresh processes, so a run never shares the live twin's thread or GIL.
+  default). Workers are fresh processes, so a run never shares the live twin's thread or GIL,
+  and they run at a lower CPU priority (``nice`` 10 by default), so that a live twin serving
+  beside them keeps its real-time pace.
 * :class:`RayExecutor`: a Ray cluster (``address`` or ``$COTWIN_RAY_ADDRESS``; ``"local"`` starts
   one in this process, as a test does) for when one machine is not enough: ``ray start --head``
   on one machine, ``ray start --address HEAD:6379`` on the others. Needs ``pip install .[ray]``.
@@ -37,11 +39,13 @@ class LocalExecutor:
 
     name = "local"
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, nice: int = 10) -> None:
         from pebble import ProcessPool
 
         self.workers = max(1, workers or os.cpu_count() or 1)
-        self._pool = ProcessPool(max_workers=self.workers)
+        self._pool = ProcessPool(
+            max_workers=self.workers, initializer=_lower_priority, initargs=(nice,)
+        )
 
     def submit(self, spec: RunSpec) -> Future[RunResult]:
         fut: Future[RunResult] = self._pool.schedule(execute, args=(spec.model_dump(),))
@@ -53,6 +57,12 @@ class LocalExecutor:
     def shutdown(self) -> None:
         self._pool.stop()
         self._pool.join()
+
+
+def _lower_priority(nice: int) -> None:
+    """Pool worker start-up: yield the CPU to the live twin (POSIX ``nice``)."""
+    if nice > 0 and hasattr(os, "nice"):
+        os.nice(nice)
 
 
 class RayExecutor:
