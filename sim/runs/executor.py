@@ -1,7 +1,8 @@
 """Where runs execute: one small interface, two implementations used for real.
 
-``Executor.submit(spec) -> Future[RunResult]``, ``cancel(future) -> bool`` (a queued run is
-dropped; a running one is stopped: its worker process is terminated), ``shutdown()``.
+``Executor.submit(spec, record_hz=None) -> Future[RunResult]`` (``record_hz``: record the run's
+telemetry), ``cancel(future) -> bool`` (a queued run is dropped; a running one is stopped: its
+worker process is terminated), ``shutdown()``.
 
 * :class:`LocalExecutor`: a local process pool (pebble's ``ProcessPool``, one worker per core by
   default). Workers are fresh processes, so a run never shares the live twin's thread or GIL,
@@ -27,7 +28,7 @@ from sim.runs.spec import RunSpec
 class Executor(Protocol):
     name: str
 
-    def submit(self, spec: RunSpec) -> Future[RunResult]: ...
+    def submit(self, spec: RunSpec, record_hz: float | None = None) -> Future[RunResult]: ...
 
     def cancel(self, future: Future[RunResult]) -> bool: ...
 
@@ -47,8 +48,9 @@ class LocalExecutor:
             max_workers=self.workers, initializer=_lower_priority, initargs=(nice,)
         )
 
-    def submit(self, spec: RunSpec) -> Future[RunResult]:
-        fut: Future[RunResult] = self._pool.schedule(execute, args=(spec.model_dump(),))
+    def submit(self, spec: RunSpec, record_hz: float | None = None) -> Future[RunResult]:
+        args = (spec.model_dump(), record_hz)
+        fut: Future[RunResult] = self._pool.schedule(execute, args=args)
         return fut
 
     def cancel(self, future: Future[RunResult]) -> bool:
@@ -88,8 +90,8 @@ class RayExecutor:
         self._task = ray.remote(num_cpus=1, max_retries=0)(execute)
         self._refs: dict[int, Any] = {}
 
-    def submit(self, spec: RunSpec) -> Future[RunResult]:
-        ref = self._task.remote(spec.model_dump())
+    def submit(self, spec: RunSpec, record_hz: float | None = None) -> Future[RunResult]:
+        ref = self._task.remote(spec.model_dump(), record_hz)
         fut: Future[RunResult] = ref.future()
         self._refs[id(fut)] = ref
         fut.add_done_callback(lambda f: self._refs.pop(id(f), None))

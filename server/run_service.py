@@ -1,0 +1,207 @@
+"""Scripted runs for the server: submitted over REST, executed in worker processes (never in
+the live twin's thread), recorded in the store (:mod:`server.run_records`).
+
+``RunService.submit(spec)`` writes the run as ``queued`` and hands it to an executor (the local
+pool by default, Ray for a sweep that asks for it); a monitor thread marks it ``running`` when a
+worker takes it; the future's callback stores the summary, the telemetry and the final status.
+``cancel`` stops a queued or running run (its worker is terminated); at shutdown every unfinished
+run is marked ``aborted``. Listeners (the WebSocket hub) get ``{"type": "run", "id", "status",
+"progress", "sweep_id"}`` on each change.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any
+
+from server.run_records import RunRecords
+from sim.runs.execute import RunResult
+from sim.runs.executor import Executor, make_executor
+from sim.runs.spec import RunSpec, SweepSpec
+from sim.runs.summary import summarise
+
+log = logging.getLogger("cotwin.runs")
+
+Listener = Callable[[dict[str, Any]], None]
+
+
+class RunConflict(ValueError):
+    """The run's state does not allow the request (it has finished, or is a live session)."""
+
+    status_code = 409
+
+
+class RunService:
+    def __init__(self, records: RunRecords, workers: int | None = None) -> None:
+        self.records = records
+        self.workers = workers
+        self._executors: dict[str, Executor] = {}
+        self._futures: dict[int, tuple[Future[RunResult], Executor, int | None]] = {}
+        self._lock = threading.Lock()
+        self.listeners: list[Listener] = []
+        self._stop = threading.Event()
+        self._monitor = threading.Thread(target=self._watch, name="cotwin-runs", daemon=True)
+        self._monitor.start()
+
+    def executor(self, name: str = "local") -> Executor:
+        with self._lock:
+            ex = self._executors.get(name)
+            if ex is None:
+                ex = make_executor(name, workers=self.workers)
+                self._executors[name] = ex
+            return ex
+
+    # ------------------------------------------------------------------ commands
+    def submit(
+        self,
+        spec: RunSpec,
+        record_hz: float | None = 100.0,
+        sweep_id: int | None = None,
+        executor: str = "local",
+    ) -> int:
+        """Queue one run; its id. ``spec`` must already be checked (``spec.check()``)."""
+        ex = self.executor(executor)
+        run_id = self.records.create(spec.model_dump(mode="json"), record_hz, sweep_id)
+        fut = ex.submit(spec, record_hz)
+        with self._lock:
+            self._futures[run_id] = (fut, ex, sweep_id)
+        if executor != "local":
+            self.records.set_running(run_id)  # accepted by the cluster
+        fut.add_done_callback(functools.partial(self._finished, run_id))
+        self._notify(run_id, "queued", 0.0, sweep_id)
+        return run_id
+
+    def sweep(
+        self, spec: SweepSpec, executor: str = "local", record_hz: float | None = None
+    ) -> dict[str, Any]:
+        """Queue every run of a sweep: ``{id, runs: [run ids]}``."""
+        runs = spec.expand()
+        self.executor(executor)  # an executor that cannot start fails before anything is written
+        sweep_id = self.records.create_sweep(spec.scenario, executor, spec.model_dump(mode="json"))
+        ids = [self.submit(r, record_hz, sweep_id, executor) for r in runs]
+        return {"id": sweep_id, "runs": ids}
+
+    def cancel(self, run_id: int) -> None:
+        with self._lock:
+            entry = self._futures.get(run_id)
+        row = self.records.get(run_id)
+        if row is None:
+            raise KeyError(run_id)
+        if row["scenario"] == "live":
+            raise RunConflict("a live session is ended by a reset or by stopping the server")
+        if entry is None or row["status"] not in ("queued", "running"):
+            raise RunConflict(f"run {run_id} is {row['status']}: nothing to cancel")
+        fut, ex, sweep_id = entry
+        self.records.fail(run_id, "cancelled", "cancelled by a client")
+        ex.cancel(fut)
+        self._notify(run_id, "cancelled", None, sweep_id)
+
+    def delete(self, run_id: int) -> None:
+        row = self.records.get(run_id)
+        if row is None:
+            raise KeyError(run_id)
+        if row["scenario"] == "live":
+            raise RunConflict("a live session's record is kept; only scripted runs are deleted")
+        if row["status"] in ("queued", "running"):
+            self.cancel(run_id)
+        self.records.delete(run_id)
+
+    def sweep_status(self, sweep_id: int) -> dict[str, Any] | None:
+        head = self.records.sweep(sweep_id)
+        if head is None:
+            return None
+        rows = list(reversed(self.records.query(sweep_id=sweep_id, limit=10_000)))
+        results = [_as_result(r) for r in rows if r["status"] in ("done", "failed")]
+        spec = head["spec"]
+        varied = list(spec.get("grid", {})) + sorted({k for c in spec.get("cases", []) for k in c})
+        finished = sum(1 for r in rows if r["status"] not in ("queued", "running"))
+        return {
+            **head,
+            "status": "done" if finished == len(rows) else "running",
+            "progress": finished / len(rows) if rows else 1.0,
+            "runs": rows,
+            "summary": summarise(results, varied),
+        }
+
+    def shutdown(self) -> None:
+        self._stop.set()
+        with self._lock:
+            pending = list(self._futures.items())
+            executors = list(self._executors.values())
+        for run_id, (fut, ex, _sweep) in pending:
+            if not fut.done():
+                self.records.fail(run_id, "aborted", "the server stopped")
+                ex.cancel(fut)
+        for ex in executors:
+            try:
+                ex.shutdown()
+            except Exception:  # shutting down: log and go on with the others
+                log.exception("executor %s did not shut down cleanly", ex.name)
+
+    # ------------------------------------------------------------------ internals
+    def _finished(self, run_id: int, fut: Future[RunResult]) -> None:
+        with self._lock:
+            entry = self._futures.pop(run_id, None)
+        sweep_id = entry[2] if entry else None
+        if fut.cancelled():
+            return
+        try:
+            res = RunResult.model_validate(fut.result())
+        except Exception as exc:  # the worker died (killed, out of memory): a failed run
+            log.warning("run %s: worker failed: %s", run_id, exc)
+            if self.records.fail(run_id, "failed", f"worker failed: {type(exc).__name__}: {exc}"):
+                self._notify(run_id, "failed", 1.0, sweep_id)
+            return
+        if self.records.finish(run_id, res.model_dump(mode="json"), res.telemetry):
+            self._notify(run_id, "done" if res.status == "done" else "failed", 1.0, sweep_id)
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.2):
+            with self._lock:
+                items = list(self._futures.items())
+            for run_id, (fut, _ex, sweep_id) in items:
+                if fut.running():
+                    row = self.records.get(run_id)
+                    if row is not None and row["status"] == "queued":
+                        self.records.set_running(run_id)
+                        self._notify(run_id, "running", 0.0, sweep_id)
+
+    def _notify(
+        self, run_id: int, status: str, progress: float | None, sweep_id: int | None
+    ) -> None:
+        msg = {
+            "type": "run",
+            "id": run_id,
+            "status": status,
+            "progress": progress,
+            "sweep_id": sweep_id,
+        }
+        for fn in list(self.listeners):
+            try:
+                fn(msg)
+            except Exception:  # a listener's failure never stops the runs
+                log.exception("run listener failed")
+
+
+def _as_result(row: dict[str, Any]) -> RunResult:
+    spec = RunSpec(
+        scenario=row["scenario"],
+        controller=row["controller"],
+        overrides=row["overrides"],
+        seed=row["seed"],
+        tags=tuple(row["tags"]),
+    )
+    return RunResult(
+        spec=spec,
+        status="done" if row["status"] == "done" else "failed",
+        summary=row["summary"],
+        error=row["error"],
+        wall_time_s=row["wall_time_s"] or 0.0,
+        sim_time_s=row["sim_time_s"],
+        versions=row["versions"],
+        worker="",
+    )
