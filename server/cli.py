@@ -4,6 +4,7 @@
     cotwin compare [--json] [--plot FILE.png] [--kf 0.001,0.003,...]
     cotwin sweep SCENARIO [--seeds 20] [--grid KEY=V1,V2 ...] [--controller C] [--workers N]
                  [--executor local|ray] [--address HOST:PORT] [--json] [--set KEY=VALUE ...]
+    cotwin runs submit|list|show|cancel|export ...   (see server/cli_runs.py)
     cotwin serve [--host 127.0.0.1] [--port 8000] [--viser-port 8080] [--speed 1.0]
 
 ``run`` and ``compare`` are headless (no server, no web imports): one JSON object on stdout with
@@ -254,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--json", action="store_true")
     w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     w.set_defaults(func=_cmd_sweep)
+
+    from server.cli_runs import add_parser as add_runs
+
+    add_runs(sub, SET_HELP)
 
     s = sub.add_parser("serve", help="the live twin: GUI, REST, WebSocket, 3D view")
     s.add_argument("--host", default="127.0.0.1")

@@ -112,3 +112,25 @@ def test_run_records_its_telemetry_to_csv_and_mcap(tmp_path: Path) -> None:
     assert lines[0].startswith("t [s],q.0 [rad]")
     assert abs((len(lines) - 1) - summary["sim_time_s"] * 50) <= 2
     assert mcap_path.read_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def test_runs_against_a_local_store(tmp_path: Path) -> None:
+    """CLI parity (issue 12): submit executes and records a run; list, show and export read it
+    back; a bad key exits 2 naming it, and nothing is recorded for it."""
+    db = str(tmp_path / "runs.db")
+    p = _run("runs", "--db", db, "submit", "insert", "--set", "tail_s=0.3", "--tag", "cli")
+    assert p.returncode == 0, p.stderr
+    run = json.loads(p.stdout)
+    assert run["status"] == "done" and run["summary"]["screw_seated"] is True
+    assert run["overrides"] == {"tail_s": 0.3} and run["tags"] == ["cli"]
+    listed = json.loads(_run("runs", "--db", db, "list", "--tag", "cli").stdout)
+    assert [r["id"] for r in listed] == [run["id"]]
+    shown = json.loads(_run("runs", "--db", db, "show", str(run["id"])).stdout)
+    assert shown["summary"] == run["summary"]
+    out = tmp_path / "r.csv"
+    p = _run("runs", "--db", db, "export", str(run["id"]), "--format", "csv", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert out.read_text(encoding="utf-8").startswith("t [s],")
+    bad = _run("runs", "--db", db, "submit", "insert", "--set", "nokey=1")
+    assert bad.returncode == 2 and "overrides.nokey" in bad.stderr and "Traceback" not in bad.stderr
+    assert len(json.loads(_run("runs", "--db", db, "list").stdout)) == 1

@@ -1,0 +1,274 @@
+"""Scripted runs and sweeps over REST (issue 12): create, get, cancel, delete, export; sweeps.
+
+``POST /api/runs`` → 201 ``{id, status: "queued"}``; the run executes in a worker process and
+``GET /api/runs/{id}`` shows its ``status`` (``queued|running|done|failed|cancelled|aborted``),
+``progress`` (0 or 1 for one run), ``summary`` (what ``cotwin run --json`` prints), config used,
+seed, versions, wall and sim time. Exports of a recorded run: ``/export.csv``, ``/export.mcap``,
+``/summary.png``. ``POST /api/sweeps`` → 201 ``{id, runs}``; ``GET /api/sweeps/{id}`` with its
+runs and summary table. The list, ``GET /api/runs``, is in :mod:`server.api.runs`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, Path, Request, Response
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from server.auth import authorise
+from server.errors import ApiError, field_path
+from server.run_service import RunConflict, RunService
+from sim.runs.spec import MAX_SEED, Controller, RunSpec, Scalar, SpecError, SweepSpec
+
+router = APIRouter(tags=["runs"])
+RunId = Path(ge=1, le=2**62, description="the run's id")
+
+
+class RunCreate(BaseModel):
+    """A run: scenario + controller + overrides + seed (validated like ``--set``)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"scenario": "insert", "controller": "adaptive", "overrides": {"kf_z": 0.003},
+                 "seed": 0}
+            ]
+        },
+    )  # fmt: skip
+
+    scenario: str
+    controller: Controller | None = None
+    overrides: dict[str, Scalar] = Field(default_factory=dict)
+    seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
+    tags: list[str] = Field(default_factory=list, max_length=16)
+    record_hz: float | None = Field(100.0, ge=1.0, le=1000.0, description="telemetry rate")
+
+
+class RunCreated(BaseModel):
+    id: int
+    status: Literal["queued"]
+
+
+class RunOut(BaseModel):
+    id: int
+    scenario: str
+    controller: str | None
+    overrides: dict[str, Any]
+    seed: int | None
+    tags: list[str]
+    status: Literal["queued", "running", "done", "failed", "cancelled", "aborted"]
+    progress: float | None
+    summary: dict[str, Any] | None
+    error: str | None
+    started_at: float
+    ended_at: float | None
+    wall_time_s: float | None
+    sim_time_s: float | None
+    versions: dict[str, Any]
+    sweep_id: int | None
+    record_hz: float | None
+
+
+class SweepCreate(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"scenario": "insert", "grid": {"kf_z": [0.001, 0.003], "seed": [0, 1]},
+                 "executor": "local"}
+            ]
+        },
+    )  # fmt: skip
+
+    scenario: str
+    controller: Controller | None = None
+    overrides: dict[str, Scalar] = Field(default_factory=dict)
+    seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
+    grid: dict[str, list[Scalar]] = Field(default_factory=dict)
+    cases: list[dict[str, Scalar]] = Field(default_factory=list, max_length=1000)
+    tags: list[str] = Field(default_factory=list, max_length=16)
+    executor: Literal["local", "ray"] = "local"
+    record_hz: float | None = Field(None, ge=1.0, le=1000.0)
+
+
+class SweepCreated(BaseModel):
+    id: int
+    runs: list[int]
+
+
+class SweepOut(BaseModel):
+    id: int
+    created_at: float
+    scenario: str
+    executor: str
+    spec: dict[str, Any]
+    status: Literal["running", "done"]
+    progress: float
+    runs: list[RunOut]
+    summary: dict[str, Any]
+
+
+def get_service(request: Request) -> RunService:
+    svc: RunService | None = getattr(request.app.state, "run_service", None)
+    if svc is None:
+        raise ApiError(404, [{"loc": [], "msg": "the run store is disabled", "type": "not_found"}])
+    return svc
+
+
+def _spec_error(exc: SpecError) -> ApiError:
+    return ApiError(422, [{"loc": ["body", *field_path(exc.field)], "msg": exc.reason,
+                           "type": "value_error"}])  # fmt: skip
+
+
+def _missing(run_id: int, what: str = "run") -> ApiError:
+    return ApiError(404, [{"loc": ["path", "run_id"], "msg": f"no such {what} {run_id}",
+                           "type": "not_found"}])  # fmt: skip
+
+
+def _conflict(exc: RunConflict) -> ApiError:
+    return ApiError(409, [{"loc": [], "msg": str(exc), "type": "conflict"}])
+
+
+_OPERATOR = [Depends(authorise("operator"))]
+_VIEWER = [Depends(authorise("viewer"))]
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    404: {"description": "no such run, or the store is disabled"},
+    409: {"description": "the run's state does not allow it"},
+    422: {"description": "a bad spec: the key and the reason"},
+}
+
+
+@router.post(
+    "/api/runs", status_code=201, response_model=RunCreated, dependencies=_OPERATOR,
+    responses=_ERRORS,
+)  # fmt: skip
+async def create_run(body: RunCreate, svc: RunService = Depends(get_service)) -> dict[str, Any]:
+    """Queue a headless run in a worker process (never in the live twin's thread)."""
+    fields = body.model_dump(exclude={"record_hz"})
+    try:
+        spec = RunSpec.model_validate(fields).check()
+    except SpecError as exc:
+        raise _spec_error(exc) from None
+    except ValidationError as exc:  # pragma: no cover - the body model already checked it
+        raise ApiError(422, [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]) from None
+    run_id = await asyncio.to_thread(svc.submit, spec, body.record_hz)
+    return {"id": run_id, "status": "queued"}
+
+
+@router.get("/api/runs/{run_id}", response_model=RunOut, dependencies=_VIEWER, responses=_ERRORS)
+async def get_run(run_id: int = RunId, svc: RunService = Depends(get_service)) -> dict[str, Any]:
+    row = await asyncio.to_thread(svc.records.get, run_id)
+    if row is None:
+        raise _missing(run_id)
+    return row
+
+
+@router.post(
+    "/api/runs/{run_id}/cancel", response_model=RunOut, dependencies=_OPERATOR, responses=_ERRORS
+)
+async def cancel_run(run_id: int = RunId, svc: RunService = Depends(get_service)) -> dict[str, Any]:
+    try:
+        await asyncio.to_thread(svc.cancel, run_id)
+    except KeyError:
+        raise _missing(run_id) from None
+    except RunConflict as exc:
+        raise _conflict(exc) from None
+    row = await asyncio.to_thread(svc.records.get, run_id)
+    assert row is not None
+    return row
+
+
+@router.delete("/api/runs/{run_id}", status_code=204, dependencies=_OPERATOR, responses=_ERRORS)
+async def delete_run(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
+    try:
+        await asyncio.to_thread(svc.delete, run_id)
+    except KeyError:
+        raise _missing(run_id) from None
+    except RunConflict as exc:
+        raise _conflict(exc) from None
+    return Response(status_code=204)
+
+
+async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, Any]]:
+    from sim.runs.record import load
+
+    row = await asyncio.to_thread(svc.records.get, run_id)
+    if row is None:
+        raise _missing(run_id)
+    blob = await asyncio.to_thread(svc.records.telemetry, run_id)
+    if blob is None:
+        msg = f"run {run_id} has no recorded telemetry (status {row['status']})"
+        raise ApiError(404, [{"loc": ["path", "run_id"], "msg": msg, "type": "not_found"}])
+    cols, meta = await asyncio.to_thread(load, blob)
+    return cols, meta, row
+
+
+_FILES = {**_ERRORS, 200: {"description": "the file"}}
+
+
+@router.get("/api/runs/{run_id}/export.csv", dependencies=_VIEWER, responses=_FILES)
+async def export_csv(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
+    """One row per sample, a header ``name [unit]`` (frames and units: ``sim.runs.record``)."""
+    from sim.runs.export import to_csv
+
+    cols, meta, _row = await _telemetry(svc, run_id)
+    text = await asyncio.to_thread(to_csv, cols, meta)
+    disp = {"Content-Disposition": f'attachment; filename="cotwin-run-{run_id}.csv"'}
+    return Response(text, media_type="text/csv; charset=utf-8", headers=disp)
+
+
+@router.get("/api/runs/{run_id}/export.mcap", dependencies=_VIEWER, responses=_FILES)
+async def export_mcap(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
+    """MCAP with JSON-schema channels (Foxglove opens and plots it)."""
+    from sim.runs.export import to_mcap
+
+    cols, meta, _row = await _telemetry(svc, run_id)
+    data = await asyncio.to_thread(to_mcap, cols, meta)
+    disp = {"Content-Disposition": f'attachment; filename="cotwin-run-{run_id}.mcap"'}
+    return Response(data, media_type="application/octet-stream", headers=disp)
+
+
+@router.get("/api/runs/{run_id}/summary.png", dependencies=_VIEWER, responses=_FILES)
+async def summary_png(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
+    """Forces, E and screw depth over time, like the paper's figures."""
+    from sim.runs.export import to_png
+
+    cols, _meta, row = await _telemetry(svc, run_id)
+    title = f"run {run_id}: {row['scenario']} {row['controller'] or ''} seed {row['seed']}"
+    data = await asyncio.to_thread(to_png, cols, title)
+    return Response(data, media_type="image/png")
+
+
+@router.post(
+    "/api/sweeps", status_code=201, response_model=SweepCreated, dependencies=_OPERATOR,
+    responses=_ERRORS,
+)  # fmt: skip
+async def create_sweep(body: SweepCreate, svc: RunService = Depends(get_service)) -> Any:
+    """Queue a grid (or list) of runs as one sweep, on the local pool or on Ray."""
+    fields = body.model_dump(exclude={"executor", "record_hz"})
+    try:
+        spec = SweepSpec.model_validate(fields)
+        spec.expand()
+    except SpecError as exc:
+        raise _spec_error(exc) from None
+    try:
+        return await asyncio.to_thread(svc.sweep, spec, body.executor, body.record_hz)
+    except ValueError as exc:  # the executor could not start (Ray missing or unreachable)
+        raise ApiError(
+            422, [{"loc": ["body", "executor"], "msg": str(exc), "type": "value_error"}]
+        ) from None
+
+
+@router.get(
+    "/api/sweeps/{sweep_id}", response_model=SweepOut, dependencies=_VIEWER, responses=_ERRORS
+)
+async def get_sweep(
+    sweep_id: int = Path(ge=1, le=2**62), svc: RunService = Depends(get_service)
+) -> Any:
+    out = await asyncio.to_thread(svc.sweep_status, sweep_id)
+    if out is None:
+        raise ApiError(404, [{"loc": ["path", "sweep_id"], "msg": f"no such sweep {sweep_id}",
+                              "type": "not_found"}])  # fmt: skip
+    return out
