@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, Path, Request, Response
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from server.auth import authorise
@@ -206,6 +206,56 @@ async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, 
 
 
 _FILES = {**_ERRORS, 200: {"description": "the file"}}
+
+
+@router.get("/api/scenarios", dependencies=_VIEWER)
+def list_scenarios() -> list[dict[str, Any]]:
+    """The scenarios a run can name, with the keys each reads itself (besides the cell config's
+    dotted keys; ``screw-physics`` takes ``rig.*``, ``screw.*``, ``drill.*`` only)."""
+    from sim import scenarios
+
+    return [
+        {"name": name, "own_keys": sorted(scenarios.own_keys(name)),
+         "controller": name != "screw-physics"}
+        for name in sorted(scenarios.REGISTRY)
+    ]  # fmt: skip
+
+
+@router.get("/api/runs/{run_id}/telemetry", dependencies=_VIEWER, responses=_ERRORS)
+async def telemetry_columns(
+    run_id: int = RunId,
+    columns: str = Query("t,F_ext_T.z", max_length=2000, description="comma-separated names"),
+    max_points: int = Query(2000, ge=10, le=20000),
+    svc: RunService = Depends(get_service),
+) -> dict[str, Any]:
+    """Recorded columns as JSON arrays (every k-th sample, at most ``max_points``; the raw
+    samples, not filtered). Names and units: ``GET /api/runs/{id}/telemetry?columns=`` lists
+    them under ``available``; NaN (no screw engaged) is null."""
+    import math
+
+    from sim.runs.record import COLUMNS
+
+    cols, meta, _row = await _telemetry(svc, run_id)
+    want = [c for c in columns.split(",") if c]
+    unknown = [c for c in want if c not in cols]
+    if unknown:
+        msg = f"unknown column(s) {', '.join(unknown)}"
+        raise ApiError(422, [{"loc": ["query", "columns"], "msg": msg, "type": "value_error"}])
+    n = len(cols["t"])
+    k = max(1, math.ceil(n / max_points))
+    out: dict[str, Any] = {
+        "run_id": run_id,
+        "samples": n,
+        "stride": k,
+        "rate_hz": meta.get("rate_hz"),
+        "units": {c: u for c, u in COLUMNS if c in want},
+        "available": [c for c, _ in COLUMNS],
+        "fsm_states": meta.get("fsm_states", []),
+        "columns": {
+            c: [None if not math.isfinite(v) else v for v in cols[c][::k].tolist()] for c in want
+        },
+    }
+    return out
 
 
 @router.get("/api/runs/{run_id}/export.csv", dependencies=_VIEWER, responses=_FILES)
