@@ -1,7 +1,7 @@
 // The Runs page: start a run or a sweep, list and filter runs (progress polled while any is
 // queued or running), open one (summary, its recorded F_ext^T z and |F_H| from the store,
 // downloads), compare several on one plot (Fig. 6 as a page), a sweep's table.
-// REST only: /api/runs, /api/sweeps, /api/scenarios (see server/api/jobs.py).
+// REST only: /api/runs, /api/sweeps, /api/scenarios (see server/api/scripted_runs.py).
 
 import uPlot from "/vendor/uplot/uPlot.esm.js";
 import { api, askToken, readFragmentToken, token } from "/src/access.js";
