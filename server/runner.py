@@ -34,6 +34,7 @@ from typing import Any, Protocol, TypeVar
 import numpy as np
 
 from server.events import EventTracker
+from server.memory import release_freed
 
 T = TypeVar("T")
 
@@ -72,6 +73,7 @@ class Frame:
     qvel: np.ndarray = field(default_factory=lambda: _EMPTY)
     mocap_pos: np.ndarray = field(default_factory=lambda: _EMPTY)
     mocap_quat: np.ndarray = field(default_factory=lambda: _EMPTY)
+    seed: int | None = None  # the twin's seed (the one its last reset used), if it has one
 
 
 class RunnerStopped(RuntimeError):
@@ -372,6 +374,7 @@ class SimRunner:
 
     def _reset(self, twin: TwinLike, seed: int | None) -> None:
         twin.reset(seed)
+        release_freed()  # the old cell's memory back to the OS (see server.memory)
         self._generation += 1
         self._error = None
         self._events = EventTracker()
@@ -410,6 +413,7 @@ class SimRunner:
             qvel=mj.qvel.copy() if mj is not None else _EMPTY,
             mocap_pos=mj.mocap_pos.copy() if mj is not None else _EMPTY,
             mocap_quat=mj.mocap_quat.copy() if mj is not None else _EMPTY,
+            seed=seed if isinstance(seed := getattr(twin, "seed", None), int) else None,
         )
         self._latest = frame
         for cb in self._subs:

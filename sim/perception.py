@@ -16,6 +16,7 @@ error reporting only: X_S itself comes from the depth data).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -101,7 +102,9 @@ class Perception:
             update={"sigma": cfg.tracker.sigma * ns, "sigma_body": cfg.tracker.sigma_body * ns,
                     "seed": seed + 2}
         )  # fmt: skip
-        self.tracker = SimulatedTracker(self._truth, tcfg)
+        # the provider closes over the operator, not self: no Perception ↔ tracker cycle, so an
+        # old cell is freed by reference counting the moment a reset replaces it
+        self.tracker = SimulatedTracker(operator_truth(operator), tcfg)
         self.hold = HoldDetector(cfg.hold)
         # The button board is found once, from the colour image, with the operator away.
         found = MarkerDetector(cfg.markers).locate(self.camera, world.data)
@@ -112,12 +115,6 @@ class Perception:
         for name in names:
             if name not in found:
                 self.last_error = f"marker {name} not found by the camera"
-
-    # ------------------------------------------------------------------ ground truth
-    def _truth(self, t: float) -> OperatorTruth:
-        op = self.operator
-        hand = HandTruth(op.wrist.copy(), op.palm_normal.copy(), op.hand_open, op.fingers.copy())
-        return OperatorTruth(root=op.root.copy(), facing=op.facing.copy(), right=hand)
 
     # ------------------------------------------------------------------ per tick
     def update(self, t: float) -> list[Any]:
@@ -200,3 +197,13 @@ class Perception:
             "buttons": dict(self.button_progress),
             "markers": self.markers,
         }
+
+
+def operator_truth(op: Operator) -> Callable[[float], OperatorTruth]:
+    """The tracker's ground truth: the simulated operator's pose at the time asked."""
+
+    def truth(t: float) -> OperatorTruth:
+        hand = HandTruth(op.wrist.copy(), op.palm_normal.copy(), op.hand_open, op.fingers.copy())
+        return OperatorTruth(root=op.root.copy(), facing=op.facing.copy(), right=hand)
+
+    return truth
