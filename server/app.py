@@ -66,9 +66,8 @@ class _StoreRecorder:
     def __call__(self, frame: Frame) -> None:
         if frame.generation != self.generation:
             self.generation = frame.generation
-            self.store.start_run(
-                frame.generation, seed=self.settings.seed, version=VERSION, source="live"
-            )
+            seed = self.settings.seed if frame.seed is None else frame.seed  # the seed used
+            self.store.start_run(frame.generation, seed=seed, version=VERSION, source="live")
         for ev in frame.events:
             kind = str(ev.get("kind") or ev.get("type") or ev.get("name") or "event")
             t = ev.get("t", ev.get("sim_time_s", frame.sim_time_s))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 from typing import Any
 
@@ -11,6 +12,9 @@ from server import auth, commands, errors
 from server.runner import SimRunner
 from server.schemas import CommandResult
 from server.store import RunStore
+
+#: the longest a command's reply waits for its record to be committed [s]
+ACK_WAIT_S = 2.0
 
 
 class CommandBus:
@@ -31,9 +35,9 @@ class CommandBus:
         try:
             result = await commands.execute(self.runner, name, args, prefix)
         except errors.ApiError as exc:
-            self._record(name, args, source, ok=False, error=exc.detail)
+            await self._record(name, args, source, ok=False, error=exc.detail)
             raise
-        self._record(name, args, source, ok=True, result=result.result)
+        await self._record(name, args, source, ok=True, result=result.result)
         return result
 
     async def run_raw(
@@ -64,14 +68,24 @@ class CommandBus:
             return False, {"status": exc.status, "detail": exc.detail}
         return True, result.model_dump(mode="json")
 
-    def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:
+    async def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:
+        """Record the command and wait (at most ``ACK_WAIT_S``) until the record is committed:
+        a command acknowledged to its client is on disk and survives a kill -9 (a late or
+        dropped record is counted in health's ``store``)."""
         if self.store is None or name == "get_gains":
             return
         frame = self.runner.latest
-        self.store.record_event(
+        written = self.store.record_event(
             frame.generation if frame is not None else 0,
             "command",
             {"name": name, "args": args.model_dump(mode="json"), "source": source, **outcome},
             sim_time_s=frame.sim_time_s if frame is not None else None,
             t_wall=time.time(),
+            wait=True,
         )
+        if written is None:  # pragma: no cover - wait=True always gives a future
+            return
+        try:
+            await asyncio.wait_for(asyncio.shield(asyncio.wrap_future(written)), ACK_WAIT_S)
+        except TimeoutError:
+            self.store.note_late_ack()

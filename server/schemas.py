@@ -184,6 +184,19 @@ class FaultInfo(BaseModel):
     values: dict[str, Any] = Field(default_factory=dict)
 
 
+class StoreHealth(BaseModel):
+    queue_depth: int = Field(description="records queued, not yet written")
+    lag_s: float = Field(description="age of the oldest record not yet committed [s] (0: none)")
+    written: int = Field(description="event rows written since start")
+    collapsed: int = Field(description="events counted as a repeat of an identical row")
+    truncated: int = Field(description="events cut to the bounded record size")
+    dropped: int = Field(description="writes dropped (queue full)")
+    failed: int = Field(description="event writes that failed (SQLite error)")
+    late_acks: int = Field(description="commands acknowledged before their record was committed")
+    aborted_at_start: int = Field(description="runs a dead server left open, marked aborted")
+    writer_alive: bool
+
+
 class HealthResponse(BaseModel):
     status: Literal["ok", "fault", "degraded"] = Field(
         description="ok; fault: a reflex is latched (POST /api/recover clears it); degraded: "
@@ -196,6 +209,7 @@ class HealthResponse(BaseModel):
     runner: RunnerStatus
     ws_clients: int
     run_id: int | None
+    store: StoreHealth | None = Field(None, description="the run store's lag; null: recording off")
 
 
 class InfoResponse(BaseModel):
@@ -224,6 +238,10 @@ class RunRecord(BaseModel):
     seed: int | None
     n_events: int
     meta: dict[str, Any]
+    status: Literal["open", "ended", "aborted"] = Field(
+        description="aborted: the server died with the run open (marked at the next start)"
+    )
+    end_cause: str | None = None
 
 
 class EventRecord(BaseModel):
@@ -232,4 +250,8 @@ class EventRecord(BaseModel):
     t_wall: float
     sim_time_s: float | None
     kind: str
-    data: dict[str, Any]
+    data: dict[str, Any] = Field(
+        description="the event, of bounded size (`_truncated: true` when it was cut)"
+    )
+    repeat: int = Field(1, description="occurrences of this identical event (collapsed)")
+    t_wall_last: float | None = Field(None, description="Unix time of the last repeat")

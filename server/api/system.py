@@ -40,6 +40,7 @@ def health(request: Request, runner: SimRunner = Depends(get_runner)) -> dict[st
         "runner": status,
         "ws_clients": len(request.app.state.hub.clients),
         "run_id": store.current_run_id if store is not None else None,
+        "store": store.stats() if store is not None else None,
     }
 
 
