@@ -43,6 +43,8 @@ from websockets.asyncio.client import ClientConnection, connect
 
 REPO = Path(__file__).resolve().parent.parent
 HOST = "127.0.0.1"
+#: the operator token of the bench's own server (unless COTWIN_OPERATOR_TOKEN is set)
+BENCH_TOKEN = "cotwin-bench-operator"
 
 
 def _free_port() -> int:
@@ -65,6 +67,9 @@ class _Server:
     def __init__(self, tmp: Path) -> None:
         self.port, self.viser_port = _free_port(), _free_port()
         env = {**os.environ, "COTWIN_DB": str(tmp / "bench.db"), "PYTHONUNBUFFERED": "1"}
+        env.setdefault("COTWIN_OPERATOR_TOKEN", BENCH_TOKEN)  # access control (issue 11)
+        env.setdefault("COTWIN_VIEWER_TOKEN", BENCH_TOKEN + "-viewer")
+        self.token = env["COTWIN_OPERATOR_TOKEN"]
         cmd = [sys.executable, "-m", "server.cli", "serve", "--host", HOST]
         cmd += ["--port", str(self.port), "--viser-port", str(self.viser_port)]
         self.log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed in stop()
@@ -72,7 +77,10 @@ class _Server:
             cmd, cwd=REPO, env=env, stdout=self.log, stderr=subprocess.STDOUT
         )
         self.url = f"http://{HOST}:{self.port}"
-        self.api = httpx.Client(base_url=self.url, timeout=10)
+        self.api = httpx.Client(
+            base_url=self.url, timeout=10, headers={"Authorization": f"Bearer {self.token}"}
+        )
+        self.ws_url = f"ws://{HOST}:{self.port}/ws?token={self.token}"
 
     def wait_ready(self, timeout: float = 90.0) -> None:
         end = time.monotonic() + timeout
@@ -187,7 +195,7 @@ async def _bench(
     clients = [_WsClient() for _ in range(n_ws)]
     sockets: list[ClientConnection] = []
     viser_counts = [0] * n_viser
-    ws_url = f"ws://{HOST}:{srv.port}/ws"
+    ws_url = srv.ws_url
     tasks = [asyncio.create_task(c.run(ws_url, stop, sockets)) for c in clients]
     vurl = f"ws://{HOST}:{srv.viser_port}"
     tasks += [

@@ -3,7 +3,9 @@
 Headless: the full loop of the twin (physics + estimator + contact-adaptive controller + planner
 + FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core.
 Live (when ``bench/live.py`` is present and ``--no-live`` is not given): a real server with
-WebSocket and viser clients on loopback.
+WebSocket and viser clients on loopback. Load (``bench/load.py``, unless ``--no-load``): a
+two-screw run driven while 50 WebSocket clients watch (10 never read), then the server's memory
+over 100 resets.
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="bench.json")
     p.add_argument("--ticks", type=int, default=5000)
     p.add_argument("--no-live", action="store_true")
+    p.add_argument("--no-load", action="store_true", help="skip bench/load.py (50 clients, resets)")
     args = p.parse_args(argv)
     result: dict[str, object] = {"headless": headless(args.ticks)}
     result.update(result["headless"])  # type: ignore[arg-type]
@@ -92,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
             print("bench: bench/live.py not available, live figures skipped", file=sys.stderr)
         else:
             result.update(run_live_bench())
+    if not args.no_live and not args.no_load:
+        from bench.load import run_load_bench
+
+        result.update(run_load_bench())
     text = json.dumps(result, indent=2, default=float)
     with open(args.out, "w") as f:
         f.write(text + "\n")
