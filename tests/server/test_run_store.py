@@ -215,8 +215,14 @@ def test_app_records_the_seed_used_commits_before_replying_and_reports_lag(
         runs = c.get("/api/runs", headers=OP_HEADERS).json()
         assert [(r["seed"], r["status"]) for r in runs] == [(7, "open"), (0, "ended")]
         c.post("/api/sim/reset", json={}, headers=OP_HEADERS)  # no seed: the twin keeps 7
+        for _ in range(20):  # no screw: each press is refused by the FSM the same way
+            assert c.post("/api/buttons/go", headers=OP_HEADERS).status_code == 200
         app.state.store.flush()
-        assert c.get("/api/runs", headers=OP_HEADERS).json()[0]["seed"] == 7
+        run = c.get("/api/runs", headers=OP_HEADERS).json()[0]
+        assert run["seed"] == 7
+        events = c.get(f"/api/runs/{run['id']}/events", headers=OP_HEADERS).json()
+        go = [e for e in events if e["kind"] == "command" and e["data"]["name"] == "go"]
+        assert [e["repeat"] for e in go] == [20]  # one row, counted
         health = c.get("/api/health")
         assert health.status_code == 200
         store = health.json()["store"]
