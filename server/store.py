@@ -204,12 +204,14 @@ class RunStore:
     def _write(self, con: sqlite3.Connection, batch: list[Any]) -> tuple[bool, bool]:
         """Apply and commit a batch: (stop asked, committed)."""
         n = sum(1 for it in batch if isinstance(it, tuple) and it[0] == "event")
+        before = self._current_run, dict(self._run_by_gen)
         try:
             stop = self._apply(con, batch)
             con.commit()
         except sqlite3.Error:
             log.exception("run store: a batch of %d events could not be written", n)
             con.rollback()
+            self._current_run, self._run_by_gen = before  # the runs it opened are gone too
             self._recent.clear()
             self._n["failed"] += n
             return any(it is _STOP for it in batch), False

@@ -8,6 +8,7 @@ import sqlite3
 import time
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
@@ -231,3 +232,29 @@ def test_app_records_the_seed_used_commits_before_replying_and_reports_lag(
         text = health.text
         assert str(db) not in text and "runs.db" not in text
         assert OPERATOR_TOKEN not in text and VIEWER_TOKEN not in text
+
+
+def test_a_failed_write_is_counted_and_the_writer_goes_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    store = RunStore(tmp_path / "runs.db")
+    store.start_run(0)
+    store.flush()
+    real_insert = store._insert_event
+    calls = {"n": 0}
+
+    def failing_once(*args: object) -> None:
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise sqlite3.OperationalError("disk I/O error")
+        real_insert(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(store, "_insert_event", failing_once)
+    lost = store.record_event(0, "e", {"i": 1}, wait=True)
+    assert lost is not None and lost.result(10) is False
+    kept = store.record_event(0, "e", {"i": 2}, wait=True)
+    assert kept is not None and kept.result(10) is True
+    stats = store.stats()
+    assert stats["failed"] == 1 and stats["writer_alive"] and stats["written"] == 1
+    assert [e["data"] for e in store.events(store.current_run_id or 0)] == [{"i": 2}]
+    store.close()
