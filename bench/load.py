@@ -43,6 +43,27 @@ def _rss_mb(pid: int) -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
+class _Counter:
+    """A reading client that only counts telemetry messages (no JSON parsing: the bench's own
+    CPU should go to receiving, so that the figure is the server's)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.recording = False
+        self.connected = False
+
+    async def run(self, url: str, stop: asyncio.Event) -> None:
+        async with connect(url, max_size=2**22, close_timeout=1) as ws:
+            self.connected = True
+            while not stop.is_set():
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                if self.recording and '"type":"telemetry"' in raw:
+                    self.count += 1
+
+
 async def _silent(url: str, stop: asyncio.Event, out: list[ClientConnection]) -> None:
     """Connect and never read: websockets stops reading the socket once 1 message is queued."""
     async with connect(url, max_queue=1, close_timeout=1) as ws:
@@ -97,37 +118,37 @@ async def _drive_two_screws(srv: _Server, probe: _WsClient, limit_s: float) -> d
 
 async def _loaded_run(srv: _Server, n_ws: int, n_silent: int, limit_s: float) -> dict[str, Any]:
     stop = asyncio.Event()
-    readers = [_WsClient() for _ in range(n_ws - n_silent)]
+    probe = _WsClient()  # parses every message: the driver follows its telemetry
+    counters = [_Counter() for _ in range(n_ws - n_silent - 1)]
     sockets: list[ClientConnection] = []
     silent: list[ClientConnection] = []
-    tasks = [asyncio.create_task(c.run(srv.ws_url, stop, sockets)) for c in readers]
+    tasks = [asyncio.create_task(probe.run(srv.ws_url, stop, sockets))]
+    tasks += [asyncio.create_task(c.run(srv.ws_url, stop)) for c in counters]
     tasks += [asyncio.create_task(_silent(srv.ws_url, stop, silent)) for _ in range(n_silent)]
     try:
         ok = await _until(
             lambda: (
-                len(sockets) == len(readers)
-                and len(silent) == n_silent
-                and all(c.last for c in readers)
+                bool(probe.last) and all(c.connected for c in counters) and len(silent) == n_silent
             ),
             30.0,
             0.05,
         )
         if not ok:
-            raise RuntimeError(f"clients did not connect: {len(sockets)} + {len(silent)}")
+            raise RuntimeError("the WebSocket clients did not all connect in time")
         await asyncio.sleep(1.0)  # settle
-        for c in readers:
+        for c in (probe, *counters):
             c.recording = True
         t_start = time.time()
-        run = await _drive_two_screws(srv, readers[0], limit_s)
-        for c in readers:
+        run = await _drive_two_screws(srv, probe, limit_s)
+        for c in (probe, *counters):
             c.recording = False
         window = time.time() - t_start
         health = await asyncio.to_thread(lambda: srv.api.get("/api/health").json())
     finally:
         stop.set()
         await asyncio.gather(*tasks, return_exceptions=True)
-    rates = [len(c.frames) / window for c in readers]
-    f = readers[0].frames
+    rates = [len(probe.frames) / window] + [c.count / window for c in counters]
+    f = probe.frames
     rtf = (f[-1][2] - f[0][2]) / (f[-1][1] - f[0][1]) if len(f) > 1 else float("nan")
     return {
         "live_rtf_loaded": round(rtf, 4),
