@@ -103,6 +103,14 @@ def create_app(
         app.state.store = store
         app.state.hub = hub
         app.state.bus = CommandBus(runner, store)
+        app.state.run_service = None
+        if settings.db_path is not None:  # scripted runs live in the same store file
+            from server.run_records import RunRecords
+            from server.run_service import RunService
+
+            records = await asyncio.to_thread(RunRecords, settings.db_path)
+            app.state.run_service = RunService(records, workers=settings.run_workers)
+            app.state.run_service.listeners.append(hub.broadcast)
         app.state.viewer = None
         app.state.viser_port = None
         app.state.n_holes = await runner.call(
@@ -131,6 +139,8 @@ def create_app(
         finally:
             if app.state.viewer is not None:
                 await asyncio.to_thread(app.state.viewer.stop)
+            if app.state.run_service is not None:
+                await asyncio.to_thread(app.state.run_service.shutdown)
             hub.detach()
             await asyncio.to_thread(runner.stop)
             if store is not None:
@@ -175,6 +185,15 @@ def _mount_frontend(app: FastAPI, settings: ServerSettings) -> None:
         if not index.is_file():
             return JSONResponse({"detail": f"no GUI at {index}"}, status_code=404)
         return FileResponse(index, headers={"Cache-Control": "no-cache"})
+
+    runs_page = front / "runs.html"
+
+    @app.get("/runs", include_in_schema=False)
+    def _runs_page() -> Any:
+        """The Runs page: scripted runs and sweeps (frontend/runs.html)."""
+        if not runs_page.is_file():
+            return JSONResponse({"detail": f"no runs page at {runs_page}"}, status_code=404)
+        return FileResponse(runs_page, headers={"Cache-Control": "no-cache"})
 
     if (front / "src").is_dir():
         app.mount("/src", StaticFiles(directory=front / "src"), name="src")

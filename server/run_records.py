@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from server.store import ensure_schema
+
 STATUSES = ("queued", "running", "done", "failed", "cancelled", "aborted")
 ABORT_CAUSE = "the server stopped before the run finished"
 
@@ -43,13 +45,6 @@ _COLUMNS = {
     "record_hz": "REAL",
 }
 _TABLES = """
-CREATE TABLE IF NOT EXISTS runs (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    started_at REAL NOT NULL,
-    ended_at REAL,
-    seed INTEGER,
-    meta TEXT NOT NULL DEFAULT '{}'
-);
 CREATE TABLE IF NOT EXISTS telemetry (
     run_id INTEGER PRIMARY KEY,
     format TEXT NOT NULL,
@@ -66,7 +61,7 @@ CREATE TABLE IF NOT EXISTS sweeps (
 _FIELDS = (
     "id", "started_at", "ended_at", "seed", "scenario", "controller", "overrides", "tags",
     "job_status", "status", "end_cause", "progress", "summary", "error", "wall_time_s",
-    "sim_time_s", "versions", "sweep_id", "record_hz",
+    "sim_time_s", "versions", "sweep_id", "record_hz", "meta",
 )  # fmt: skip
 
 
@@ -89,9 +84,10 @@ class RunRecords:
         self.path = path_of(url)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._connect() as con:
+            ensure_schema(con)  # the live store's tables first: this module extends them
             con.executescript(_TABLES)
             have = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
-            for name, decl in {**_COLUMNS, "status": "TEXT", "end_cause": "TEXT"}.items():
+            for name, decl in _COLUMNS.items():
                 if name not in have:
                     con.execute(f"ALTER TABLE runs ADD COLUMN {name} {decl}")
             cur = con.execute(
@@ -234,7 +230,8 @@ class RunRecords:
         cols = ", ".join(f"r.{f}" for f in _FIELDS)
         with self._connect() as con:
             rows = con.execute(
-                f"SELECT {cols}, ({_STATUS_SQL}) FROM runs r {clause} "
+                f"SELECT {cols}, (SELECT COUNT(*) FROM events e WHERE e.run_id = r.id), "
+                f"({_STATUS_SQL}) FROM runs r {clause} "
                 "ORDER BY r.id DESC LIMIT ? OFFSET ?",
                 (*args, limit, offset),
             ).fetchall()
@@ -250,7 +247,7 @@ _STATUS_SQL = (
 
 
 def _row(r: tuple[Any, ...]) -> dict[str, Any]:
-    raw = dict(zip(_FIELDS, r[:-1], strict=True))
+    raw = dict(zip(_FIELDS, r[:-2], strict=True))
     out: dict[str, Any] = {
         "id": raw["id"],
         "scenario": raw["scenario"] or "live",
@@ -261,7 +258,7 @@ def _row(r: tuple[Any, ...]) -> dict[str, Any]:
         "status": r[-1],
         "progress": raw["progress"] if raw["job_status"] is not None else None,
         "summary": json.loads(raw["summary"]) if raw["summary"] else None,
-        "error": raw["error"] or raw["end_cause"],
+        "error": raw["error"],
         "started_at": raw["started_at"],
         "ended_at": raw["ended_at"],
         "wall_time_s": raw["wall_time_s"],
@@ -269,5 +266,10 @@ def _row(r: tuple[Any, ...]) -> dict[str, Any]:
         "versions": json.loads(raw["versions"] or "{}"),
         "sweep_id": raw["sweep_id"],
         "record_hz": raw["record_hz"],
+        # a live session's own state (open | ended | aborted) and why it ended; None for runs
+        "session_status": raw["status"] if raw["job_status"] is None else None,
+        "end_cause": raw["end_cause"],
+        "meta": json.loads(raw["meta"] or "{}"),
+        "n_events": r[-2],
     }
     return out

@@ -41,6 +41,9 @@ class ServerSettings(BaseModel):
         Path("runs/cotwin.db"), description="SQLite run store; None disables recording"
     )
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
+    run_workers: int | None = Field(
+        None, ge=1, le=256, description="worker processes for scripted runs (default: one a core)"
+    )
 
     @classmethod
     def from_env(cls, **overrides: Any) -> ServerSettings:
@@ -55,6 +58,7 @@ class ServerSettings(BaseModel):
             "COTWIN_TELEMETRY_HZ": "telemetry_hz",
             "COTWIN_VIEWER_HZ": "viewer_hz",
             "COTWIN_DB": "db_path",
+            "COTWIN_RUN_WORKERS": "run_workers",
         }
         for var, field in names.items():
             if var in os.environ:

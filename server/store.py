@@ -310,6 +310,13 @@ class RunStore:
         return out
 
 
+def ensure_schema(con: sqlite3.Connection) -> None:
+    """Create the tables, or bring an older store's up to date (also used by
+    :mod:`server.run_records`, which shares the ``runs`` table)."""
+    con.executescript(_SCHEMA)
+    _migrate(con)
+
+
 def _migrate(con: sqlite3.Connection) -> None:
     """Add the columns a store written by an older server lacks (its closed runs: ``ended``)."""
     for table, cols in _ADDED.items():

@@ -12,6 +12,8 @@ Server → client messages (JSON objects, each with a ``type``):
 * ``event``: each new twin event once: ``{type: "event", generation, event: {...}}``;
 * ``ack``: the answer to a command: ``{type, id, ok, result | error}``, where ``error`` is
   ``{status, detail: [{loc, msg, type}]}`` (the REST error shape);
+* ``run``: a scripted run changed state: ``{type, id, status, progress, sweep_id}``
+  (:mod:`server.run_service`);
 * ``pong``: answer to ``{type: "ping", t}``: ``{type, t, t_server}``.
 
 Client → server: ``{type: "command", id, name, args}`` with the REST commands' names and
@@ -143,6 +145,20 @@ class TelemetryHub:
         if self._unsubscribe is not None:
             self._unsubscribe()
             self._unsubscribe = None
+
+    def broadcast(self, msg: dict[str, Any]) -> None:
+        """Any thread: send ``msg`` once to every client (a scripted run's progress)."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        text = dumps(msg)
+
+        def send() -> None:
+            for c in list(self.clients):
+                c.offer(text)
+
+        with contextlib.suppress(RuntimeError):  # loop closing
+            loop.call_soon_threadsafe(send)
 
     def _on_frame(self, frame: Frame) -> None:
         """Sim thread: hand the frame to the loop (at most one wake-up pending at a time)."""

@@ -1,15 +1,20 @@
-"""Run records: the sessions the store has recorded and their events."""
+"""Run records: ``GET /api/runs`` lists scripted runs and live sessions (scenario ``live``),
+newest first, filtered and paginated; ``GET /api/runs/{id}/events`` a run's events. The other
+scripted-run routes are in :mod:`server.api.scripted_runs`."""
 
 from __future__ import annotations
 
-from typing import Any
+import asyncio
+from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Query
 
 from server.api.deps import get_store
+from server.api.scripted_runs import RunOut, RunStatus, get_service
 from server.auth import authorise
 from server.errors import ApiError
-from server.schemas import EventRecord, RunRecord
+from server.run_service import RunService
+from server.schemas import EventRecord
 from server.store import RunStore
 
 router = APIRouter(prefix="/api/runs", tags=["runs"], dependencies=[Depends(authorise("viewer"))])
@@ -21,12 +26,26 @@ def _need(store: RunStore | None) -> RunStore:
     return store
 
 
-@router.get("", response_model=list[RunRecord])
-def list_runs(
-    limit: int = Query(50, ge=1, le=1000), store: RunStore | None = Depends(get_store)
+@router.get("", response_model=list[RunOut])
+async def list_runs(
+    scenario: str | None = Query(None, max_length=64, description="e.g. insert, live"),
+    controller: Literal["adaptive", "impedance"] | None = None,
+    status: RunStatus | None = None,
+    tag: str | None = Query(None, max_length=64),
+    sweep_id: int | None = Query(None, ge=1, le=2**62),
+    limit: int = Query(50, ge=1, le=1000),
+    offset: int = Query(0, ge=0, le=10**9),
+    svc: RunService = Depends(get_service),
+    store: RunStore | None = Depends(get_store),
 ) -> list[dict[str, Any]]:
-    """The most recent runs first."""
-    return _need(store).list_runs(limit)
+    """The most recent runs first: scripted runs and the live sessions (scenario ``live``:
+    ``running`` while open, ``done`` once ended, ``aborted`` after a crash;
+    ``session_status`` gives open/ended/aborted)."""
+    if store is not None:
+        await asyncio.to_thread(store.flush, 1.0)
+    return await asyncio.to_thread(
+        svc.records.query, scenario, controller, status, tag, sweep_id, limit, offset
+    )
 
 
 @router.get("/{run_id}/events", response_model=list[EventRecord])

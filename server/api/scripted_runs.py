@@ -51,6 +51,9 @@ class RunCreated(BaseModel):
     status: Literal["queued"]
 
 
+RunStatus = Literal["queued", "running", "done", "failed", "cancelled", "aborted"]
+
+
 class RunOut(BaseModel):
     id: int
     scenario: str
@@ -58,7 +61,7 @@ class RunOut(BaseModel):
     overrides: dict[str, Any]
     seed: int | None
     tags: list[str]
-    status: Literal["queued", "running", "done", "failed", "cancelled", "aborted"]
+    status: RunStatus
     progress: float | None
     summary: dict[str, Any] | None
     error: str | None
@@ -69,6 +72,12 @@ class RunOut(BaseModel):
     versions: dict[str, Any]
     sweep_id: int | None
     record_hz: float | None
+    session_status: Literal["open", "ended", "aborted"] | None = Field(
+        None, description="a live session's own state; None for a scripted run"
+    )
+    end_cause: str | None = None
+    meta: dict[str, Any] = Field(default_factory=dict)
+    n_events: int = 0
 
 
 class SweepCreate(BaseModel):

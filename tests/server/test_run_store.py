@@ -214,7 +214,10 @@ def test_app_records_the_seed_used_commits_before_replying_and_reports_lag(
         con.close()
         assert names == ["reset", "rest"]
         runs = c.get("/api/runs", headers=OP_HEADERS).json()
-        assert [(r["seed"], r["status"]) for r in runs] == [(7, "open"), (0, "ended")]
+        assert [(r["seed"], r["session_status"], r["status"]) for r in runs] == [
+            (7, "open", "running"),
+            (0, "ended", "done"),
+        ]
         c.post("/api/sim/reset", json={}, headers=OP_HEADERS)  # no seed: the twin keeps 7
         for _ in range(20):  # no screw: each press is refused by the FSM the same way
             assert c.post("/api/buttons/go", headers=OP_HEADERS).status_code == 200

@@ -109,7 +109,8 @@ def test_kill_9_loses_no_acknowledged_command_and_marks_the_run_aborted(tmp_path
         runs = {r["id"]: r for r in api.get("/api/runs").json()}
         assert runs[run_id]["status"] == "aborted" and runs[run_id]["end_cause"] == ABORT_CAUSE
         assert runs[run_id]["seed"] == 7 and runs[run_id]["ended_at"] is not None
-        assert runs[health["run_id"]]["status"] == "open"  # the new session's run
+        assert runs[health["run_id"]]["session_status"] == "open"  # the new session's run
+        assert runs[health["run_id"]]["status"] == "running" and runs[run_id]["scenario"] == "live"
 
     con = sqlite3.connect(db)
     try:

@@ -1,0 +1,147 @@
+"""Scripted runs over REST (issue 12's interface contract), on the real app with its store:
+create → queued → done with the CLI's summary; bad specs 422 naming the key; list filters and
+pages; cancel; delete; exports (CSV, MCAP, PNG, JSON columns); a sweep with its table."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from sim.runs.execute import deterministic
+
+pytestmark = pytest.mark.timeout(900)
+
+
+def _until(client: TestClient, run_id: int, statuses: set[str], timeout: float = 300) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        r = client.get(f"/api/runs/{run_id}")
+        assert r.status_code == 200, r.text
+        if r.json()["status"] in statuses:
+            return r.json()
+        time.sleep(0.2)
+    raise AssertionError(f"run {run_id} never reached {statuses}")
+
+
+@pytest.fixture(scope="module")
+def done_run(client: TestClient) -> dict[str, Any]:
+    body = {"scenario": "insert", "controller": "adaptive", "overrides": {"kf_z": 0.003,
+            "tail_s": 0.3}, "seed": 0, "tags": ["api"]}  # fmt: skip
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 201, r.text
+    assert r.json()["status"] == "queued"
+    return dict(_until(client, r.json()["id"], {"done", "failed"}))
+
+
+def test_a_run_reports_the_summary_the_cli_prints(done_run: dict[str, Any]) -> None:
+    assert done_run["status"] == "done" and done_run["progress"] == 1.0
+    assert done_run["scenario"] == "insert" and done_run["controller"] == "adaptive"
+    assert done_run["overrides"] == {"kf_z": 0.003, "tail_s": 0.3} and done_run["seed"] == 0
+    assert set(done_run["versions"]) == {"cotwin", "mujoco"}
+    assert done_run["wall_time_s"] > 0 and done_run["sim_time_s"] > 1.0
+    cli = subprocess.run(
+        [sys.executable, "-m", "server.cli", "run", "insert", "--json", "--controller",
+         "adaptive", "--set", "kf_z=0.003", "--set", "tail_s=0.3", "--seed", "0"],
+        capture_output=True, text=True, timeout=300, check=True,
+    )  # fmt: skip
+    assert deterministic(json.loads(cli.stdout)) == deterministic(done_run["summary"])
+
+
+@pytest.mark.parametrize(
+    ("body", "loc"),
+    [
+        ({"scenario": "insert", "overrides": {"nokey": 1}}, ["body", "overrides", "nokey"]),
+        ({"scenario": "insert", "overrides": {"kf_z": -1}}, ["body", "overrides", "kf_z"]),
+        ({"scenario": "warp"}, ["body", "scenario"]),
+        ({"scenario": "insert", "seed": False}, ["body", "seed"]),
+        ({"scenario": "insert", "seed": 2**70}, ["body", "seed"]),
+        ({"scenario": "insert", "controller": "pid"}, ["body", "controller"]),
+        ({"scenario": "insert", "record_hz": 5000}, ["body", "record_hz"]),
+        ({"scenario": "insert", "extra": 1}, ["body", "extra"]),
+    ],
+)
+def test_bad_run_specs_are_422_naming_the_key(
+    client: TestClient, body: dict[str, Any], loc: list[Any]
+) -> None:
+    before = len(client.get("/api/runs", params={"limit": 1000}).json())
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"][: len(loc)] == loc
+    assert len(client.get("/api/runs", params={"limit": 1000}).json()) == before  # nothing kept
+
+
+def test_list_filters_and_pages(client: TestClient, done_run: dict[str, Any]) -> None:
+    rid = done_run["id"]
+    ids = lambda **q: [r["id"] for r in client.get("/api/runs", params=q).json()]  # noqa: E731
+    assert rid in ids(scenario="insert", status="done", tag="api", controller="adaptive")
+    assert rid not in ids(status="failed") and rid not in ids(tag="nope")
+    assert rid not in ids(scenario="two-screws")
+    live = client.get("/api/runs", params={"scenario": "live"}).json()
+    assert live and all(r["scenario"] == "live" and r["session_status"] for r in live)
+    everything = ids(limit=1000)
+    assert ids(limit=1, offset=1) == everything[1:2]
+    assert client.get("/api/runs", params={"status": "bogus"}).status_code == 422
+    assert client.get("/api/runs/9223372036854775808").status_code == 422
+    assert client.get("/api/runs/999999").status_code == 404
+
+
+def test_exports_of_a_recorded_run(client: TestClient, done_run: dict[str, Any]) -> None:
+    rid = done_run["id"]
+    csv = client.get(f"/api/runs/{rid}/export.csv")
+    assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
+    lines = csv.text.splitlines()
+    assert lines[0].startswith("t [s],q.0 [rad]")
+    assert abs((len(lines) - 1) - done_run["sim_time_s"] * 100) <= 2
+    mcap = client.get(f"/api/runs/{rid}/export.mcap")
+    assert mcap.status_code == 200 and mcap.content[:8] == b"\x89MCAP0\r\n"
+    png = client.get(f"/api/runs/{rid}/summary.png")
+    assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    cols = client.get(f"/api/runs/{rid}/telemetry", params={"columns": "t,F_ext_T.z",
+                                                            "max_points": 100}).json()  # fmt: skip
+    assert cols["units"] == {"t": "s", "F_ext_T.z": "N"}
+    assert len(cols["columns"]["t"]) <= 100 and cols["stride"] >= 1
+    bad = client.get(f"/api/runs/{rid}/telemetry", params={"columns": "t,nope"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", "columns"]
+
+
+def test_cancel_and_delete(client: TestClient, done_run: dict[str, Any]) -> None:
+    r = client.post("/api/runs", json={"scenario": "two-screws", "record_hz": None})
+    rid = r.json()["id"]
+    _until(client, rid, {"running"})
+    c = client.post(f"/api/runs/{rid}/cancel")
+    assert c.status_code == 200 and c.json()["status"] == "cancelled"
+    assert client.post(f"/api/runs/{rid}/cancel").status_code == 409
+    assert client.get(f"/api/runs/{rid}/export.csv").status_code == 404  # never recorded
+    assert client.post(f"/api/runs/{done_run['id']}/cancel").status_code == 409  # done
+    assert client.delete(f"/api/runs/{rid}").status_code == 204
+    assert client.get(f"/api/runs/{rid}").status_code == 404
+    assert client.delete(f"/api/runs/{rid}").status_code == 404
+    live = client.get("/api/runs", params={"scenario": "live"}).json()[0]["id"]
+    assert client.delete(f"/api/runs/{live}").status_code == 409
+
+
+def test_a_sweep_over_rest(client: TestClient) -> None:
+    body = {"scenario": "screw-physics", "grid": {"rig.rundown_force_n": [20, 40],
+            "seed": [0, 1]}, "executor": "local"}  # fmt: skip
+    r = client.post("/api/sweeps", json=body)
+    assert r.status_code == 201, r.text
+    sid, runs = r.json()["id"], r.json()["runs"]
+    assert len(runs) == 4
+    for rid in runs:
+        _until(client, rid, {"done", "failed"})
+    sw = client.get(f"/api/sweeps/{sid}").json()
+    assert sw["status"] == "done" and sw["progress"] == 1.0
+    assert [x["id"] for x in sw["runs"]] == runs
+    assert [g["point"] for g in sw["summary"]["groups"]] == [
+        {"rig.rundown_force_n": 20},
+        {"rig.rundown_force_n": 40},
+    ]
+    bad = client.post("/api/sweeps", json={"scenario": "insert", "grid": {"kf_z": []}})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "grid", "kf_z"]
+    assert client.get("/api/sweeps/424242").status_code == 404
