@@ -8,7 +8,9 @@ them in the reverse order on shutdown. ``serve(host, port, viser_port, speed)`` 
 Layout: ``/`` the operator page (``frontend/index.html``), ``/src/*`` its ES modules,
 ``/vendor/uplot/*`` uPlot and ``/vendor/swagger-ui/*`` swagger-ui-dist from
 ``frontend/node_modules`` (installed by npm), ``/api/*`` REST (OpenAPI at ``/docs``, served
-offline), ``/ws`` the telemetry/command WebSocket; the 3D view on its own port.
+offline), ``/ws`` the telemetry/command WebSocket, ``/viewer/`` the 3D view (viser on
+127.0.0.1 only, proxied here). Access control: ``server.auth`` (tokens, roles),
+``server.control`` (one control owner), ``server.security`` (Host/Origin, headers).
 """
 
 from __future__ import annotations
@@ -27,11 +29,14 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server import ws
+from server import viewer_proxy, ws
 from server.api import ROUTERS
+from server.auth import AccessControl, load_tokens
 from server.bus import CommandBus
+from server.control import ControlLock
 from server.errors import ApiError
 from server.runner import Frame, SimRunner, TwinLike
+from server.security import HostOriginGuard, middleware_options
 from server.settings import ServerSettings
 from server.store import RunStore
 
@@ -53,6 +58,20 @@ def default_twin_factory(settings: ServerSettings) -> Callable[[], TwinLike]:
         return twin
 
     return make
+
+
+class _ControlRecorder:
+    """Records each change of the control owner in the run store (a ``control`` event)."""
+
+    def __init__(self, runner: SimRunner, store: RunStore | None) -> None:
+        self.runner, self.store = runner, store
+
+    def __call__(self, change: dict[str, Any]) -> None:
+        frame = self.runner.latest
+        if self.store is not None and frame is not None:
+            self.store.record_event(
+                frame.generation, "control", change, sim_time_s=frame.sim_time_s
+            )
 
 
 class _StoreRecorder:
@@ -103,7 +122,10 @@ def create_app(
         app.state.runner = runner
         app.state.store = store
         app.state.hub = hub
-        app.state.bus = CommandBus(runner, store)
+        app.state.bus = CommandBus(runner, store, access=access, control=control)
+        hub.control = control
+        control.sim_time = lambda: runner.latest.sim_time_s if runner.latest else None
+        control.listeners[:] = [hub.broadcast_event, _ControlRecorder(runner, store)]
         app.state.viewer = None
         app.state.viser_port = None
         app.state.n_holes = await runner.call(
@@ -114,7 +136,7 @@ def create_app(
 
             viewer = ViewerService(
                 runner,
-                settings.host,
+                "127.0.0.1",  # never reachable from outside: /viewer proxies it
                 settings.viser_port,
                 settings.viewer_hz,
                 bus=app.state.bus,
@@ -147,10 +169,28 @@ def create_app(
         docs_url=None,  # served below from the local swagger-ui-dist (no CDN)
     )
     app.state.settings = settings
+    op, vw = settings.operator_token, settings.viewer_token
+    tokens = load_tokens(
+        op.get_secret_value() if op is not None else None,
+        vw.get_secret_value() if vw is not None else None,
+        settings.token_dir,
+    )
+    access = app.state.access = AccessControl(tokens)
+    control = app.state.control = ControlLock()
+    if settings.cors_origins:
+        from fastapi.middleware.cors import CORSMiddleware
+
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(settings.cors_origins),
+            allow_methods=["GET", "POST", "PATCH"],
+            allow_headers=["Authorization", "Content-Type", "X-Cotwin-Client"],
+        )
+    app.add_middleware(HostOriginGuard, **middleware_options(settings))
 
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
-        return JSONResponse(exc.body(), status_code=exc.status)
+        return JSONResponse(exc.body(), status_code=exc.status, headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -163,6 +203,7 @@ def create_app(
     for router in ROUTERS:
         app.include_router(router)
     app.include_router(ws.router)
+    app.include_router(viewer_proxy.router)
     _mount_frontend(app, settings)
     return app
 
@@ -201,6 +242,22 @@ def _mount_frontend(app: FastAPI, settings: ServerSettings) -> None:
         )
 
 
+def banner(base: str, tokens: Any) -> list[str]:
+    """What ``cotwin serve`` prints: the GUI URL (with a generated operator token in its
+    fragment, which never reaches a server log), the 3D view, the API docs, the token files."""
+    if tokens.operator_file is not None:
+        viewer = tokens.viewer_file or "COTWIN_VIEWER_TOKEN"
+        lines = [
+            f"cotwin GUI:     {base}/#token={tokens.operator}",
+            f"cotwin tokens:  operator {tokens.operator_file}, viewer {viewer}",
+        ]
+    else:
+        lines = [f"cotwin GUI:     {base}/ (operator token: COTWIN_OPERATOR_TOKEN)"]
+    lines.append(f"cotwin 3D view: {base}/viewer/")
+    lines.append(f"cotwin API:     {base}/docs")
+    return lines
+
+
 def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     """Run the server until Ctrl-C: the GUI on ``port``, the 3D view on ``viser_port``."""
     import uvicorn
@@ -208,9 +265,8 @@ def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     settings = ServerSettings.from_env(host=host, port=port, viser_port=viser_port, speed=speed)
     app = create_app(settings)
     shown = "localhost" if host in {"0.0.0.0", "::", ""} else host
-    print(f"cotwin GUI:     http://{shown}:{port}/", flush=True)
-    print(f"cotwin 3D view: http://{shown}:{viser_port}/", flush=True)
-    print(f"cotwin API:     http://{shown}:{port}/docs", flush=True)
+    for line in banner(f"http://{shown}:{port}", app.state.access.tokens):
+        print(line, flush=True)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_ping_interval=20)
     server = uvicorn.Server(config)
     with contextlib.suppress(KeyboardInterrupt):

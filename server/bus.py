@@ -8,6 +8,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from server import auth, commands, errors
+from server.control import ControlLock
 from server.runner import SimRunner
 from server.schemas import CommandResult
 from server.store import RunStore
@@ -16,9 +17,19 @@ from server.store import RunStore
 class CommandBus:
     """Runs commands on the live twin and records each one (and its outcome) in the store."""
 
-    def __init__(self, runner: SimRunner, store: RunStore | None) -> None:
+    def __init__(
+        self,
+        runner: SimRunner,
+        store: RunStore | None,
+        access: auth.AccessControl | None = None,
+        control: ControlLock | None = None,
+    ) -> None:
+        """``access``: the tokens ``run_raw`` checks (None: it refuses every command that needs
+        a role); ``control``: the control owner operator commands claim."""
         self.runner = runner
         self.store = store
+        self.access = access
+        self.control = control if control is not None else ControlLock()
 
     async def run(
         self,
@@ -43,23 +54,32 @@ class CommandBus:
         source: str,
         token: str | None = None,
         prefix: tuple[str | int, ...] = ("args",),
+        client: str = auth.DEFAULT_CLIENT,
     ) -> CommandResult:
-        """A command by name with unvalidated arguments (WebSocket, 3D view): authorise,
+        """A command by name with unvalidated arguments (WebSocket, 3D view): authorise (the
+        token's role: 401/403; an operator command claims the control for ``client``: 409),
         validate, run and record; raise :class:`errors.ApiError` on failure."""
         if not isinstance(name, str):
             raise errors.ApiError(
                 422, [{"loc": ["name"], "msg": "a command name is required", "type": "missing"}]
             )
         spec = commands.COMMANDS.get(name)
-        if spec is not None and not auth.check(token, spec.role):  # pragma: no cover
-            raise errors.ApiError(403, [{"loc": [], "msg": "forbidden", "type": "auth"}])
+        if spec is not None:
+            if self.access is None:
+                msg = "no access control configured: commands refused"
+                raise errors.ApiError(403, [{"loc": [], "msg": msg, "type": "role"}])
+            self.access.require(token, spec.role)
+            if spec.role == "operator":
+                self.control.claim(client)
         args = commands.parse_args(name, raw_args, prefix=prefix)
         return await self.run(name, args, source=source, prefix=prefix)
 
-    async def run_ws(self, name: Any, raw_args: Any, token: str | None) -> tuple[bool, Any]:
+    async def run_ws(
+        self, name: Any, raw_args: Any, token: str | None, client: str = auth.DEFAULT_CLIENT
+    ) -> tuple[bool, Any]:
         """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``."""
         try:
-            result = await self.run_raw(name, raw_args, "ws", token, prefix=("args",))
+            result = await self.run_raw(name, raw_args, "ws", token, ("args",), client)
         except errors.ApiError as exc:
             return False, {"status": exc.status, "detail": exc.detail}
         return True, result.model_dump(mode="json")

@@ -31,10 +31,13 @@ from server.runner import RunnerStopped
 class ApiError(Exception):
     """An error with an HTTP status and FastAPI-style ``detail`` items."""
 
-    def __init__(self, status: int, detail: list[dict[str, Any]]) -> None:
+    def __init__(
+        self, status: int, detail: list[dict[str, Any]], headers: dict[str, str] | None = None
+    ) -> None:
         super().__init__(detail[0]["msg"] if detail else str(status))
         self.status = status
         self.detail = detail
+        self.headers = headers
 
     def body(self) -> dict[str, Any]:
         return {"detail": self.detail}

@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SecretStr
 
 _REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -41,6 +41,13 @@ class ServerSettings(BaseModel):
         Path("runs/cotwin.db"), description="SQLite run store; None disables recording"
     )
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
+    # Access control (server.auth, server.security): see server/README.md "Access control".
+    operator_token: SecretStr | None = Field(None, description="None: generated and stored")
+    viewer_token: SecretStr | None = Field(None, description="None: generated and stored")
+    state_dir: Path | None = Field(None, description="generated tokens; None: the store's folder")
+    allowed_hosts: tuple[str, ...] = Field((), description="Host names besides the server's own")
+    allowed_origins: tuple[str, ...] = Field((), description="Origins besides the server's own")
+    cors_origins: tuple[str, ...] = Field((), description="CORS on for these origins only")
 
     @classmethod
     def from_env(cls, **overrides: Any) -> ServerSettings:
@@ -55,7 +62,18 @@ class ServerSettings(BaseModel):
             "COTWIN_TELEMETRY_HZ": "telemetry_hz",
             "COTWIN_VIEWER_HZ": "viewer_hz",
             "COTWIN_DB": "db_path",
+            "COTWIN_OPERATOR_TOKEN": "operator_token",
+            "COTWIN_VIEWER_TOKEN": "viewer_token",
+            "COTWIN_STATE_DIR": "state_dir",
         }
+        lists = {
+            "COTWIN_ALLOWED_HOSTS": "allowed_hosts",
+            "COTWIN_ALLOWED_ORIGINS": "allowed_origins",
+            "COTWIN_CORS_ORIGINS": "cors_origins",
+        }
+        for var, field in lists.items():
+            if os.environ.get(var):
+                env[field] = tuple(x.strip() for x in os.environ[var].split(",") if x.strip())
         for var, field in names.items():
             if var in os.environ:
                 env[field] = os.environ[var]
@@ -65,6 +83,14 @@ class ServerSettings(BaseModel):
             env["db_path"] = None
         env.update(overrides)
         return cls.model_validate(env)
+
+    @property
+    def token_dir(self) -> Path:
+        """Where generated tokens are kept: ``state_dir``, else the run store's folder, else
+        ``./runs``."""
+        if self.state_dir is not None:
+            return self.state_dir
+        return self.db_path.parent if self.db_path is not None else Path("runs")
 
     @property
     def swagger_dir(self) -> Path:

@@ -1,4 +1,5 @@
-"""The 3D view: a viser server (own port) streaming the cell with mjviser, plus overlays.
+"""The 3D view: a viser server (127.0.0.1 only, proxied at ``/viewer`` by
+``server.viewer_proxy``) streaming the cell with mjviser, plus overlays.
 
 Thread safety: the viewer never touches the live ``MjData``. It gets a *copy* of the MjModel
 (made in the sim thread), keeps its own ``MjData``, and on each of its frames (``viewer_hz``)
@@ -13,7 +14,9 @@ Hand guiding: a translation gizmo sits on the robot's flange. Dragging it pulls 
 with a spring, like MuJoCo's viewer perturbation: each frame the viewer sends the ``push``
 command ``{"point": "flange", "force": sim.operator.drag_spring_force(gizmo, flange), ...}``
 through the command bus (``server.bus``: authorised, validated, run in the sim thread and
-recorded in the run store with ``source = "viewer"``, exactly as a REST or WebSocket push), so
+recorded in the run store with ``source = "viewer"``, exactly as a REST or WebSocket push, with
+the token and client id of the operator whose proxied connection is dragging:
+:meth:`ViewerService.grant_drag`; without a grant the bus refuses the push), so
 the twin sees a human wrench at X_E (F_H ≠ 0: the contact-adaptive controller's hand-guiding
 term). The spring is capped at ``sim.operator.DRAG_SPRING_MAX_N``; each push lasts a few frames
 and replaces the previous one, so letting go (or a stalled viewer) stops it. A refused push
@@ -24,7 +27,9 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import copy
+import io
 import logging
 import threading
 import time
@@ -70,6 +75,7 @@ class ViewerService:
         self._server: Any = None
         self._drag_lock = threading.Lock()
         self._drag_target: np.ndarray | None = None
+        self._drag_by: tuple[str, str] | None = None  # (token, client) of the dragging operator
         self.frames_rendered = 0
 
     @property
@@ -87,7 +93,12 @@ class ViewerService:
         names = self.runner.call_sync(_site_names, 30.0)
         self.model = model
         self.data = mujoco.MjData(model)
-        self._server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        banner = io.StringIO()  # viser prints its own URL: internal here, /viewer/ is the way in
+        with contextlib.redirect_stdout(banner):
+            self._server = viser.ViserServer(
+                host=self.host, port=self.requested_port, verbose=False
+            )
+        log.debug("viser: %s", banner.getvalue())
         server = self._server
         server.gui.configure_theme(show_logo=False)
         server.gui.main_panel.minimize()  # embedded in the GUI: the scene gets the room
@@ -128,6 +139,19 @@ class ViewerService:
             self._cmd_loop.close()
             self._cmd_loop = self._cmd_thread = None
 
+    def grant_drag(self, token: str, client: str) -> None:
+        """The operator (token, client id) whose drag the next pushes carry (set by the proxy
+        for an operator-role connection before it relays the drag)."""
+        with self._drag_lock:
+            self._drag_by = (token, client)
+
+    def revoke_drag(self, client: str) -> None:
+        """Forget ``client``'s grant (its proxied connection closed)."""
+        with self._drag_lock:
+            if self._drag_by is not None and self._drag_by[1] == client:
+                self._drag_by = None
+                self._drag_target = None
+
     # ------------------------------------------------------------------ thread
 
     def _on_drag(self, event: Any) -> None:
@@ -135,6 +159,7 @@ class ViewerService:
         with self._drag_lock:
             if phase == "end":
                 self._drag_target = None
+                self._drag_by = None
             else:
                 self._drag_target = np.asarray(event.target.position, dtype=float).copy()
 
@@ -198,7 +223,9 @@ class ViewerService:
         if self._push_future is not None and not self._push_future.done():
             return
         args = {"point": "flange", "force": force, "torque": [0.0] * 3, "duration_s": duration_s}
-        coro = self.bus.run_raw("push", args, source="viewer")
+        with self._drag_lock:
+            token, client = self._drag_by or (None, "3d-view")
+        coro = self.bus.run_raw("push", args, "viewer", token, ("args",), client)
         try:
             fut = asyncio.run_coroutine_threadsafe(coro, loop)
         except RuntimeError:  # the loop is closing (shutdown)
@@ -213,8 +240,9 @@ class ViewerService:
         exc = fut.exception()
         if exc is None:
             return
-        if isinstance(exc, ApiError) and exc.status in (409, 503):
-            # refused by the cell's state (a latched reflex) or the sim is stopping: expected
+        if isinstance(exc, ApiError) and exc.status in (401, 403, 409, 503):
+            # refused: no operator's grant, another operator holds control, a latched reflex,
+            # or the sim is stopping: expected
             log.debug("3D drag push refused (%d): %s", exc.status, exc)
         else:
             self._warn(f"3D drag push failed: {type(exc).__name__}: {exc}", exc)

@@ -3,16 +3,23 @@
 Server → client messages (JSON objects, each with a ``type``):
 
 * ``hello``: once, on connect: ``{type, version, telemetry_hz, viser_port, n_holes,
-  commands}``;
+  commands, role, client, control}``;
 * ``telemetry``: about ``telemetry_hz`` a second: ``{type, seq, generation, t_wall_tick,
   t_wall_sent, sim_time_s, paused, speed, rtf, fsm_state, screws, vision, F_ext_T, F_ext_E,
-  F_H, E, x, x_c, drill, fault, ...}``: the twin's snapshot (without its event log) plus the
-  runner's clock; ``t_wall_tick`` is the wall-clock time (``time.time()``, s) of the tick that
-  produced it, so ``now − t_wall_tick`` is the sim-to-client latency;
-* ``event``: each new twin event once: ``{type: "event", generation, event: {...}}``;
+  F_H, E, x, x_c, drill, fault, control, ...}``: the twin's snapshot (without its event log)
+  plus the runner's clock and the control owner (``{owner, since}``, ``server.control``);
+  ``t_wall_tick`` is the wall-clock time (``time.time()``, s) of the tick that produced it,
+  so ``now − t_wall_tick`` is the sim-to-client latency;
+* ``event``: each new twin event once: ``{type: "event", generation, event: {...}}``; a
+  change of the control owner is one too (``generation`` null, ``event.kind`` "control");
 * ``ack``: the answer to a command: ``{type, id, ok, result | error}``, where ``error`` is
   ``{status, detail: [{loc, msg, type}]}`` (the REST error shape);
 * ``pong``: answer to ``{type: "ping", t}``: ``{type, t, t_server}``.
+
+Access (``server.auth``): ``?token=`` is checked before the socket is accepted (no or an
+unknown token: accepted only to be closed at once with 1008 and the reason); each command is
+checked against its role (a viewer's command → an ack with ``status`` 403) and the control
+owner (409); ``?client=`` names the caller for the control owner.
 
 Client → server: ``{type: "command", id, name, args}`` with the REST commands' names and
 bodies (``go``, ``rest``, ``place_screw``, ``push``, ``couple``, ``estop``, ``recover``,
@@ -37,6 +44,7 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from server import auth
+from server.errors import ApiError
 from server.runner import Frame, SimRunner
 
 router = APIRouter()
@@ -134,6 +142,21 @@ class TelemetryHub:
         self._pending_events: list[tuple[int, dict[str, Any]]] = []
         self._scheduled = False
         self._unsubscribe: Any = None
+        self.control: Any = None  # server.control.ControlLock: its state rides on telemetry
+
+    def broadcast_event(self, event: dict[str, Any]) -> None:
+        """Send a server event (a control change) to every client; any thread."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        text = dumps({"type": "event", "generation": None, "event": event})
+
+        def offer() -> None:
+            for c in self.clients:
+                c.offer(text)
+
+        with contextlib.suppress(RuntimeError):  # loop closing
+            loop.call_soon_threadsafe(offer)
 
     def attach(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
@@ -170,12 +193,17 @@ class TelemetryHub:
             for c in self.clients:
                 c.offer(text)
         if frame is not None:
-            text = dumps(telemetry_message(frame))
+            msg = telemetry_message(frame)
+            if self.control is not None:
+                msg["control"] = self.control.state()
+            text = dumps(msg)
             for c in self.clients:
                 c.offer_frame(text)
 
 
-async def _handle_message(hub: TelemetryHub, client: _Client, raw: str, token: str | None) -> None:
+async def _handle_message(
+    hub: TelemetryHub, client: _Client, raw: str, token: str | None, who: str
+) -> None:
     try:
         msg = json.loads(raw)
     except ValueError:
@@ -193,7 +221,7 @@ async def _handle_message(hub: TelemetryHub, client: _Client, raw: str, token: s
         return
     cmd_id = msg.get("id")
     bus = client.ws.app.state.bus
-    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token)
+    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token, who)
     ack: dict[str, Any] = {"type": "ack", "id": cmd_id, "ok": ok, "name": msg.get("name")}
     ack["result" if ok else "error"] = payload
     client.offer(dumps(ack))
@@ -201,12 +229,18 @@ async def _handle_message(hub: TelemetryHub, client: _Client, raw: str, token: s
 
 @router.websocket("/ws")
 async def websocket_endpoint(ws: WebSocket) -> None:
-    token = ws.query_params.get("token")
-    if not auth.check(token, "viewer"):  # pragma: no cover - stub allows all
-        await ws.close(code=1008)
+    token = ws.query_params.get("token") or auth.bearer(ws.headers.get("authorization"))
+    who = auth.client_id(ws.query_params.get("client"))
+    try:
+        role = ws.app.state.access.require(token, "viewer")
+    except ApiError as exc:  # accepted only to say why (1008 policy violation + reason)
+        await ws.accept()
+        await ws.close(code=1008, reason=f"{exc.status}: {exc.detail[0]['msg']}"[:120])
         return
     hub: TelemetryHub = ws.app.state.hub
+    control = ws.app.state.control
     await ws.accept()
+    control.socket_opened(who)
     client = _Client(ws)
     from server.commands import COMMANDS
 
@@ -219,6 +253,9 @@ async def websocket_endpoint(ws: WebSocket) -> None:
                 "viser_port": ws.app.state.viser_port,
                 "n_holes": ws.app.state.n_holes,
                 "commands": sorted(COMMANDS),
+                "role": role,
+                "client": who,
+                "control": control.state(),
             }
         )
     )
@@ -235,7 +272,7 @@ async def websocket_endpoint(ws: WebSocket) -> None:
                 receive.cancel()
                 break
             raw = receive.result()
-            task = asyncio.create_task(_handle_message(hub, client, raw, token))
+            task = asyncio.create_task(_handle_message(hub, client, raw, token, who))
             tasks.add(task)
             task.add_done_callback(tasks.discard)
     except WebSocketDisconnect:
@@ -244,6 +281,7 @@ async def websocket_endpoint(ws: WebSocket) -> None:
         with contextlib.suppress(Exception):
             await ws.close(code=1003)
     finally:
+        control.socket_closed(who)
         hub.clients.discard(client)
         sender.cancel()
         for t in list(tasks):

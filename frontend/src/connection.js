@@ -4,6 +4,12 @@
 // Messages in: {type: "hello" | "telemetry" | "event" | "ack" | "pong" | "error", ...}.
 // Commands out: {type: "command", id, name, args} -> the server answers {type: "ack", id, ok,
 // result | error}; command() returns a Promise of that ack.
+//
+// Access: the socket carries ?token= and ?client= (./access.js); a refusal (close code 1008,
+// no or a wrong token) stops the reconnecting and calls onAuthFailed(reason), as does a 401
+// on the REST fallback.
+
+import { authHeaders, clientId, token } from "./access.js";
 
 const REST_ROUTES = {
   go: ["POST", "/api/buttons/go"],
@@ -22,7 +28,8 @@ const REST_ROUTES = {
 };
 
 export class Connection {
-  constructor({ onTelemetry, onEvent, onStatus, onHello }) {
+  constructor({ onTelemetry, onEvent, onStatus, onHello, onAuthFailed }) {
+    this.onAuthFailed = onAuthFailed;
     this.onTelemetry = onTelemetry;
     this.onEvent = onEvent;
     this.onStatus = onStatus;
@@ -53,7 +60,8 @@ export class Connection {
 
   url() {
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
-    return `${proto}//${location.host}/ws`;
+    const q = `token=${encodeURIComponent(token())}&client=${encodeURIComponent(clientId())}`;
+    return `${proto}//${location.host}/ws?${q}`;
   }
 
   setStatus(s) {
@@ -62,6 +70,11 @@ export class Connection {
   }
 
   connect() {
+    if (!token()) {
+      this.setStatus("unauthorised");
+      this.onAuthFailed?.("enter the operator or viewer token");
+      return;
+    }
     this.setStatus(this.status === "open" ? "reconnecting" : this.status);
     let ws;
     try {
@@ -77,11 +90,16 @@ export class Connection {
       this.setStatus("open");
     };
     ws.onmessage = (ev) => this.handle(ev.data);
-    ws.onclose = () => {
+    ws.onclose = (ev) => {
       if (this.ws !== ws) return;
       this.ws = null;
       for (const [, p] of this.pending) p.reject(new Error("connection lost"));
       this.pending.clear();
+      if (ev.code === 1008) {
+        this.setStatus("unauthorised");
+        this.onAuthFailed?.(ev.reason || "the server refused the token");
+        return;
+      }
       this.setStatus("reconnecting");
       this.scheduleReconnect();
     };
@@ -147,10 +165,11 @@ export class Connection {
     const [method, path] = route;
     const res = await fetch(path, {
       method,
-      headers: { "Content-Type": "application/json" },
+      headers: { "Content-Type": "application/json", ...authHeaders() },
       body: JSON.stringify(args),
     });
     const body = await res.json().catch(() => ({}));
+    if (res.status === 401) this.onAuthFailed?.(errorText({ error: body }));
     return res.ok ? { ok: true, result: body } : { ok: false, error: { status: res.status, ...body } };
   }
 }
@@ -158,7 +177,12 @@ export class Connection {
 export function errorText(ack) {
   const d = ack?.error?.detail;
   if (Array.isArray(d) && d.length) {
-    return d.map((e) => `${(e.loc || []).join(".")}: ${e.msg}`).join("; ");
+    return d
+      .map((e) => {
+        const loc = (e.loc || []).join(".");
+        return loc ? `${loc}: ${e.msg}` : e.msg;
+      })
+      .join("; ");
   }
   return ack?.error?.message || String(ack?.error || "failed");
 }

@@ -1,11 +1,13 @@
 // cotwin operator page: wires the connection, the panels, the charts, the pad and the buttons.
 
+import { api, askToken, clientId, readFragmentToken, setViewerCookies } from "./access.js";
 import { Charts } from "./charts.js";
 import { Connection, errorText } from "./connection.js";
 import { Panels, norm3 } from "./panels.js";
 import { setupPad } from "./pad.js";
 
 const $ = (sel) => document.querySelector(sel);
+readFragmentToken();
 
 const panels = new Panels();
 const charts = new Charts($("[data-testid=chart-force]"), $("[data-testid=chart-energy]"));
@@ -34,8 +36,32 @@ function renderHoles(n) {
   }
 }
 
+// Who holds control (server.control): "you", another client (then "take control"), or nobody.
+let role = null;
+
+function showControl(control) {
+  const owner = control?.owner ?? null;
+  const el = $("[data-testid=control-owner]");
+  const mine = owner === clientId();
+  el.textContent = owner === null ? "control: free" : mine ? "control: you" : `control: ${owner}`;
+  el.dataset.state = owner === null ? "free" : mine ? "mine" : "other";
+  $("[data-testid=take-control]").hidden = !(role === "operator" && owner !== null && !mine);
+}
+
+$("[data-testid=take-control]").addEventListener("click", async () => {
+  const res = await api("/api/control/take", { method: "POST" }).catch(() => null);
+  if (res?.ok) {
+    showControl(await res.json());
+    errorEl.textContent = "";
+  } else {
+    const body = res ? await res.json().catch(() => ({})) : {};
+    showError({ error: body });
+  }
+});
+
 function onTelemetry(msg) {
   window.__cotwin = { last: msg, count: (window.__cotwin?.count ?? 0) + 1 };
+  if (msg.control !== undefined) showControl(msg.control);
   panels.render(msg);
   const fT = Array.isArray(msg.F_ext_T) ? msg.F_ext_T[2] : NaN;
   const E = Array.isArray(msg.E) ? msg.E[2] : NaN;
@@ -61,13 +87,17 @@ function showViewer() {
     missing.textContent = viewerUrl ? "3D view hidden" : "3D view not running";
     return;
   }
-  if (frame.getAttribute("src") !== viewerUrl) frame.src = viewerUrl;
+  if (frame.getAttribute("src") !== viewerUrl) {
+    setViewerCookies(); // viser's page and socket are proxied at /viewer: same token
+    frame.src = viewerUrl;
+  }
   frame.hidden = false;
   missing.hidden = true;
 }
 
+// viser runs on 127.0.0.1 only; the app proxies it (with the same access control) at /viewer/.
 function setViewer(port) {
-  viewerUrl = port ? `${location.protocol}//${location.hostname}:${port}/` : null;
+  viewerUrl = port ? "/viewer/" : null;
   if (viewerUrl) $("[data-testid=viewer-link]").href = viewerUrl;
   showViewer();
 }
@@ -80,14 +110,24 @@ $("[data-testid=viewer-toggle]").addEventListener("click", () => {
 const conn = new Connection({
   onTelemetry,
   onEvent: (ev) => panels.logEvent(ev),
+  onAuthFailed: (reason) => {
+    askToken(reason).then(() => conn.connect());
+  },
   onHello: (hello) => {
+    role = hello.role ?? null;
+    const roleEl = $("[data-testid=role]");
+    roleEl.textContent = role ?? "";
+    roleEl.dataset.role = role ?? "";
+    document.body.dataset.role = role ?? "";
+    showControl(hello.control);
     setViewer(hello.viser_port);
     renderHoles(hello.n_holes ?? 0);
   },
   onStatus: (s) => {
     const pill = $("[data-testid=connection]");
     pill.dataset.state = s;
-    pill.textContent = { open: "live", reconnecting: "reconnecting…", connecting: "connecting…" }[s] ?? s;
+    const text = { open: "live", reconnecting: "reconnecting…", connecting: "connecting…" };
+    pill.textContent = { ...text, unauthorised: "no access" }[s] ?? s;
   },
 });
 conn.connect();
@@ -141,14 +181,14 @@ $("[data-testid=sim-speed]").addEventListener("change", async (ev) => {
 setupPad($("[data-testid=pad]"), conn, showError);
 
 // The twin's recent events, so that a page opened mid-run shows what happened.
-fetch("/api/state")
-  .then((r) => r.json())
+api("/api/state")
+  .then((r) => (r.ok ? r.json() : {}))
   .then((st) => (st.events ?? []).forEach((ev) => panels.logEvent(ev)))
   .catch(() => {});
 
 // The 3D view's port also comes from /api/info (in case the hello was missed).
-fetch("/api/info")
-  .then((r) => r.json())
+api("/api/info")
+  .then((r) => (r.ok ? r.json() : Promise.reject(new Error(String(r.status)))))
   .then((info) => {
     setViewer(info.viser_port);
     renderHoles(info.n_holes ?? 0);

@@ -1,6 +1,7 @@
 """REST routers: system (health, info, state), cell (buttons, screws, human force), config,
-sim clock, and run records. Every route depends on ``server.auth.authorise``."""
+sim clock, run records and the control owner. Every route but ``/api/health`` depends on
+``server.auth.authorise``."""
 
-from server.api import cell, config, runs, sim, system
+from server.api import cell, config, control, runs, sim, system
 
-ROUTERS = (system.router, cell.router, config.router, sim.router, runs.router)
+ROUTERS = (system.router, cell.router, config.router, sim.router, runs.router, control.router)

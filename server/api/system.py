@@ -1,4 +1,4 @@
-"""Health, service info and the latest state snapshot."""
+"""Health (open: no token, nothing secret), service info and the latest state snapshot."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from server.runner import Frame, SimRunner
 from server.schemas import HealthResponse, InfoResponse
 from server.ws import dumps, telemetry_message
 
-router = APIRouter(prefix="/api", tags=["system"], dependencies=[Depends(authorise("viewer"))])
+router = APIRouter(prefix="/api", tags=["system"])
+_VIEWER = [Depends(authorise("viewer"))]
 
 
 @router.get("/health", response_model=HealthResponse)
@@ -63,7 +64,7 @@ def latched_fault(frame: Frame | None) -> dict[str, Any] | None:
     return {"cause": str(fault), "message": str(fault), "t": None, "values": {}}
 
 
-@router.get("/info", response_model=InfoResponse)
+@router.get("/info", response_model=InfoResponse, dependencies=_VIEWER)
 def info(request: Request, runner: SimRunner = Depends(get_runner)) -> dict[str, Any]:
     """What a client needs to connect: the 3D view's port, telemetry rate, command names."""
     return {
@@ -76,8 +77,8 @@ def info(request: Request, runner: SimRunner = Depends(get_runner)) -> dict[str,
     }
 
 
-@router.get("/state", response_class=Response)
-def state(runner: SimRunner = Depends(get_runner)) -> Response:
+@router.get("/state", response_class=Response, dependencies=_VIEWER)
+def state(request: Request, runner: SimRunner = Depends(get_runner)) -> Response:
     """The latest published snapshot (``fsm_state``, ``sim_time_s``, screws, wrenches, ...),
     with the runner's clock and the twin's recent events."""
     frame = runner.latest
@@ -86,4 +87,5 @@ def state(runner: SimRunner = Depends(get_runner)) -> Response:
     msg = telemetry_message(frame)
     msg["type"] = "state"
     msg["events"] = frame.data.get("events", [])
+    msg["control"] = request.app.state.control.state()
     return Response(dumps(msg), media_type="application/json")

@@ -1,5 +1,10 @@
 """End-to-end fixtures: a real ``cotwin serve`` subprocess on free loopback ports and a real
-headless Debian Chromium driven by Playwright (never a downloaded browser)."""
+headless Debian Chromium driven by Playwright (never a downloaded browser).
+
+Access control is on: the server gets ``COTWIN_OPERATOR_TOKEN`` / ``COTWIN_VIEWER_TOKEN``; pages
+are opened at ``srv.gui(path)`` (the operator token in the ``#token=`` fragment, as
+``cotwin serve`` prints it); the browser context's tabs and the test's own REST client share one
+client id (``E2E_CLIENT``), so that the test acts as one operator (one control owner)."""
 
 from __future__ import annotations
 
@@ -34,6 +39,10 @@ ACTION_TIMEOUT_MS = 60_000
 NAVIGATION_TIMEOUT_MS = 120_000
 SERVER_START_S = 180
 ARTIFACTS = REPO / "artifacts"
+OPERATOR_TOKEN = "e2e-operator-token-0123"
+VIEWER_TOKEN = "e2e-viewer-token-456789"
+E2E_CLIENT = "e2e-operator"
+OP_HEADERS = {"Authorization": f"Bearer {OPERATOR_TOKEN}", "X-Cotwin-Client": E2E_CLIENT}
 
 
 def _free_port() -> int:
@@ -48,7 +57,11 @@ class ServerProcess:
         self.viser_port = viser_port
         self.proc = proc
         self.url = f"http://127.0.0.1:{port}"
-        self.api = httpx.Client(base_url=self.url, timeout=10)
+        self.api = httpx.Client(base_url=self.url, timeout=10, headers=OP_HEADERS)
+
+    def gui(self, path: str = "/", token: str = OPERATOR_TOKEN) -> str:
+        """The page at ``path`` with the token in the fragment (never sent to the server)."""
+        return f"{self.url}{path}#token={token}"
 
     def state(self) -> dict[str, Any]:
         r = self.api.get("/api/state")
@@ -69,6 +82,7 @@ def cotwin_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerPr
     tmp = tmp_path_factory.mktemp("e2e")
     port, viser_port = _free_port(), _free_port()
     env = {**os.environ, "COTWIN_DB": str(tmp / "runs.db"), "PYTHONUNBUFFERED": "1"}
+    env.update(COTWIN_OPERATOR_TOKEN=OPERATOR_TOKEN, COTWIN_VIEWER_TOKEN=VIEWER_TOKEN)
     log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed below
     cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1"]
     cmd += ["--port", str(port), "--viser-port", str(viser_port)]
@@ -113,6 +127,8 @@ def browser_context(chromium_path: str, tmp_path_factory: pytest.TempPathFactory
             args=CHROMIUM_ARGS,
             viewport={"width": 1440, "height": 1000},
         )
+        # Every tab of this context is the same operator as the test's REST client.
+        ctx.add_init_script(f"sessionStorage.setItem('cotwin-client', '{E2E_CLIENT}');")
         ctx.set_default_timeout(ACTION_TIMEOUT_MS)
         ctx.set_default_navigation_timeout(NAVIGATION_TIMEOUT_MS)
         try:

@@ -66,7 +66,7 @@ def page(cotwin_server: Any, browser_context: Any) -> Any:
     pg = browser_context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
-    pg.goto(cotwin_server.url + "/")  # with the embedded 3D view
+    pg.goto(cotwin_server.gui("/"))  # with the embedded 3D view
     pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=30_000)
     pg.errors = errors
     yield pg
@@ -89,7 +89,7 @@ def _drag_hard(page: Any, srv: Any) -> dict[str, Any]:
     """Press the gizmo's plane handle and pull it ~200 px down; hold until a reflex trips.
     A drag that missed the handle (a frame drawn while the robot moved) is tried again."""
     frame_el = page.locator("[data-testid=viewer]")
-    want = f"http://127.0.0.1:{srv.viser_port}/"
+    want = "/viewer/"  # viser proxied by the app, behind its access control
     _until(lambda: frame_el.get_attribute("src") == want, 20, "the iframe to point at viser")
     page.frame_locator("[data-testid=viewer]").locator("canvas").first.wait_for(timeout=60_000)
     for _attempt in range(4):

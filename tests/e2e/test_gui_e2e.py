@@ -38,7 +38,7 @@ def page(cotwin_server: Any, browser_context: Any) -> Any:
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
     # The GUI's logic without the embedded 3D view (software WebGL would eat the small CI
     # machine's CPU); test_the_3d_view_renders loads the page with it.
-    pg.goto(cotwin_server.url + "/?view=off")
+    pg.goto(cotwin_server.gui("/?view=off"))
     pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=WAIT_S * 1e3)
     pg.errors = errors
     return pg
@@ -194,9 +194,9 @@ def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts
     be "stable" between two animation frames as an element screenshot does)."""
     page = browser_context.new_page()
     try:
-        page.goto(cotwin_server.url + "/", timeout=3 * WAIT_S * 1e3)
+        page.goto(cotwin_server.gui("/"), timeout=3 * WAIT_S * 1e3)
         frame_el = page.locator("[data-testid=viewer]")
-        want = f"http://127.0.0.1:{cotwin_server.viser_port}/"
+        want = "/viewer/"  # viser proxied by the app, behind its access control
         _until(
             lambda: frame_el.get_attribute("src") == want, WAIT_S, "the iframe to point at viser"
         )
@@ -240,7 +240,7 @@ def test_layout_fits_small_screens(
     pg = browser_context.new_page()
     try:
         pg.set_viewport_size({"width": size[0], "height": size[1]})
-        pg.goto(cotwin_server.url + "/?view=off")
+        pg.goto(cotwin_server.gui("/?view=off"))
         pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=WAIT_S * 1e3)
         overflow = pg.evaluate("document.documentElement.scrollWidth - window.innerWidth")
         assert overflow <= 1, f"{overflow} px of horizontal scroll at {size}"

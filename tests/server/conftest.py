@@ -69,6 +69,11 @@ class LiveServer:
 
     @property
     def ws_url(self) -> str:
+        """``/ws`` with the operator token (``with_token(plain_ws_url, ...)`` for another)."""
+        return with_token(self.plain_ws_url)
+
+    @property
+    def plain_ws_url(self) -> str:
         return f"ws://127.0.0.1:{self.port}/ws"
 
     def __enter__(self) -> LiveServer:
@@ -92,7 +97,12 @@ def make_settings(tmp_path: Path, viewer: bool = False, **kw: Any) -> ServerSett
         viser_port=free_port(),
         viewer=viewer,
         db_path=tmp_path / "runs.db",
-        **kw,
+        **{
+            "operator_token": OPERATOR_TOKEN,
+            "viewer_token": VIEWER_TOKEN,
+            "allowed_hosts": ("testserver",),  # TestClient's Host header
+            **kw,
+        },
     )
 
 
@@ -101,7 +111,7 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     """One app on the real Twin for the whole module (the Twin takes a while to build)."""
     settings = make_settings(tmp_path_factory.mktemp("api"))
     app = create_app(settings, twin_factory=real_twin_factory())
-    with TestClient(app) as c:
+    with TestClient(app, headers=OP_HEADERS) as c:
         yield c
 
 

@@ -17,12 +17,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from server.auth import AccessControl, Tokens
 from server.bus import CommandBus
 from server.runner import SimRunner
 from server.store import RunStore
 from server.viewer import ViewerService
 from sim.gains import RANGES
 from sim.operator import DRAG_SPRING_MAX_N
+from tests.server.conftest import OPERATOR_TOKEN, VIEWER_TOKEN
 
 WAIT_S = 30.0
 
@@ -248,7 +250,7 @@ def viewer_on_bus(twin_factory: Any, tmp_path: Any) -> Any:
     runner.start()
     store = RunStore(tmp_path / "runs.db")
     store.start_run(0, seed=0)
-    bus = CommandBus(runner, store)
+    bus = CommandBus(runner, store, access=AccessControl(Tokens(OPERATOR_TOKEN, VIEWER_TOKEN)))
     viewer = ViewerService(runner, "127.0.0.1", 0, hz=30, bus=bus)
     viewer.start()
     try:
@@ -261,6 +263,8 @@ def viewer_on_bus(twin_factory: Any, tmp_path: Any) -> Any:
 
 def _drag(viewer: ViewerService, offset: np.ndarray, phase: str = "update") -> None:
     p = viewer.overlays.flange_position(viewer.data)
+    if phase != "end":  # what the /viewer proxy does for an operator's connection
+        viewer.grant_drag(OPERATOR_TOKEN, "test-operator")
     viewer._on_drag(SimpleNamespace(phase=phase, target=SimpleNamespace(position=p + offset)))
 
 

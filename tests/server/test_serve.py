@@ -1,4 +1,5 @@
-"""``cotwin serve`` (``server.app.serve``): prints its URLs, serves, and stops cleanly on Ctrl-C."""
+"""``cotwin serve`` (``server.app.serve``): prints its URLs (the GUI's with the generated operator
+token), serves, and stops cleanly on Ctrl-C."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ def _port() -> int:
 def test_serve_prints_urls_and_exits_on_sigint(tmp_path: Path) -> None:
     port, vport = _port(), _port()
     env = {**os.environ, "COTWIN_DB": str(tmp_path / "runs.db"), "PYTHONUNBUFFERED": "1"}
+    for var in ("COTWIN_OPERATOR_TOKEN", "COTWIN_VIEWER_TOKEN", "COTWIN_STATE_DIR"):
+        env.pop(var, None)  # no token given: it is generated next to the run store
     cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
     cmd += ["--viser-port", str(vport)]
     proc = subprocess.Popen(
@@ -40,7 +43,10 @@ def test_serve_prints_urls_and_exits_on_sigint(tmp_path: Path) -> None:
                 pass
             assert time.monotonic() < deadline, "server did not start"
             time.sleep(0.2)
-        assert httpx.get(f"http://127.0.0.1:{vport}/", timeout=5).status_code == 200
+        token = (tmp_path / "operator.token").read_text().strip()
+        viewer = f"http://127.0.0.1:{port}/viewer/"
+        assert httpx.get(viewer, timeout=10).status_code == 401
+        assert httpx.get(viewer, params={"token": token}, timeout=10).status_code == 200
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
     finally:
@@ -48,7 +54,9 @@ def test_serve_prints_urls_and_exits_on_sigint(tmp_path: Path) -> None:
             proc.kill()
             proc.wait(5)
     assert proc.returncode == 0, out
-    assert f"http://127.0.0.1:{port}/" in out
-    assert f"http://127.0.0.1:{vport}/" in out
+    assert f"http://127.0.0.1:{port}/#token={token}" in out
+    assert f"http://127.0.0.1:{port}/viewer/" in out
+    # viser is internal (127.0.0.1), reached through /viewer/: no URL of its own is printed
+    assert not [line for line in out.splitlines() if f":{vport}" in line and "cotwin" in line]
     assert "Traceback" not in out
     assert (tmp_path / "runs.db").is_file()

@@ -13,8 +13,11 @@ import pytest
 import viser
 from websockets.asyncio.client import connect
 
+from server.auth import AccessControl, Tokens
+from server.bus import CommandBus
 from server.runner import SimRunner
 from server.viewer import ViewerService
+from tests.server.conftest import OPERATOR_TOKEN, VIEWER_TOKEN
 
 
 @pytest.fixture
@@ -27,7 +30,8 @@ def viewer_and_twin(twin_factory: Any) -> Any:
 
     runner = SimRunner(make)
     runner.start()
-    viewer = ViewerService(runner, "127.0.0.1", 0, hz=30)
+    access = AccessControl(Tokens(OPERATOR_TOKEN, VIEWER_TOKEN))
+    viewer = ViewerService(runner, "127.0.0.1", 0, hz=30, bus=CommandBus(runner, None, access))
     viewer.start()
     try:
         yield viewer, twins[0], runner
@@ -87,6 +91,7 @@ def test_drag_handle_pulls_the_flange_with_a_spring(viewer_and_twin: Any) -> Non
     runner.call_sync(lambda t: setattr(t, "push", spy))
     p = viewer.overlays.flange_position(viewer.data)
     target = SimpleNamespace(position=p + np.array([0.0, 0.0, 0.05]))
+    viewer.grant_drag(OPERATOR_TOKEN, "test-operator")  # as the /viewer proxy does
     viewer._on_drag(SimpleNamespace(phase="start", target=target))
     assert _wait(lambda: len(pushes) >= 3)
     point, force, duration = pushes[-1]

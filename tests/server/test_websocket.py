@@ -19,6 +19,8 @@ import httpx
 import pytest
 from websockets.asyncio.client import connect
 
+from tests.server.conftest import OP_HEADERS
+
 WINDOW_S = 2.0  # a listening window; results are compared between equal windows only
 WAIT_S = 60.0  # generous deadline for a condition to become true
 
@@ -74,7 +76,9 @@ def _coverage(tele: list[dict[str, Any]]) -> float:
 
 
 def _sim_time(server: Any) -> float:
-    return float(httpx.get(f"{server.url}/api/state", timeout=10).json()["sim_time_s"])
+    return float(
+        httpx.get(f"{server.url}/api/state", headers=OP_HEADERS, timeout=10).json()["sim_time_s"]
+    )
 
 
 async def _command(ws: Any, cid: int, name: str, args: dict[str, Any]) -> dict[str, Any]:
@@ -162,7 +166,7 @@ def test_command_round_trip(server: Any) -> None:
 
 
 def test_rest_and_ws_commands_are_the_same(server: Any) -> None:
-    r = httpx.post(f"{server.url}/api/sim/pause", timeout=10)
+    r = httpx.post(f"{server.url}/api/sim/pause", headers=OP_HEADERS, timeout=10)
     assert r.status_code == 200
 
     async def run() -> None:
@@ -237,8 +241,10 @@ def test_twin_events_arrive_once_as_event_messages(server: Any) -> None:
     assert all({"t", "kind", "message"} <= set(e) for e in events)
     keys = [json.dumps(e, sort_keys=True) for e in events]
     assert len(keys) == len(set(keys)), "an event was sent twice"
-    recorded = httpx.get(f"{server.url}/api/runs", timeout=10).json()[0]
-    got = httpx.get(f"{server.url}/api/runs/{recorded['id']}/events", timeout=10).json()
+    recorded = httpx.get(f"{server.url}/api/runs", headers=OP_HEADERS, timeout=10).json()[0]
+    got = httpx.get(
+        f"{server.url}/api/runs/{recorded['id']}/events", headers=OP_HEADERS, timeout=10
+    ).json()
     assert {e["kind"] for e in got} >= {"command", events[-1]["kind"]}
 
 
