@@ -1,6 +1,11 @@
-# cotwin: the live digital twin (operator GUI + REST + WebSocket on 8000, 3D view on 8080).
+# cotwin: the live digital twin: operator GUI, REST, WebSocket and the 3D view (/viewer/), all on
+# port 8000 behind one access control; viser itself listens on 127.0.0.1 inside the container.
 #   docker build -t cotwin .
-#   docker run --rm -p 8000:8000 -p 8080:8080 -v cotwin-runs:/data cotwin
+#   docker run --rm -p 8000:8000 -v cotwin-runs:/data \
+#     -e COTWIN_OPERATOR_TOKEN=... [-e COTWIN_VIEWER_TOKEN=...] cotwin
+# Without COTWIN_OPERATOR_TOKEN a token is generated into /data/operator.token (0600; reused on
+# the next start) and the GUI URL with it is printed in the log. Reached by another name or port
+# than localhost:8000 (a LAN address, -p 9000:8000): -e COTWIN_ALLOWED_HOSTS=cell.lan:8000.
 # Same install as `make install`: the package in editable mode (the MJCF models and the GUI are
 # read from the source tree) and `npm ci` for the GUI's npm packages (uPlot), with Debian's
 # nodejs/npm in a build stage only.
@@ -39,7 +44,8 @@ USER cotwin
 # MuJoCo writes MUJOCO_LOG.TXT to the working directory: keep it (and the run store) in /data.
 WORKDIR /data
 VOLUME ["/data"]
-EXPOSE 8000 8080
+EXPOSE 8000
 HEALTHCHECK --interval=15s --timeout=5s --start-period=40s --retries=3 \
     CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=4)" || exit 1
+# Only the app's port is bound to all interfaces; the 3D view (viser) binds 127.0.0.1:8080.
 CMD ["cotwin", "serve", "--host", "0.0.0.0", "--port", "8000", "--viser-port", "8080"]

@@ -59,12 +59,17 @@ def _percentile(xs: list[float], q: float) -> float:
     return ys[k]
 
 
+#: the bench server's operator token (issue 11's access control is on while it is measured)
+TOKEN = "bench-operator-token-0123456789"
+
+
 class _Server:
     """``python -m server.cli serve`` on free loopback ports, stopped with SIGINT."""
 
     def __init__(self, tmp: Path) -> None:
         self.port, self.viser_port = _free_port(), _free_port()
         env = {**os.environ, "COTWIN_DB": str(tmp / "bench.db"), "PYTHONUNBUFFERED": "1"}
+        env.update(COTWIN_OPERATOR_TOKEN=TOKEN, COTWIN_STATE_DIR=str(tmp))
         cmd = [sys.executable, "-m", "server.cli", "serve", "--host", HOST]
         cmd += ["--port", str(self.port), "--viser-port", str(self.viser_port)]
         self.log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed in stop()
@@ -72,7 +77,9 @@ class _Server:
             cmd, cwd=REPO, env=env, stdout=self.log, stderr=subprocess.STDOUT
         )
         self.url = f"http://{HOST}:{self.port}"
-        self.api = httpx.Client(base_url=self.url, timeout=10)
+        self.api = httpx.Client(
+            base_url=self.url, timeout=10, headers={"Authorization": f"Bearer {TOKEN}"}
+        )
 
     def wait_ready(self, timeout: float = 90.0) -> None:
         end = time.monotonic() + timeout
@@ -187,9 +194,9 @@ async def _bench(
     clients = [_WsClient() for _ in range(n_ws)]
     sockets: list[ClientConnection] = []
     viser_counts = [0] * n_viser
-    ws_url = f"ws://{HOST}:{srv.port}/ws"
+    ws_url = f"ws://{HOST}:{srv.port}/ws?token={TOKEN}"
     tasks = [asyncio.create_task(c.run(ws_url, stop, sockets)) for c in clients]
-    vurl = f"ws://{HOST}:{srv.viser_port}"
+    vurl = f"ws://{HOST}:{srv.port}/viewer?token={TOKEN}"  # viser through the app's proxy
     tasks += [
         asyncio.create_task(_viser_client(vurl, stop, viser_counts, i)) for i in range(n_viser)
     ]

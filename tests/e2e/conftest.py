@@ -128,7 +128,11 @@ def browser_context(chromium_path: str, tmp_path_factory: pytest.TempPathFactory
             viewport={"width": 1440, "height": 1000},
         )
         # Every tab of this context is the same operator as the test's REST client.
-        ctx.add_init_script(f"sessionStorage.setItem('cotwin-client', '{E2E_CLIENT}');")
+        # (a tab that has an id already keeps it: a test may give one tab another operator's)
+        ctx.add_init_script(
+            f"if (!sessionStorage.getItem('cotwin-client'))"
+            f" sessionStorage.setItem('cotwin-client', '{E2E_CLIENT}');"
+        )
         ctx.set_default_timeout(ACTION_TIMEOUT_MS)
         ctx.set_default_navigation_timeout(NAVIGATION_TIMEOUT_MS)
         try:
