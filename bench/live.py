@@ -1,4 +1,5 @@
-"""Live benchmark: a real ``cotwin serve`` with 10 WebSocket and 2 viser clients on loopback.
+"""Live benchmark: a real ``cotwin serve`` with 10 WebSocket and 2 viser clients on loopback
+(access control on: the operator token; the viser clients go through the app's ``/viewer`` proxy).
 
 ``run_live_bench()`` starts the server in a subprocess (so the clients do not share its GIL),
 connects the clients from this process (asyncio), measures for ``duration_s`` and returns:

@@ -31,7 +31,7 @@ from fastapi.staticfiles import StaticFiles
 
 from server import viewer_proxy, ws
 from server.api import ROUTERS
-from server.auth import AccessControl, load_tokens
+from server.auth import AccessControl, document_refusals, load_tokens
 from server.bus import CommandBus
 from server.control import ControlLock
 from server.errors import ApiError
@@ -201,6 +201,7 @@ def create_app(
         return JSONResponse({"detail": items}, status_code=422)
 
     for router in ROUTERS:
+        document_refusals(router.routes)
         app.include_router(router)
     app.include_router(ws.router)
     app.include_router(viewer_proxy.router)
@@ -246,13 +247,13 @@ def banner(base: str, tokens: Any) -> list[str]:
     """What ``cotwin serve`` prints: the GUI URL (with a generated operator token in its
     fragment, which never reaches a server log), the 3D view, the API docs, the token files."""
     if tokens.operator_file is not None:
-        viewer = tokens.viewer_file or "COTWIN_VIEWER_TOKEN"
-        lines = [
-            f"cotwin GUI:     {base}/#token={tokens.operator}",
-            f"cotwin tokens:  operator {tokens.operator_file}, viewer {viewer}",
-        ]
+        lines = [f"cotwin GUI:     {base}/#token={tokens.operator}"]
     else:
         lines = [f"cotwin GUI:     {base}/ (operator token: COTWIN_OPERATOR_TOKEN)"]
+    op = tokens.operator_file or "COTWIN_OPERATOR_TOKEN"
+    lines.append(
+        f"cotwin tokens:  operator {op}, viewer {tokens.viewer_file or 'COTWIN_VIEWER_TOKEN'}"
+    )
     lines.append(f"cotwin 3D view: {base}/viewer/")
     lines.append(f"cotwin API:     {base}/docs")
     return lines

@@ -27,10 +27,10 @@ import logging
 import os
 import secrets
 import stat
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from fastapi import Request
 
@@ -172,6 +172,26 @@ class AccessControl:
 def request_token(request: Request) -> str | None:
     """The token of a REST request: the Bearer header (the cookie only for the 3D view)."""
     return bearer(request.headers.get("authorization"))
+
+
+def document_refusals(routes: Iterable[Any]) -> None:
+    """Add 401/403 (and 409 for an operator route that claims control) to the OpenAPI
+    answers of every route that depends on :func:`authorise`."""
+    from server.schemas import ErrorResponse
+
+    texts = {401: "no or an unknown token", 403: "the token's role is too low"}
+    for route in routes:
+        dependant = getattr(route, "dependant", None)
+        if dependant is None:
+            continue
+        names = {getattr(d.call, "__name__", "") for d in dependant.dependencies}
+        if not any(n.startswith("authorise_") for n in names):
+            continue
+        answers = dict(texts)
+        if "authorise_operator" in names and getattr(route, "path", "") != "/api/control/take":
+            answers[409] = "another client holds control (or the cell's state refuses it)"
+        for status, text in answers.items():
+            route.responses.setdefault(status, {"model": ErrorResponse, "description": text})
 
 
 def authorise(role: Role, claim: bool = True) -> Callable[[Request], None]:

@@ -246,3 +246,10 @@ def test_tokens_from_the_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: 
     app = create_app(s)
     assert app.state.access.role_of("env-operator-token-xyz") == "operator"
     assert app.state.access.role_of("env-viewer-token-xyz12") == "viewer"
+
+
+def test_refusals_are_documented(app_client: TestClient) -> None:
+    paths = app_client.get("/openapi.json").json()["paths"]
+    assert {"401", "403"} <= set(paths["/api/state"]["get"]["responses"])
+    assert {"401", "403", "409"} <= set(paths["/api/buttons/go"]["post"]["responses"])
+    assert "401" not in paths["/api/health"]["get"]["responses"]
