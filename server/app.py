@@ -29,14 +29,12 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server import viewer_proxy, ws
+from server import access, viewer_proxy, ws
 from server.api import ROUTERS
-from server.auth import AccessControl, document_refusals, load_tokens
+from server.auth import document_refusals
 from server.bus import CommandBus
-from server.control import ControlLock
 from server.errors import ApiError
 from server.runner import Frame, SimRunner, TwinLike
-from server.security import HostOriginGuard, middleware_options
 from server.settings import ServerSettings
 from server.store import RunStore
 
@@ -58,20 +56,6 @@ def default_twin_factory(settings: ServerSettings) -> Callable[[], TwinLike]:
         return twin
 
     return make
-
-
-class _ControlRecorder:
-    """Records each change of the control owner in the run store (a ``control`` event)."""
-
-    def __init__(self, runner: SimRunner, store: RunStore | None) -> None:
-        self.runner, self.store = runner, store
-
-    def __call__(self, change: dict[str, Any]) -> None:
-        frame = self.runner.latest
-        if self.store is not None and frame is not None:
-            self.store.record_event(
-                frame.generation, "control", change, sim_time_s=frame.sim_time_s
-            )
 
 
 class _StoreRecorder:
@@ -122,10 +106,8 @@ def create_app(
         app.state.runner = runner
         app.state.store = store
         app.state.hub = hub
-        app.state.bus = CommandBus(runner, store, access=access, control=control)
-        hub.control = control
-        control.sim_time = lambda: runner.latest.sim_time_s if runner.latest else None
-        control.listeners[:] = [hub.broadcast_event, _ControlRecorder(runner, store)]
+        app.state.bus = CommandBus(runner, store, app.state.access, app.state.control)
+        access.attach(app, runner, store, hub)
         app.state.viewer = None
         app.state.viser_port = None
         app.state.n_holes = await runner.call(
@@ -169,24 +151,7 @@ def create_app(
         docs_url=None,  # served below from the local swagger-ui-dist (no CDN)
     )
     app.state.settings = settings
-    op, vw = settings.operator_token, settings.viewer_token
-    tokens = load_tokens(
-        op.get_secret_value() if op is not None else None,
-        vw.get_secret_value() if vw is not None else None,
-        settings.token_dir,
-    )
-    access = app.state.access = AccessControl(tokens)
-    control = app.state.control = ControlLock()
-    if settings.cors_origins:
-        from fastapi.middleware.cors import CORSMiddleware
-
-        app.add_middleware(
-            CORSMiddleware,
-            allow_origins=list(settings.cors_origins),
-            allow_methods=["GET", "POST", "PATCH"],
-            allow_headers=["Authorization", "Content-Type", "X-Cotwin-Client"],
-        )
-    app.add_middleware(HostOriginGuard, **middleware_options(settings))
+    access.install(app, settings)  # tokens, control owner, Host/Origin guard (server.access)
 
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
@@ -243,22 +208,6 @@ def _mount_frontend(app: FastAPI, settings: ServerSettings) -> None:
         )
 
 
-def banner(base: str, tokens: Any) -> list[str]:
-    """What ``cotwin serve`` prints: the GUI URL (with a generated operator token in its
-    fragment, which never reaches a server log), the 3D view, the API docs, the token files."""
-    if tokens.operator_file is not None:
-        lines = [f"cotwin GUI:     {base}/#token={tokens.operator}"]
-    else:
-        lines = [f"cotwin GUI:     {base}/ (operator token: COTWIN_OPERATOR_TOKEN)"]
-    op = tokens.operator_file or "COTWIN_OPERATOR_TOKEN"
-    lines.append(
-        f"cotwin tokens:  operator {op}, viewer {tokens.viewer_file or 'COTWIN_VIEWER_TOKEN'}"
-    )
-    lines.append(f"cotwin 3D view: {base}/viewer/")
-    lines.append(f"cotwin API:     {base}/docs")
-    return lines
-
-
 def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     """Run the server until Ctrl-C: the GUI on ``port``, the 3D view on ``viser_port``."""
     import uvicorn
@@ -266,7 +215,7 @@ def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     settings = ServerSettings.from_env(host=host, port=port, viser_port=viser_port, speed=speed)
     app = create_app(settings)
     shown = "localhost" if host in {"0.0.0.0", "::", ""} else host
-    for line in banner(f"http://{shown}:{port}", app.state.access.tokens):
+    for line in access.banner(f"http://{shown}:{port}", app.state.access.tokens):
         print(line, flush=True)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_ping_interval=20)
     server = uvicorn.Server(config)

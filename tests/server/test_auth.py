@@ -12,7 +12,8 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from server.app import banner, create_app
+from server.access import banner
+from server.app import create_app
 from server.auth import AccessControl, Tokens, load_tokens
 from server.settings import ServerSettings
 from tests.server.conftest import OP_HEADERS, OPERATOR_TOKEN, VIEWER_HEADERS, VIEWER_TOKEN
