@@ -1,4 +1,5 @@
-"""Live benchmark: a real ``cotwin serve`` with 10 WebSocket and 2 viser clients on loopback.
+"""Live benchmark: a real ``cotwin serve`` with 10 WebSocket and 2 viser clients on loopback
+(access control on: the operator token; the viser clients go through the app's ``/viewer`` proxy).
 
 ``run_live_bench()`` starts the server in a subprocess (so the clients do not share its GIL),
 connects the clients from this process (asyncio), measures for ``duration_s`` and returns:
@@ -70,6 +71,7 @@ class _Server:
         env.setdefault("COTWIN_OPERATOR_TOKEN", BENCH_TOKEN)  # access control (issue 11)
         env.setdefault("COTWIN_VIEWER_TOKEN", BENCH_TOKEN + "-viewer")
         self.token = env["COTWIN_OPERATOR_TOKEN"]
+        env.setdefault("COTWIN_STATE_DIR", str(tmp))
         cmd = [sys.executable, "-m", "server.cli", "serve", "--host", HOST]
         cmd += ["--port", str(self.port), "--viser-port", str(self.viser_port)]
         self.log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed in stop()
@@ -197,7 +199,7 @@ async def _bench(
     viser_counts = [0] * n_viser
     ws_url = srv.ws_url
     tasks = [asyncio.create_task(c.run(ws_url, stop, sockets)) for c in clients]
-    vurl = f"ws://{HOST}:{srv.viser_port}"
+    vurl = f"ws://{HOST}:{srv.port}/viewer?token={srv.token}"  # viser through the app's proxy
     tasks += [
         asyncio.create_task(_viser_client(vurl, stop, viser_counts, i)) for i in range(n_viser)
     ]

@@ -8,7 +8,9 @@ them in the reverse order on shutdown. ``serve(host, port, viser_port, speed)`` 
 Layout: ``/`` the operator page (``frontend/index.html``), ``/src/*`` its ES modules,
 ``/vendor/uplot/*`` uPlot and ``/vendor/swagger-ui/*`` swagger-ui-dist from
 ``frontend/node_modules`` (installed by npm), ``/api/*`` REST (OpenAPI at ``/docs``, served
-offline), ``/ws`` the telemetry/command WebSocket; the 3D view on its own port.
+offline), ``/ws`` the telemetry/command WebSocket, ``/viewer/`` the 3D view (viser on
+127.0.0.1 only, proxied here). Access control: ``server.auth`` (tokens, roles),
+``server.control`` (one control owner), ``server.security`` (Host/Origin, headers).
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server import ws
+from server import access, viewer_proxy, ws
 from server.api import ROUTERS
+from server.auth import document_refusals
 from server.bus import CommandBus
 from server.errors import ApiError
 from server.runner import Frame, SimRunner, TwinLike
@@ -102,7 +105,8 @@ def create_app(
         app.state.runner = runner
         app.state.store = store
         app.state.hub = hub
-        app.state.bus = CommandBus(runner, store)
+        app.state.bus = CommandBus(runner, store, app.state.access, app.state.control)
+        access.attach(app, runner, store, hub)
         app.state.run_service = None
         if settings.db_path is not None:  # scripted runs live in the same store file
             from server.run_records import RunRecords
@@ -121,7 +125,7 @@ def create_app(
 
             viewer = ViewerService(
                 runner,
-                settings.host,
+                "127.0.0.1",  # never reachable from outside: /viewer proxies it
                 settings.viser_port,
                 settings.viewer_hz,
                 bus=app.state.bus,
@@ -156,10 +160,11 @@ def create_app(
         docs_url=None,  # served below from the local swagger-ui-dist (no CDN)
     )
     app.state.settings = settings
+    access.install(app, settings)  # tokens, control owner, Host/Origin guard (server.access)
 
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
-        return JSONResponse(exc.body(), status_code=exc.status)
+        return JSONResponse(exc.body(), status_code=exc.status, headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -170,8 +175,10 @@ def create_app(
         return JSONResponse({"detail": items}, status_code=422)
 
     for router in ROUTERS:
+        document_refusals(router.routes)
         app.include_router(router)
     app.include_router(ws.router)
+    app.include_router(viewer_proxy.router)
     _mount_frontend(app, settings)
     return app
 
@@ -226,9 +233,8 @@ def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     settings = ServerSettings.from_env(host=host, port=port, viser_port=viser_port, speed=speed)
     app = create_app(settings)
     shown = "localhost" if host in {"0.0.0.0", "::", ""} else host
-    print(f"cotwin GUI:     http://{shown}:{port}/", flush=True)
-    print(f"cotwin 3D view: http://{shown}:{viser_port}/", flush=True)
-    print(f"cotwin API:     http://{shown}:{port}/docs", flush=True)
+    for line in access.banner(f"http://{shown}:{port}", app.state.access.tokens):
+        print(line, flush=True)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_ping_interval=20)
     server = uvicorn.Server(config)
     with contextlib.suppress(KeyboardInterrupt):

@@ -1,7 +1,8 @@
 """REST routers: system (health, info, state), cell (buttons, screws, human force), config,
-sim clock, and run records. Every route depends on ``server.auth.authorise``."""
+sim clock, run records and the control owner. Every route but ``/api/health`` depends on
+``server.auth.authorise``."""
 
-from server.api import cell, config, runs, scripted_runs, sim, system
+from server.api import cell, config, control, runs, scripted_runs, sim, system
 
 ROUTERS = (
     system.router,
@@ -10,4 +11,5 @@ ROUTERS = (
     sim.router,
     runs.router,
     scripted_runs.router,
+    control.router,
 )

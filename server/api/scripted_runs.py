@@ -140,7 +140,8 @@ def _conflict(exc: RunConflict) -> ApiError:
     return ApiError(409, [{"loc": [], "msg": str(exc), "type": "conflict"}])
 
 
-_OPERATOR = [Depends(authorise("operator"))]
+#: operator actions that never move the live robot: no control owner needed (claim=False)
+_OPERATOR = [Depends(authorise("operator", claim=False))]
 _VIEWER = [Depends(authorise("viewer"))]
 _ERRORS: dict[int | str, dict[str, Any]] = {
     404: {"description": "no such run, or the store is disabled"},
