@@ -145,3 +145,16 @@ def test_a_sweep_over_rest(client: TestClient) -> None:
     bad = client.post("/api/sweeps", json={"scenario": "insert", "grid": {"kf_z": []}})
     assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "grid", "kf_z"]
     assert client.get("/api/sweeps/424242").status_code == 404
+
+
+def test_runs_need_a_token_and_starting_one_needs_the_operator(client: TestClient) -> None:
+    from tests.server.conftest import VIEWER_HEADERS
+
+    body = {"scenario": "screw-physics"}
+    assert client.get("/api/runs", headers={"Authorization": ""}).status_code == 401
+    assert client.get("/api/runs", headers=VIEWER_HEADERS).status_code == 200
+    r = client.post("/api/runs", json=body, headers=VIEWER_HEADERS)
+    assert r.status_code == 403, r.text
+    assert client.post("/api/sweeps", json={**body, "grid": {"seed": [0]}},
+                       headers=VIEWER_HEADERS).status_code == 403  # fmt: skip
+    assert client.post("/api/runs", json=body, headers={"Authorization": ""}).status_code == 401
