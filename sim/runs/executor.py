@@ -17,6 +17,7 @@ worker process is terminated), ``shutdown()``.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from concurrent.futures import Future
 from typing import Any, Protocol
@@ -44,8 +45,13 @@ class LocalExecutor:
         from pebble import ProcessPool
 
         self.workers = max(1, workers or os.cpu_count() or 1)
+        # forkserver: never fork the caller (a server's threads: a lock held at fork time
+        # would hang the worker); workers start from a clean process and import sim once
         self._pool = ProcessPool(
-            max_workers=self.workers, initializer=_lower_priority, initargs=(nice,)
+            context=multiprocessing.get_context("forkserver"),
+            max_workers=self.workers,
+            initializer=_lower_priority,
+            initargs=(nice,),
         )
 
     def submit(self, spec: RunSpec, record_hz: float | None = None) -> Future[RunResult]:
