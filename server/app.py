@@ -26,12 +26,17 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server import ws
+from server import errors, ws
 from server.api import ROUTERS
+from server.bodylimit import BodySizeLimit
 from server.bus import CommandBus
 from server.errors import ApiError
+from server.openapi import install_openapi
+from server.ratelimit import RateLimiter
 from server.runner import Frame, SimRunner, TwinLike
+from server.serving import uvicorn_config
 from server.settings import ServerSettings
 from server.store import RunStore
 
@@ -103,7 +108,9 @@ def create_app(
         app.state.runner = runner
         app.state.store = store
         app.state.hub = hub
-        app.state.bus = CommandBus(runner, store)
+        rate, burst = settings.command_rate_per_s, settings.command_burst
+        limiter = RateLimiter(rate, burst) if rate > 0 else None
+        app.state.bus = CommandBus(runner, store, limiter)
         app.state.viewer = None
         app.state.viser_port = None
         app.state.n_holes = await runner.call(
@@ -150,7 +157,18 @@ def create_app(
 
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
-        return JSONResponse(exc.body(), status_code=exc.status)
+        return JSONResponse(exc.body(), status_code=exc.status, headers=exc.headers)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        """Starlette's own refusals (404, 405, 400 unreadable body) in the same shape."""
+        body = errors.error(exc.status_code, str(exc.detail), "http").body()
+        return JSONResponse(body, status_code=exc.status_code, headers=exc.headers)
+
+    @app.exception_handler(Exception)
+    async def _internal_error(request: Request, exc: Exception) -> JSONResponse:
+        err = errors.internal(exc, f"{request.method} {request.url.path}")
+        return JSONResponse(err.body(), status_code=500)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -164,6 +182,8 @@ def create_app(
         app.include_router(router)
     app.include_router(ws.router)
     _mount_frontend(app, settings)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    install_openapi(app)
     return app
 
 
@@ -211,8 +231,7 @@ def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     print(f"cotwin GUI:     http://{shown}:{port}/", flush=True)
     print(f"cotwin 3D view: http://{shown}:{viser_port}/", flush=True)
     print(f"cotwin API:     http://{shown}:{port}/docs", flush=True)
-    config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_ping_interval=20)
-    server = uvicorn.Server(config)
+    server = uvicorn.Server(uvicorn_config(app, settings))
     with contextlib.suppress(KeyboardInterrupt):
         server.run()
     print("cotwin: stopped", flush=True)

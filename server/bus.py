@@ -8,6 +8,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from server import auth, commands, errors
+from server.ratelimit import RateLimiter, client_key, retry_after
 from server.runner import SimRunner
 from server.schemas import CommandResult
 from server.store import RunStore
@@ -16,9 +17,24 @@ from server.store import RunStore
 class CommandBus:
     """Runs commands on the live twin and records each one (and its outcome) in the store."""
 
-    def __init__(self, runner: SimRunner, store: RunStore | None) -> None:
+    def __init__(
+        self, runner: SimRunner, store: RunStore | None, limiter: RateLimiter | None = None
+    ) -> None:
         self.runner = runner
         self.store = store
+        self.limiter = limiter
+
+    def admit(self, client: str) -> None:
+        """Count a command against ``client`` (``server.ratelimit.client_key``); 429 with
+        ``Retry-After`` when its bucket is empty. REST routes call it as a dependency, the
+        WebSocket in :meth:`run_ws`."""
+        wait = self.limiter.acquire(client) if self.limiter is not None else 0.0
+        if wait > 0:
+            after = retry_after(wait)
+            msg = f"too many commands from this client: retry in {after} s"
+            exc = errors.error(429, msg, "rate_limited")
+            exc.headers["Retry-After"] = after
+            raise exc
 
     async def run(
         self,
@@ -56,9 +72,15 @@ class CommandBus:
         args = commands.parse_args(name, raw_args, prefix=prefix)
         return await self.run(name, args, source=source, prefix=prefix)
 
-    async def run_ws(self, name: Any, raw_args: Any, token: str | None) -> tuple[bool, Any]:
-        """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``."""
+    async def run_ws(
+        self, name: Any, raw_args: Any, token: str | None, peer: str | None = None
+    ) -> tuple[bool, Any]:
+        """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``; rate
+        limited per client like REST (reads such as ``get_gains`` are not counted)."""
         try:
+            spec = commands.COMMANDS.get(name) if isinstance(name, str) else None
+            if spec is None or spec.role != "viewer":
+                self.admit(client_key(token, peer))
             result = await self.run_raw(name, raw_args, "ws", token, prefix=("args",))
         except errors.ApiError as exc:
             return False, {"status": exc.status, "detail": exc.detail}

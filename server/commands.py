@@ -30,8 +30,11 @@ from server.schemas import (
     SpeedRequest,
     StepRequest,
 )
+from sim.errors import CommandError, ConflictError
 
 CommandTimeout = 10.0
+#: a step waits longer: its chunks share the sim thread with every other command and step
+StepTimeout = 60.0
 
 
 class GainChanges(BaseModel):
@@ -170,38 +173,19 @@ async def _set_gains(runner: SimRunner, args: GainChanges) -> CommandResult:
         raise errors.ApiError(422, [{"loc": ["body"], "msg": "no gains given", "type": "missing"}])
     try:
         out = await _twin_call(runner, lambda twin: twin.set_gains(changes))
-    except ValueError as exc:
-        refused = _gain_refusal(exc, changes)
-        if refused is exc:
+    except ConflictError:
+        raise
+    except CommandError as exc:
+        if exc.field is None:  # an unknown key: nothing to respell
             raise
-        raise refused from exc
+        raise CommandError(str(exc), tuple(_gain_loc(str(exc.field), changes))) from exc
     return _result("set_gains", runner, out)
-
-
-class GainRefused(ValueError):
-    """A gain change the twin refused, with ``loc`` (the key as the client spelled it, as a
-    path) and a message giving the allowed range: :func:`errors.from_exception` makes it a 422
-    under the request's prefix (``body`` or ``args``)."""
-
-    def __init__(self, message: str, loc: list[str | int]) -> None:
-        super().__init__(message)
-        self.loc = loc
-
-
-def _gain_refusal(exc: ValueError, changes: dict[str, Any]) -> ValueError:
-    """What the twin raised → :class:`GainRefused` with ``loc`` in the client's spelling of
-    the key (``["impedance", "K_trans"]`` for ``{"impedance": {"K_trans": 1e7}}``); the twin's
-    message already names the key and its stable range (sim.gains). An error naming no field
-    (an unknown key) or a conflict is left as it is."""
-    field = getattr(exc, "field", None)
-    if not field or getattr(exc, "conflict", False):
-        return exc
-    return GainRefused(str(exc), _gain_loc(str(field), changes))
 
 
 def _gain_loc(field: str, changes: dict[str, Any]) -> list[str | int]:
     """``loc`` of the twin's dotted ``field`` in the client's own spelling of the key (bare
-    controller keys, ``controller.…``, ``planner.…``, aliases such as ``kf_z``)."""
+    controller keys, ``controller.…``, ``planner.…``, aliases such as ``kf_z``): the refusal's
+    ``loc`` is ``["impedance", "K_trans"]`` for ``{"impedance": {"K_trans": 1e7}}``."""
     from sim.config import ALIASES
 
     for key in changes:
@@ -231,8 +215,10 @@ def read_gains(twin: Any) -> Any:
     return out
 
 
-async def _clock(runner: SimRunner, name: str, fut: Any) -> CommandResult:
-    await asyncio.wait_for(asyncio.wrap_future(fut), CommandTimeout)
+async def _clock(
+    runner: SimRunner, name: str, fut: Any, timeout: float = CommandTimeout
+) -> CommandResult:
+    await asyncio.wait_for(asyncio.wrap_future(fut), timeout)
     return _result(name, runner, runner.status())
 
 
@@ -245,7 +231,7 @@ async def _resume(runner: SimRunner, _a: EmptyRequest) -> CommandResult:
 
 
 async def _step(runner: SimRunner, args: StepRequest) -> CommandResult:
-    return await _clock(runner, "step", runner.step(args.n))
+    return await _clock(runner, "step", runner.step(args.n), StepTimeout)
 
 
 async def _speed(runner: SimRunner, args: SpeedRequest) -> CommandResult:
@@ -299,5 +285,4 @@ async def execute(
     except errors.ApiError:
         raise
     except Exception as exc:
-        fields = list(type(args).model_fields) + list(args.model_extra or {})
-        raise errors.from_exception(exc, prefix, fields) from exc
+        raise errors.from_exception(exc, prefix, where=f"command {name!r}") from exc

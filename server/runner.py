@@ -9,7 +9,9 @@ One thread owns the Twin (and so its MuJoCo data); nothing else ever touches it.
 * Commands: ``submit(fn)`` queues ``fn(twin)``; the thread applies it *between* ticks and
   completes the returned ``concurrent.futures.Future`` with the result or the exception.
   ``call(fn)`` is the asyncio flavour. Clock controls (pause, resume, step, speed, reset) go
-  through the same queue, so they are ordered with the other commands.
+  through the same queue, so they are ordered with the other commands. A step runs in chunks
+  of ``STEP_CHUNK_TICKS``: after each chunk its rest goes to the back of the queue, so a GO
+  sent during a long step is applied between two chunks, not after the whole step.
 * Publication: about ``publish_hz`` times a second of wall time (and after every clock
   command) the thread builds an immutable :class:`Frame` (snapshot, its dict, copies of
   qpos/qvel/mocap for the 3D view, the events new since the last frame, the tick's wall-clock
@@ -22,7 +24,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import concurrent.futures
-import contextlib
+import logging
 import math
 import queue
 import threading
@@ -36,6 +38,11 @@ import numpy as np
 from server.events import EventTracker
 
 T = TypeVar("T")
+log = logging.getLogger("cotwin.server")
+
+#: ``step(n)`` runs in chunks of at most this many ticks; the commands queued meanwhile are
+#: served between two chunks (a GO is not held up behind a long step)
+STEP_CHUNK_TICKS = 50
 
 
 LAZY = object()  # _advance's marker: build the snapshot on publication
@@ -74,6 +81,23 @@ class Frame:
     mocap_quat: np.ndarray = field(default_factory=lambda: _EMPTY)
 
 
+@dataclass(slots=True)
+class _Job:
+    """A queued command: ``fn(twin)`` and the future it completes (``started``: a later part
+    of a chunked command, whose future is already running)."""
+
+    fn: Callable[[Any], Any]
+    future: concurrent.futures.Future[Any]
+    started: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class _Again:
+    """What a chunked command returns while it has more to do: its next part."""
+
+    fn: Callable[[Any], Any]
+
+
 class RunnerStopped(RuntimeError):
     """A command was submitted to a runner that is not running."""
 
@@ -99,8 +123,8 @@ class SimRunner:
         self._max_catchup_s = max_catchup_s
         self._max_lag_s = max_lag_s
         self._paused = start_paused
-        self._cmds: queue.SimpleQueue[tuple[Callable[[Any], Any], concurrent.futures.Future[Any]]]
-        self._cmds = queue.SimpleQueue()
+        self._cmds: queue.SimpleQueue[_Job] = queue.SimpleQueue()
+        self._broken_subs: set[int] = set()
         self._subs: tuple[Callable[[Frame], None], ...] = ()
         self._subs_lock = threading.Lock()
         self._latest: Frame | None = None
@@ -153,7 +177,7 @@ class SimRunner:
         if not self.running:
             fut.set_exception(RunnerStopped("the simulation is not running"))
             return fut
-        self._cmds.put((fn, fut))
+        self._cmds.put(_Job(fn, fut))
         return fut
 
     async def call(self, fn: Callable[[Any], T], timeout: float = 10.0) -> T:
@@ -169,9 +193,10 @@ class SimRunner:
     def resume(self) -> concurrent.futures.Future[None]:
         return self.submit(lambda _t: self._set_paused(False))
 
-    def step(self, n: int = 1) -> concurrent.futures.Future[None]:
-        """Pause, then advance exactly ``n`` ticks."""
-        return self.submit(lambda twin: self._single_step(twin, n))
+    def step(self, n: int = 1) -> concurrent.futures.Future[Any]:
+        """Pause, then advance exactly ``n`` ticks, in chunks of ``STEP_CHUNK_TICKS``: the
+        commands queued meanwhile run between two chunks (in the order they came)."""
+        return self.submit(lambda twin: self._step_chunk(twin, int(n)))
 
     def set_speed(self, factor: float) -> concurrent.futures.Future[None]:
         """Target real-time factor (``math.inf`` = as fast as possible)."""
@@ -273,6 +298,7 @@ class SimRunner:
                 try:
                     self._publish(twin, twin.snapshot() if snap is LAZY else snap)
                 except Exception as exc:  # a snapshot that cannot be published: stop, serve
+                    log.exception("the sim thread could not publish a frame; stepping stops")
                     self._error = f"publish: {type(exc).__name__}: {exc}"
                 next_pub += self._publish_period
                 if next_pub < now:
@@ -290,9 +316,12 @@ class SimRunner:
                 advance(n)
                 snap = LAZY
         except Exception as exc:  # the twin broke: stop stepping, keep serving
+            log.exception("the twin failed to step; stepping stops (reset to go on)")
             self._error = f"{type(exc).__name__}: {exc}"
-            with contextlib.suppress(Exception):  # the last good frame stays if this fails too
+            try:
                 self._publish(twin, twin.snapshot())
+            except Exception:  # the last good frame stays
+                log.exception("no frame of the broken twin could be published")
             return None
         cost = (time.perf_counter() - t0) / n
         ema = self._step_cost_s
@@ -314,37 +343,42 @@ class SimRunner:
 
     def _wait_command(self, timeout: float) -> None:
         try:
-            fn, fut = self._cmds.get(timeout=timeout)
+            job = self._cmds.get(timeout=timeout)
         except queue.Empty:
             return
-        self._apply(fn, fut)
+        self._apply(job)
 
     def _drain(self, twin: TwinLike) -> None:
-        while True:
+        """Run the commands queued now (a chunked step re-queued meanwhile waits its turn)."""
+        for _ in range(self._cmds.qsize()):
             try:
-                fn, fut = self._cmds.get_nowait()
+                job = self._cmds.get_nowait()
             except queue.Empty:
                 return
-            self._apply(fn, fut)
+            self._apply(job)
 
-    def _apply(self, fn: Callable[[Any], Any], fut: concurrent.futures.Future[Any]) -> None:
-        if not fut.set_running_or_notify_cancel():
+    def _apply(self, job: _Job) -> None:
+        fut = job.future
+        if not job.started and not fut.set_running_or_notify_cancel():
             return
         try:
-            result = fn(self._twin)
-        except BaseException as exc:
+            result = job.fn(self._twin)
+        except BaseException as exc:  # the caller gets it (server.errors maps it)
             fut.set_exception(exc)
+            return
+        if isinstance(result, _Again):  # a chunked command: its next part, behind the queue
+            self._cmds.put(_Job(result.fn, fut, started=True))
         else:
             fut.set_result(result)
 
     def _fail_pending(self) -> None:
         while True:
             try:
-                _fn, fut = self._cmds.get_nowait()
+                job = self._cmds.get_nowait()
             except queue.Empty:
                 return
-            if fut.set_running_or_notify_cancel():
-                fut.set_exception(RunnerStopped("the simulation stopped"))
+            if job.started or job.future.set_running_or_notify_cancel():
+                job.future.set_exception(RunnerStopped("the simulation stopped"))
 
     # Clock commands (run in the sim thread).
 
@@ -358,17 +392,18 @@ class SimRunner:
         self._speed = float(factor)
         self._anchor(time.perf_counter())
 
-    def _single_step(self, twin: TwinLike, n: int) -> None:
+    def _step_chunk(self, twin: TwinLike, left: int) -> _Again | None:
+        """One chunk of a step (pausing first); the rest comes back as :class:`_Again`."""
         self._paused = True
-        chunk = max(1, int(self._publish_period / self.dt))
-        left = int(n)
-        while left > 0:
-            k = min(left, chunk)
-            snap = self._advance(twin, k)
-            if snap is None:
-                return
-            left -= k
-            self._publish(twin, twin.snapshot() if snap is LAZY else snap)
+        k = min(left, STEP_CHUNK_TICKS)
+        snap = self._advance(twin, k) if k > 0 else twin.snapshot()
+        if snap is None:  # the twin broke (reported in status): the step ends here
+            return None
+        self._publish(twin, twin.snapshot() if snap is LAZY else snap)
+        left -= k
+        if left <= 0:
+            return None
+        return _Again(lambda t: self._step_chunk(t, left))
 
     def _reset(self, twin: TwinLike, seed: int | None) -> None:
         twin.reset(seed)
@@ -413,5 +448,9 @@ class SimRunner:
         )
         self._latest = frame
         for cb in self._subs:
-            with contextlib.suppress(Exception):  # a broken subscriber must not stop the cell
+            try:
                 cb(frame)
+            except Exception:  # a broken subscriber must not stop the cell: logged once each
+                if id(cb) not in self._broken_subs:
+                    self._broken_subs.add(id(cb))
+                    log.exception("a frame subscriber failed (logged once; it stays subscribed)")

@@ -11,20 +11,45 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
 from sim.operator import PUSH_MAX_N, PUSH_MAX_NM, PUSH_MAX_S
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def _json_int(v: Any) -> Any:
+    """An integer as JSON has it: ``3`` or ``3.0`` (JSON Schema's "integer"), never a boolean
+    or a string (the models are strict: no other coercion)."""
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    return v
+
+
+#: an integer field of a request (see :func:`_json_int`)
+JsonInt = Annotated[int, BeforeValidator(_json_int)]
 Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
 
-MAX_STEP_TICKS = 10_000
+MAX_STEP_TICKS = 5_000  # 5 s of sim time per step command
+#: the static bound of ``hole``; the OpenAPI shows the model's own (``server.openapi``: n_holes-1)
+MAX_HOLE = 255
+HOLE_DOC = "threaded hole index, 0 .. n_holes-1 (GET /api/info)"
+HoleIndex = Annotated[int, Field(ge=0, le=MAX_HOLE), BeforeValidator(_json_int)]
 MIN_SPEED = 0.1
 MAX_SPEED = 100.0
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Requests: unknown fields refused, no coercion (``false`` is not 0, ``"1"`` not 1)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # ---------------------------------------------------------------------------- requests
@@ -36,10 +61,23 @@ class ButtonRequest(_Strict):
     source: Literal["gui", "api"] = Field("gui", description="who pressed: the GUI or a script")
 
 
-class PlaceScrewRequest(_Strict):
-    """Place a screw in a threaded hole (``hole``) or at a table position (``x``, ``y``) [m]."""
+_HOLE_OR_XY: dict[str, Any] = {
+    "oneOf": [
+        {"required": ["hole"], "properties": {"hole": {"type": "integer"}, "x": {"type": "null"},
+                                              "y": {"type": "null"}}},
+        {"required": ["x", "y"], "properties": {"hole": {"type": "null"}, "x": {"type": "number"},
+                                                "y": {"type": "number"}}},
+    ]
+}  # fmt: skip
 
-    hole: int | None = Field(None, ge=0, le=1000)
+
+class PlaceScrewRequest(_Strict):
+    """Place a screw in a threaded hole (``hole``) or at a table position (``x``, ``y``) [m]:
+    one or the other; a table position must be within 10 mm of a hole (else 422 on ``xy``)."""
+
+    model_config = ConfigDict(json_schema_extra=_HOLE_OR_XY)
+
+    hole: HoleIndex | None = Field(None, description=HOLE_DOC)
     x: FiniteFloat | None = Field(None, ge=-5.0, le=5.0)
     y: FiniteFloat | None = Field(None, ge=-5.0, le=5.0)
 
@@ -59,7 +97,7 @@ class CoupleRequest(_Strict):
     """The simulated operator couples the bit with the screw in ``hole`` by touch (pushing the
     robot at X_E until the bit is in the socket); ``hole`` None: the screw the robot waits at."""
 
-    hole: int | None = Field(None, ge=0, le=1000)
+    hole: HoleIndex | None = Field(None, description=HOLE_DOC)
 
 
 class HumanForceRequest(_Strict):
@@ -94,11 +132,14 @@ class HumanForceRequest(_Strict):
 class SpeedRequest(_Strict):
     """Target real-time factor: a number in [0.1, 100] or ``"max"`` (as fast as possible)."""
 
-    factor: float | Literal["max"]
+    factor: (
+        Annotated[float, Field(ge=MIN_SPEED, le=MAX_SPEED, allow_inf_nan=False)] | Literal["max"]
+    ) = Field(examples=[1.0, "max"])
 
     @field_validator("factor", mode="before")
     @classmethod
     def _number_or_max(cls, v: Any) -> float | str:
+        """One error naming the field (not one per member of the union)."""
         msg = f"factor must be a number in [{MIN_SPEED:g}, {MAX_SPEED:g}] or 'max'"
         if v == "max":
             return "max"
@@ -115,13 +156,15 @@ class SpeedRequest(_Strict):
 class StepRequest(_Strict):
     """Advance ``n`` 1-ms ticks (the simulation is paused first if it is running)."""
 
-    n: int = Field(1, ge=1, le=MAX_STEP_TICKS)
+    n: JsonInt = Field(1, ge=1, le=MAX_STEP_TICKS)
 
 
 class ResetRequest(_Strict):
     """Reset the cell (a new run record starts); ``seed`` None keeps the current one."""
 
-    seed: int | None = Field(None, ge=0, le=2**31 - 1)
+    model_config = ConfigDict(json_schema_extra={"examples": [{"seed": 7}]})
+
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1), BeforeValidator(_json_int)] | None = None
 
 
 class EstopRequest(_Strict):
@@ -214,7 +257,10 @@ class ErrorItem(BaseModel):
 
 
 class ErrorResponse(BaseModel):
+    """Every refusal (``server.errors``); ``trace_id`` on a 500, to find it in the log."""
+
     detail: list[ErrorItem]
+    trace_id: str | None = None
 
 
 class RunRecord(BaseModel):

@@ -41,6 +41,17 @@ class ServerSettings(BaseModel):
         Path("runs/cotwin.db"), description="SQLite run store; None disables recording"
     )
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
+    # Bounds (server.bodylimit, server.ratelimit, server.serving): sizes in bytes, times in s.
+    max_body_bytes: int = Field(64 * 1024, ge=1024, description="request body limit (413)")
+    command_rate_per_s: float = Field(
+        20.0, ge=0.0, description="commands per second per client (429); 0 = no limit"
+    )
+    command_burst: int = Field(100, ge=1, description="commands a client may send at once")
+    header_timeout_s: float = Field(10.0, gt=0.0, description="time to send request headers")
+    keep_alive_s: int = Field(5, ge=1, description="idle keep-alive connections closed after")
+    max_connections: int = Field(512, ge=16, description="connections + tasks, then 503")
+    max_header_bytes: int = Field(16 * 1024, ge=1024, description="request line + headers")
+    ws_max_bytes: int = Field(1024 * 1024, ge=1024, description="one WebSocket message")
 
     @classmethod
     def from_env(cls, **overrides: Any) -> ServerSettings:
@@ -55,6 +66,9 @@ class ServerSettings(BaseModel):
             "COTWIN_TELEMETRY_HZ": "telemetry_hz",
             "COTWIN_VIEWER_HZ": "viewer_hz",
             "COTWIN_DB": "db_path",
+            "COTWIN_MAX_BODY_BYTES": "max_body_bytes",
+            "COTWIN_COMMAND_RATE": "command_rate_per_s",
+            "COTWIN_COMMAND_BURST": "command_burst",
         }
         for var, field in names.items():
             if var in os.environ:

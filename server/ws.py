@@ -193,7 +193,8 @@ async def _handle_message(hub: TelemetryHub, client: _Client, raw: str, token: s
         return
     cmd_id = msg.get("id")
     bus = client.ws.app.state.bus
-    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token)
+    peer = client.ws.client.host if client.ws.client is not None else None
+    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token, peer)
     ack: dict[str, Any] = {"type": "ack", "id": cmd_id, "ok": ok, "name": msg.get("name")}
     ack["result" if ok else "error"] = payload
     client.offer(dumps(ack))

@@ -17,6 +17,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.controller import ControllerConfig
+from sim.errors import CommandError
 from sim.fsm import FsmConfig
 from sim.gains import check_gains
 from sim.operator import OperatorConfig
@@ -47,6 +48,10 @@ class CellConfig(BaseModel):
 
 ALIASES: dict[str, str] = {
     "kf_z": "planner.kf_S.2",
+    # K_f^B by axis, as the paper and GET /api/config/gains name it: {"K_f": {"z": 0.003}}
+    "K_f.x": "planner.kf_S.0",
+    "K_f.y": "planner.kf_S.1",
+    "K_f.z": "planner.kf_S.2",
     "K_d": "controller.impedance.K_trans",
     "K_rot": "controller.impedance.K_rot",
     "table.": "world.table.",
@@ -90,7 +95,8 @@ def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:
         node: Any = data
         for i, part in enumerate(parts):
             if not _has(node, part):
-                raise ValueError(f"unknown config key {raw_key!r} (no {part!r} in {key!r})")
+                msg = f"unknown config key {raw_key!r} (no {part!r} in {key!r})"
+                raise CommandError(msg, raw_key)
             index: str | int = part if isinstance(node, dict) else int(part)
             if i == len(parts) - 1:
                 node[index] = value

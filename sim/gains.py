@@ -1,8 +1,9 @@
 """The range of gains in which the 1 kHz loop stays stable, and the check every gain change passes.
 
-:func:`check_gains` raises :class:`GainRangeError` (a ``ValueError`` naming the dotted config key
-and the allowed range) for a value outside :data:`RANGES` or a combination outside the tool-loop
-bounds below. The twin runs it on construction and on every live change, the CLI on ``--set``.
+:func:`check_gains` raises :class:`GainRangeError` (a ``sim.errors.CommandError`` naming the dotted
+config key and the allowed range) for a value outside :data:`RANGES` or a combination outside the
+tool-loop bounds below. The twin runs it on construction and on every live change, the CLI on
+``--set``.
 
 Where the bounds come from (T = 1 ms, semi-implicit Euler as MuJoCo integrates):
 
@@ -45,6 +46,7 @@ from typing import Any
 
 from sim.control.controller import ControllerConfig
 from sim.control.impedance import PANDA_DTAU_MAX, PANDA_TAU_MAX
+from sim.errors import CommandError
 
 #: smallest effective masses from the model (see the module docstring) [kg, kg·m², kg·m²]
 LAMBDA_MIN = {"trans": 0.61, "rot": 8.2e-3, "joint": 9.2e-3}
@@ -68,12 +70,11 @@ RANGES: dict[str, tuple[float | None, float, str]] = {
 }
 
 
-class GainRangeError(ValueError):
+class GainRangeError(CommandError):
     """A gain outside its stable range: ``field`` the dotted key, ``allowed`` the range text."""
 
     def __init__(self, field: str, value: Any, allowed: str) -> None:
-        super().__init__(f"{field} = {value} is outside the stable range: {allowed}")
-        self.field = field
+        super().__init__(f"{field} = {value} is outside the stable range: {allowed}", field)
         self.allowed = allowed
 
 

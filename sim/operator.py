@@ -40,6 +40,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim.errors import CommandError
 from sim.vision.buttons import palm_centre
 from sim.vision.skeleton import HandTruth, hand_keypoints, wrist_for_pinch
 from sim.world import World
@@ -57,7 +58,7 @@ def drag_spring_force(target: np.ndarray, flange: np.ndarray) -> np.ndarray:
     f = DRAG_SPRING_N_PER_M * (np.asarray(target, float) - np.asarray(flange, float))
     n = float(np.linalg.norm(f))
     if not np.isfinite(n):
-        raise ValueError("drag target must be finite")
+        raise CommandError("drag target must be finite", "target")
     if n > DRAG_SPRING_MAX_N:
         f *= DRAG_SPRING_MAX_N / n
     return f
@@ -165,12 +166,12 @@ class Operator:
     # ------------------------------------------------------------------ scripting
     def place_screw(self, hole: int) -> None:
         if not 0 <= hole < self.world.n_holes:
-            raise ValueError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}")
+            raise CommandError(f"hole must be in 0..{self.world.n_holes - 1}, got {hole}", "hole")
         self.queue.append(PlaceScrew(hole))
 
     def press(self, button: Literal["GO", "REST"]) -> None:
         if button not in ("GO", "REST"):
-            raise ValueError(f"button must be GO or REST, got {button!r}")
+            raise CommandError(f"button must be GO or REST, got {button!r}", "button")
         self.queue.append(PressButton(button))
 
     def couple(self, hole: int) -> None:
@@ -188,7 +189,7 @@ class Operator:
         twin refuses more than PUSH_MAX_N / PUSH_MAX_NM / PUSH_MAX_S); scenarios may inject an
         impact beyond a hand's force on purpose."""
         if point not in ("flange", "tool"):
-            raise ValueError(f"point must be 'flange' or 'tool', got {point!r}")
+            raise CommandError(f"point must be 'flange' or 'tool', got {point!r}", "point")
         old = self.pushes.get(point)
         act = Push(
             point,

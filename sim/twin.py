@@ -41,6 +41,7 @@ from sim.config import CellConfig, apply_overrides
 from sim.control.controller import ContactAdaptiveController, ControllerConfig, ControlOutput
 from sim.control.estimator import ToolParams
 from sim.control.state import Pose
+from sim.errors import CommandError, ConflictError
 from sim.fsm import (
     Button,
     ButtonPressed,
@@ -64,16 +65,6 @@ from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Ta
 from sim.safety import Reflex, ReflexMonitor, guide_scale, joint_limit_torque
 from sim.screw import SeatDetector
 from sim.world import TAU_MAX, World
-
-
-class CommandError(ValueError):
-    """A command the twin cannot take; says why. ``field``: the argument at fault (None: none);
-    ``conflict``: True when the request is valid but clashes with the cell's state (HTTP 409)."""
-
-    def __init__(self, message: str, field: str | None = None, conflict: bool = False) -> None:
-        super().__init__(message)
-        self.field = field
-        self.conflict = conflict
 
 
 @dataclass(frozen=True)
@@ -221,16 +212,15 @@ class Twin:
 
     def _refuse_if_latched(self) -> None:
         if self.fault is not None:
-            raise CommandError(
-                f"reflex stop ({self.fault.cause}: {self.fault.message}): recover first",
-                conflict=True,
+            raise ConflictError(
+                f"reflex stop ({self.fault.cause}: {self.fault.message}): recover first"
             )
 
     def recover(self) -> None:
         """Clear a latched reflex: the controller restarts from where the robot is (x_p = x),
         the FSM waits in IDLE (not at rest: REST plans home). Refused when nothing is latched."""
         if self.fault is None:
-            raise CommandError("no reflex to recover from", conflict=True)
+            raise ConflictError("no reflex to recover from")
         state = self.world.robot_state()
         cause = self.fault.cause
         self.fault = None
@@ -287,7 +277,7 @@ class Twin:
         if self.world.drive.screws[hole].placed or any(
             getattr(a, "hole", None) == hole for a in self.operator.queue
         ):
-            raise CommandError(f"hole {hole} already has a screw", "hole", conflict=True)
+            raise ConflictError(f"hole {hole} already has a screw", "hole")
         self.operator.place_screw(hole)
         return hole
 
@@ -325,13 +315,13 @@ class Twin:
         if hole is None:
             sid = self.fsm_out.screw_id
             if sid is None or sid not in self._hole_of:
-                raise CommandError("no screw to couple with: give a hole", "hole", conflict=True)
+                raise ConflictError("no screw to couple with: give a hole", "hole")
             hole = self._hole_of[sid]
         self._check_hole(hole)
         if not self.world.drive.screws[hole].placed:
-            raise CommandError(f"hole {hole} has no screw", "hole", conflict=True)
+            raise ConflictError(f"hole {hole} has no screw", "hole")
         if self.operator.busy:
-            raise CommandError("the operator is busy (placing, pressing or pushing)", conflict=True)
+            raise ConflictError("the operator is busy (placing, pressing or pushing)")
         self._refuse_if_latched()
         self.operator.couple(hole)
         return hole
@@ -356,8 +346,10 @@ class Twin:
             if allowed:
                 msg += f" (stable range: {allowed})"
             raise CommandError(msg, loc or None) from exc
-        except ValueError as exc:  # GainRangeError names its key and range
-            raise CommandError(str(exc), getattr(exc, "field", None)) from exc
+        except CommandError:  # GainRangeError names its key and range
+            raise
+        except ValueError as exc:  # apply_overrides: an unknown key
+            raise CommandError(str(exc)) from exc
         self.config = new
         self.controller = self._make_controller()
         self.controller.reset(self.world.robot_state())

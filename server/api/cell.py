@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Body, Depends
 
-from server.api.deps import get_bus
+from server.api.deps import command_rate_limit, get_bus
+from server.api.responses import COMMAND
 from server.auth import authorise
 from server.bus import CommandBus
 from server.schemas import (
@@ -13,19 +14,16 @@ from server.schemas import (
     CommandResult,
     CoupleRequest,
     EmptyRequest,
-    ErrorResponse,
     EstopRequest,
     HumanForceRequest,
     PlaceScrewRequest,
 )
 
-_ERRORS: dict[int | str, dict[str, object]] = {
-    409: {"model": ErrorResponse, "description": "not allowed in the cell's current state"},
-    422: {"model": ErrorResponse, "description": "invalid request (field and reason)"},
-}
-
 router = APIRouter(
-    prefix="/api", tags=["cell"], dependencies=[Depends(authorise("operator"))], responses=_ERRORS
+    prefix="/api",
+    tags=["cell"],
+    dependencies=[Depends(authorise("operator")), Depends(command_rate_limit)],
+    responses=COMMAND,
 )
 
 

@@ -6,16 +6,17 @@ from typing import Any
 
 from fastapi import APIRouter, Body, Depends
 
-from server.api.deps import get_bus
+from server.api.deps import command_rate_limit, get_bus
+from server.api.responses import COMMAND, READ
 from server.auth import authorise
 from server.bus import CommandBus
 from server.commands import GainChanges
-from server.schemas import CommandResult, EmptyRequest, ErrorResponse
+from server.schemas import CommandResult, EmptyRequest
 
 router = APIRouter(prefix="/api/config", tags=["config"])
 
 
-@router.get("/gains", dependencies=[Depends(authorise("viewer"))])
+@router.get("/gains", dependencies=[Depends(authorise("viewer"))], responses=READ)
 async def get_gains(bus: CommandBus = Depends(get_bus)) -> Any:
     """The controller's current gains (K_d, D_d, K_f, K_f1 … K_f4, as the twin names them)."""
     out = await bus.run("get_gains", EmptyRequest(), source="rest")
@@ -25,11 +26,15 @@ async def get_gains(bus: CommandBus = Depends(get_bus)) -> Any:
 @router.patch(
     "/gains",
     response_model=CommandResult,
-    dependencies=[Depends(authorise("operator"))],
-    responses={422: {"model": ErrorResponse, "description": "unknown gain or bad value"}},
+    dependencies=[Depends(authorise("operator")), Depends(command_rate_limit)],
+    responses=COMMAND,
 )
 async def patch_gains(
-    body: dict[str, Any] = Body(..., examples=[{"K_f": {"z": 0.003}}]),
+    body: dict[str, Any] = Body(
+        ...,
+        min_length=1,
+        examples=[{"K_f": {"z": 0.003}}, {"impedance": {"K_trans": 800}}, {"kf_z": 0.002}],
+    ),
     bus: CommandBus = Depends(get_bus),
 ) -> CommandResult:
     """Change some gains; the body holds only the fields to change. ``result`` is the twin's

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Path, Query
 
 from server.api.deps import get_store
+from server.api.responses import STORE
 from server.auth import authorise
 from server.errors import ApiError
 from server.schemas import EventRecord, RunRecord
 from server.store import RunStore
 
-router = APIRouter(prefix="/api/runs", tags=["runs"], dependencies=[Depends(authorise("viewer"))])
+router = APIRouter(
+    prefix="/api/runs", tags=["runs"], dependencies=[Depends(authorise("viewer"))], responses=STORE
+)
+#: ids are SQLite INTEGERs: larger values are refused (422), never passed to SQLite
+MAX_ID = 2**63 - 1
 
 
 def _need(store: RunStore | None) -> RunStore:
@@ -31,8 +36,8 @@ def list_runs(
 
 @router.get("/{run_id}/events", response_model=list[EventRecord])
 def run_events(
-    run_id: int,
-    after: int = Query(0, ge=0, description="only events with a larger id"),
+    run_id: int = Path(ge=0, le=MAX_ID),
+    after: int = Query(0, ge=0, le=MAX_ID, description="only events with a larger id"),
     limit: int = Query(1000, ge=1, le=10000),
     store: RunStore | None = Depends(get_store),
 ) -> list[dict[str, Any]]:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Body, Depends
 
-from server.api.deps import get_bus
+from server.api.deps import command_rate_limit, get_bus
+from server.api.responses import COMMAND
 from server.auth import authorise
 from server.bus import CommandBus
 from server.schemas import (
     CommandResult,
     EmptyRequest,
-    ErrorResponse,
     ResetRequest,
     SpeedRequest,
     StepRequest,
@@ -19,8 +19,8 @@ from server.schemas import (
 router = APIRouter(
     prefix="/api/sim",
     tags=["sim"],
-    dependencies=[Depends(authorise("operator"))],
-    responses={422: {"model": ErrorResponse, "description": "invalid request"}},
+    dependencies=[Depends(authorise("operator")), Depends(command_rate_limit)],
+    responses=COMMAND,
 )
 
 

@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Request, Response
 
 from server.api.deps import get_runner
+from server.api.responses import READ
 from server.auth import authorise
 from server.commands import COMMANDS
 from server.errors import ApiError
@@ -16,7 +17,9 @@ from server.runner import Frame, SimRunner
 from server.schemas import HealthResponse, InfoResponse
 from server.ws import dumps, telemetry_message
 
-router = APIRouter(prefix="/api", tags=["system"], dependencies=[Depends(authorise("viewer"))])
+router = APIRouter(
+    prefix="/api", tags=["system"], dependencies=[Depends(authorise("viewer"))], responses=READ
+)
 
 
 @router.get("/health", response_model=HealthResponse)

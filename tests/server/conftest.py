@@ -21,6 +21,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.settings import ServerSettings
+from sim import errors as sim_errors
 
 #: The tokens the test servers run with (issue 11's contract: ``COTWIN_OPERATOR_TOKEN`` and
 #: ``COTWIN_VIEWER_TOKEN``; REST ``Authorization: Bearer``, WebSocket ``?token=``).
@@ -117,8 +118,8 @@ _XML = """
 """
 
 
-class CommandError(ValueError):
-    pass
+class CommandError(sim_errors.CommandError):
+    """The FakeTwin's refusals: the twin's own kind (a 422)."""
 
 
 @dataclass(frozen=True)

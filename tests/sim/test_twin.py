@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sim.config import apply_overrides, load_config
+from sim.errors import ConflictError
 from sim.twin import CommandError, Twin
 
 
@@ -47,7 +48,7 @@ def test_a_second_screw_in_the_same_hole_is_a_conflict(twin: Twin) -> None:
     twin.place_screw(hole=2)
     with pytest.raises(CommandError) as exc:
         twin.place_screw(hole=2)
-    assert exc.value.conflict
+    assert isinstance(exc.value, ConflictError)
 
 
 def test_divergence_stops_the_robot_safely_and_is_reported(twin: Twin) -> None:
