@@ -3,7 +3,8 @@
 Headless: the full loop of the twin (physics + estimator + contact-adaptive controller + planner
 + FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core.
 Live (when ``bench/live.py`` is present and ``--no-live`` is not given): a real server with
-WebSocket and viser clients on loopback.
+WebSocket and viser clients on loopback, and GO's latency during a burst of steps
+(``bench/bounds.py``).
 """
 
 from __future__ import annotations
@@ -92,6 +93,9 @@ def main(argv: list[str] | None = None) -> int:
             print("bench: bench/live.py not available, live figures skipped", file=sys.stderr)
         else:
             result.update(run_live_bench())
+        from bench.bounds import run_bounds_bench
+
+        result.update(run_bounds_bench(repeats=10))
     text = json.dumps(result, indent=2, default=float)
     with open(args.out, "w") as f:
         f.write(text + "\n")

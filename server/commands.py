@@ -87,7 +87,10 @@ async def _fresh_frame(runner: SimRunner, after_seq: int, timeout: float = 0.1) 
 
 
 async def _twin_call(runner: SimRunner, fn: Callable[[Any], Any]) -> Any:
-    """Run ``fn(twin)`` in the sim thread, then wait for the next frame."""
+    """Run ``fn(twin)`` in the sim thread, then wait for the next frame (paused: publish it
+    in the same trip, so that a command is not queued twice behind a chunked step)."""
+    if runner.status()["paused"]:
+        return await runner.call_published(fn, CommandTimeout)
     frame = runner.latest
     seq = frame.seq if frame is not None else -1
     out = await runner.call(fn, CommandTimeout)

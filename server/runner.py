@@ -42,7 +42,7 @@ log = logging.getLogger("cotwin.server")
 
 #: ``step(n)`` runs in chunks of at most this many ticks; the commands queued meanwhile are
 #: served between two chunks (a GO is not held up behind a long step)
-STEP_CHUNK_TICKS = 50
+STEP_CHUNK_TICKS = 20
 
 
 LAZY = object()  # _advance's marker: build the snapshot on publication
@@ -206,6 +206,17 @@ class SimRunner:
 
     def reset(self, seed: int | None = None) -> concurrent.futures.Future[None]:
         return self.submit(lambda twin: self._reset(twin, seed))
+
+    async def call_published(self, fn: Callable[[Any], T], timeout: float = 10.0) -> T:
+        """``call(fn)``, then publish a frame of the twin as it is, in the same trip through
+        the queue (a command's effect while paused, when no tick publishes one)."""
+
+        def run(twin: Any) -> T:
+            out = fn(twin)
+            self._publish(twin, twin.snapshot())
+            return out
+
+        return await self.call(run, timeout)
 
     def publish_now(self) -> concurrent.futures.Future[None]:
         """Publish a frame of the twin as it is now (a command's effect while paused, when no
