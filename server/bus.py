@@ -83,7 +83,12 @@ class CommandBus:
                 self.admit(client_key(token, peer))
             result = await self.run_raw(name, raw_args, "ws", token, prefix=("args",))
         except errors.ApiError as exc:
-            return False, {"status": exc.status, "detail": exc.detail}
+            out: dict[str, Any] = {"status": exc.status, "detail": exc.detail}
+            if "Retry-After" in exc.headers:  # 429: when to try again [s]
+                out["retry_after_s"] = int(exc.headers["Retry-After"])
+            if exc.trace_id is not None:
+                out["trace_id"] = exc.trace_id
+            return False, out
         return True, result.model_dump(mode="json")
 
     def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:

@@ -202,6 +202,7 @@ class ViewerService:
         try:
             fut = asyncio.run_coroutine_threadsafe(coro, loop)
         except RuntimeError:  # the loop is closing (shutdown)
+            log.debug("3D drag push dropped: the event loop is closing")
             coro.close()
             return
         fut.add_done_callback(self._push_done)

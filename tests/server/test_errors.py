@@ -86,6 +86,7 @@ def test_bugs_over_the_websocket_are_500_too(tmp_path: Any) -> None:
             if msg.get("type") == "ack":
                 break
         assert msg["ok"] is False and msg["error"]["status"] == 500
+        assert msg["error"]["trace_id"] in msg["error"]["detail"][0]["msg"]
 
 
 def test_an_exception_in_a_read_route_is_a_500_with_trace_id(

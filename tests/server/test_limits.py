@@ -174,6 +174,7 @@ def test_websocket_commands_rate_limited(served: Any) -> None:
         acks = asyncio.run(run())
         assert [a["ok"] for a in acks] == [True, True, True, False, False, True]
         assert acks[3]["error"]["status"] == 429  # get_gains (a read) is not counted
+        assert acks[3]["error"]["retry_after_s"] >= 1
 
 
 # ------------------------------------------------------------------ pushes
