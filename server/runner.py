@@ -26,16 +26,14 @@ import collections
 import concurrent.futures
 import logging
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol, TypeVar
-
-import numpy as np
+from typing import Any, TypeVar
 
 from server.events import EventTracker
+from server.frames import EMPTY, Frame, TwinLike
+from server.jobs import Again, JobQueue
 
 T = TypeVar("T")
 log = logging.getLogger("cotwin.server")
@@ -46,56 +44,6 @@ STEP_CHUNK_TICKS = 20
 
 
 LAZY = object()  # _advance's marker: build the snapshot on publication
-
-
-class TwinLike(Protocol):
-    """What the runner needs of ``sim.twin.Twin``."""
-
-    dt: float
-
-    def step(self, n: int = 1) -> Any: ...
-    def snapshot(self) -> Any: ...
-    def reset(self, seed: int | None = None) -> None: ...
-
-
-_EMPTY = np.zeros(0)
-
-
-@dataclass(frozen=True, slots=True)
-class Frame:
-    """One published sample of the cell. Shared by every consumer: read it, never mutate it."""
-
-    seq: int
-    generation: int
-    snapshot: Any
-    data: dict[str, Any]
-    t_wall_tick: float
-    sim_time_s: float
-    paused: bool
-    speed: float
-    rtf: float
-    events: tuple[dict[str, Any], ...] = ()
-    qpos: np.ndarray = field(default_factory=lambda: _EMPTY)
-    qvel: np.ndarray = field(default_factory=lambda: _EMPTY)
-    mocap_pos: np.ndarray = field(default_factory=lambda: _EMPTY)
-    mocap_quat: np.ndarray = field(default_factory=lambda: _EMPTY)
-
-
-@dataclass(slots=True)
-class _Job:
-    """A queued command: ``fn(twin)`` and the future it completes (``started``: a later part
-    of a chunked command, whose future is already running)."""
-
-    fn: Callable[[Any], Any]
-    future: concurrent.futures.Future[Any]
-    started: bool = False
-
-
-@dataclass(frozen=True, slots=True)
-class _Again:
-    """What a chunked command returns while it has more to do: its next part."""
-
-    fn: Callable[[Any], Any]
 
 
 class RunnerStopped(RuntimeError):
@@ -123,7 +71,7 @@ class SimRunner:
         self._max_catchup_s = max_catchup_s
         self._max_lag_s = max_lag_s
         self._paused = start_paused
-        self._cmds: queue.SimpleQueue[_Job] = queue.SimpleQueue()
+        self._cmds = JobQueue()
         self._broken_subs: set[int] = set()
         self._subs: tuple[Callable[[Frame], None], ...] = ()
         self._subs_lock = threading.Lock()
@@ -177,7 +125,7 @@ class SimRunner:
         if not self.running:
             fut.set_exception(RunnerStopped("the simulation is not running"))
             return fut
-        self._cmds.put(_Job(fn, fut))
+        self._cmds.put(fn, fut)
         return fut
 
     async def call(self, fn: Callable[[Any], T], timeout: float = 10.0) -> T:
@@ -353,43 +301,13 @@ class SimRunner:
             time.sleep(delay)
 
     def _wait_command(self, timeout: float) -> None:
-        try:
-            job = self._cmds.get(timeout=timeout)
-        except queue.Empty:
-            return
-        self._apply(job)
+        self._cmds.run_one(self._twin, timeout)
 
     def _drain(self, twin: TwinLike) -> None:
-        """Run the commands queued now (a chunked step re-queued meanwhile waits its turn)."""
-        for _ in range(self._cmds.qsize()):
-            try:
-                job = self._cmds.get_nowait()
-            except queue.Empty:
-                return
-            self._apply(job)
-
-    def _apply(self, job: _Job) -> None:
-        fut = job.future
-        if not job.started and not fut.set_running_or_notify_cancel():
-            return
-        try:
-            result = job.fn(self._twin)
-        except BaseException as exc:  # the caller gets it (server.errors maps it)
-            fut.set_exception(exc)
-            return
-        if isinstance(result, _Again):  # a chunked command: its next part, behind the queue
-            self._cmds.put(_Job(result.fn, fut, started=True))
-        else:
-            fut.set_result(result)
+        self._cmds.run_pending(twin)
 
     def _fail_pending(self) -> None:
-        while True:
-            try:
-                job = self._cmds.get_nowait()
-            except queue.Empty:
-                return
-            if job.started or job.future.set_running_or_notify_cancel():
-                job.future.set_exception(RunnerStopped("the simulation stopped"))
+        self._cmds.fail_all(lambda: RunnerStopped("the simulation stopped"))
 
     # Clock commands (run in the sim thread).
 
@@ -403,8 +321,8 @@ class SimRunner:
         self._speed = float(factor)
         self._anchor(time.perf_counter())
 
-    def _step_chunk(self, twin: TwinLike, left: int) -> _Again | None:
-        """One chunk of a step (pausing first); the rest comes back as :class:`_Again`."""
+    def _step_chunk(self, twin: TwinLike, left: int) -> Again | None:
+        """One chunk of a step (pausing first); the rest comes back as :class:`Again`."""
         self._paused = True
         k = min(left, STEP_CHUNK_TICKS)
         snap = self._advance(twin, k) if k > 0 else twin.snapshot()
@@ -414,7 +332,7 @@ class SimRunner:
         left -= k
         if left <= 0:
             return None
-        return _Again(lambda t: self._step_chunk(t, left))
+        return Again(lambda t: self._step_chunk(t, left))
 
     def _reset(self, twin: TwinLike, seed: int | None) -> None:
         twin.reset(seed)
@@ -452,10 +370,10 @@ class SimRunner:
             speed=self._speed,
             rtf=self._rtf,
             events=tuple(self._events.new_events(data)),
-            qpos=mj.qpos.copy() if mj is not None else _EMPTY,
-            qvel=mj.qvel.copy() if mj is not None else _EMPTY,
-            mocap_pos=mj.mocap_pos.copy() if mj is not None else _EMPTY,
-            mocap_quat=mj.mocap_quat.copy() if mj is not None else _EMPTY,
+            qpos=mj.qpos.copy() if mj is not None else EMPTY,
+            qvel=mj.qvel.copy() if mj is not None else EMPTY,
+            mocap_pos=mj.mocap_pos.copy() if mj is not None else EMPTY,
+            mocap_quat=mj.mocap_quat.copy() if mj is not None else EMPTY,
         )
         self._latest = frame
         for cb in self._subs:
