@@ -26,13 +26,11 @@ from server.schemas import MAX_STEP_TICKS
 TOKEN = "bench-operator-token"
 
 
-def _burst_and_go(api: httpx.Client) -> tuple[float, bool]:
+def _burst_and_go(api: httpx.Client, n: int) -> tuple[float, bool]:
     api.post("/api/sim/pause")
     t0 = api.get("/api/state").json()["sim_time_s"]
     steps = [
-        threading.Thread(
-            target=api.post, args=("/api/sim/step",), kwargs={"json": {"n": MAX_STEP_TICKS}}
-        )
+        threading.Thread(target=api.post, args=("/api/sim/step",), kwargs={"json": {"n": n}})
         for _ in range(3)
     ]
     for th in steps:
@@ -49,7 +47,7 @@ def _burst_and_go(api: httpx.Client) -> tuple[float, bool]:
     return ms, r.status_code == 200 and during
 
 
-def run_bounds_bench(repeats: int = 10) -> dict[str, Any]:
+def run_bounds_bench(repeats: int = 10, n: int = MAX_STEP_TICKS) -> dict[str, Any]:
     os.environ.setdefault("COTWIN_OPERATOR_TOKEN", TOKEN)
     os.environ["COTWIN_VIEWER"] = "0"
     with tempfile.TemporaryDirectory(prefix="cotwin-bounds-") as tmp:
@@ -59,7 +57,7 @@ def run_bounds_bench(repeats: int = 10) -> dict[str, Any]:
             token = os.environ["COTWIN_OPERATOR_TOKEN"]
             headers = {"Authorization": f"Bearer {token}"}
             with httpx.Client(base_url=srv.url, headers=headers, timeout=120) as api:
-                runs = [_burst_and_go(api) for _ in range(repeats)]
+                runs = [_burst_and_go(api, n) for _ in range(repeats)]
                 api.post("/api/sim/resume")
         finally:
             srv.stop()
@@ -69,11 +67,12 @@ def run_bounds_bench(repeats: int = 10) -> dict[str, Any]:
         "go_latency_ms_during_step_burst_max": max(lat),
         "go_during_step_burst_ok": sum(ok for _, ok in runs),
         "go_latency_repeats": repeats,
-        "step_burst": f"3 x {MAX_STEP_TICKS} ticks",
+        "go_latency_step_burst": f"3 x {n} ticks",
     }
 
 
 if __name__ == "__main__":
     import json
+    import sys
 
-    print(json.dumps(run_bounds_bench(), indent=2))
+    print(json.dumps(run_bounds_bench(n=int(sys.argv[1]) if len(sys.argv) > 1 else MAX_STEP_TICKS)))

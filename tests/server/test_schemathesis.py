@@ -53,23 +53,21 @@ def _refused_only_by_cross_field_rules(ctx: Any, response: Any, case: Any) -> No
 @pytest.fixture(scope="module")
 def st_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     tmp: Path = tmp_path_factory.mktemp("schemathesis")
-    with LiveServer(make_settings(tmp), real_twin_factory()) as srv:
+    # no rate limit here (tests/server/test_limits.py has it): every case reaches the twin
+    with LiveServer(make_settings(tmp, command_rate_per_s=0.0), real_twin_factory()) as srv:
         yield srv
 
 
-@pytest.fixture(scope="module")
-def api_schema(st_server: LiveServer) -> Any:
-    return schemathesis.openapi.from_url(f"{st_server.url}/openapi.json")
-
-
-def _failures(srv: LiveServer, examples: int) -> dict[str, list[str]]:
-    """Run every operation in both generation modes; failures by operation (first lines)."""
+def _failures(srv: LiveServer, examples: int) -> tuple[dict[str, list[str]], dict[str, int]]:
+    """Run every operation in both generation modes: the failures by operation (their first
+    lines) and, by operation, how many answers were 2xx."""
     from hypothesis import given
     from schemathesis.generation import GenerationMode
     from schemathesis.specs.openapi.checks import positive_data_acceptance
 
     schema = schemathesis.openapi.from_url(f"{srv.url}/openapi.json")
     found: dict[str, list[str]] = {}
+    ok: dict[str, int] = {}
     for result in schema.get_all_operations():
         op = result.ok()
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
@@ -80,24 +78,29 @@ def _failures(srv: LiveServer, examples: int) -> dict[str, list[str]]:
             def run(case: Any) -> None:
                 try:
                     special = case.operation.label in CROSS_FIELD
-                    case.call_and_validate(
+                    response = case.call_and_validate(
                         headers=OP_HEADERS,
                         excluded_checks=[positive_data_acceptance] if special else None,
                         additional_checks=[_refused_only_by_cross_field_rules] if special else None,
                     )
+                    label = case.operation.label
+                    ok[label] = ok.get(label, 0) + (200 <= response.status_code < 300)
                 except (Exception, BaseExceptionGroup) as exc:  # FailureGroup: a group
                     text = " | ".join(str(exc).strip().splitlines()[:14])
                     found.setdefault(case.operation.label, []).append(text[:900])
 
             with contextlib.suppress(Unsatisfiable):  # nothing to make invalid (no body)
                 run()
-    return found
+    return found, ok
 
 
 def _conforms(srv: LiveServer, examples: int) -> None:
-    failures = _failures(srv, examples)
+    failures, ok = _failures(srv, examples)
     report = {k: sorted(set(v)) for k, v in failures.items()}
     assert not report, "\n".join(f"{k}: {len(failures[k])} × {v}" for k, v in report.items())
+    # the run reached the twin: most operations were carried out at least once (recover and
+    # couple may only ever meet 409: nothing latched, no screw waiting)
+    assert len(ok) >= 15 and sum(1 for n in ok.values() if n > 0) >= 12, ok
     _sim_finite_and_advancing(srv)
 
 
