@@ -28,13 +28,18 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server import access, viewer_proxy, ws
+from server import access, errors, viewer_proxy, ws
 from server.api import ROUTERS
 from server.auth import document_refusals
+from server.bodylimit import BodySizeLimit
 from server.bus import CommandBus
 from server.errors import ApiError
+from server.openapi import install_openapi
+from server.ratelimit import RateLimiter
 from server.runner import Frame, SimRunner, TwinLike
+from server.serving import uvicorn_config
 from server.settings import ServerSettings
 from server.store import RunStore
 
@@ -105,7 +110,9 @@ def create_app(
         app.state.runner = runner
         app.state.store = store
         app.state.hub = hub
-        app.state.bus = CommandBus(runner, store, app.state.access, app.state.control)
+        rate, burst = settings.command_rate_per_s, settings.command_burst
+        limiter = RateLimiter(rate, burst) if rate > 0 else None
+        app.state.bus = CommandBus(runner, store, app.state.access, app.state.control, limiter)
         access.attach(app, runner, store, hub)
         app.state.run_service = None
         if settings.db_path is not None:  # scripted runs live in the same store file
@@ -166,6 +173,17 @@ def create_app(
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
         return JSONResponse(exc.body(), status_code=exc.status, headers=exc.headers)
 
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        """Starlette's own refusals (404, 405, 400 unreadable body) in the same shape."""
+        body = errors.error(exc.status_code, str(exc.detail), "http").body()
+        return JSONResponse(body, status_code=exc.status_code, headers=exc.headers)
+
+    @app.exception_handler(Exception)
+    async def _internal_error(request: Request, exc: Exception) -> JSONResponse:
+        err = errors.internal(exc, f"{request.method} {request.url.path}")
+        return JSONResponse(err.body(), status_code=500)
+
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
         items = [
@@ -180,6 +198,8 @@ def create_app(
     app.include_router(ws.router)
     app.include_router(viewer_proxy.router)
     _mount_frontend(app, settings)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    install_openapi(app)
     return app
 
 
@@ -235,8 +255,7 @@ def serve(host: str, port: int, viser_port: int, speed: float = 1.0) -> None:
     shown = "localhost" if host in {"0.0.0.0", "::", ""} else host
     for line in access.banner(f"http://{shown}:{port}", app.state.access.tokens):
         print(line, flush=True)
-    config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws_ping_interval=20)
-    server = uvicorn.Server(config)
+    server = uvicorn.Server(uvicorn_config(app, settings))
     with contextlib.suppress(KeyboardInterrupt):
         server.run()
     print("cotwin: stopped", flush=True)

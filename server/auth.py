@@ -131,7 +131,7 @@ def client_id(value: str | None) -> str:
 def _error(status: int, msg: str, kind: str) -> ApiError:
     headers = {"WWW-Authenticate": 'Bearer realm="cotwin"'} if status == 401 else None
     return ApiError(
-        status, [{"loc": ["header", "authorization"], "msg": msg, "type": kind}], headers
+        status, [{"loc": ["header", "authorization"], "msg": msg, "type": kind}], headers=headers
     )
 
 

@@ -10,6 +10,7 @@ from pydantic import BaseModel
 
 from server import auth, commands, errors
 from server.control import ControlLock
+from server.ratelimit import RateLimiter, client_key, retry_after
 from server.runner import SimRunner
 from server.schemas import CommandResult
 from server.store import RunStore
@@ -27,13 +28,28 @@ class CommandBus:
         store: RunStore | None,
         access: auth.AccessControl | None = None,
         control: ControlLock | None = None,
+        limiter: RateLimiter | None = None,
     ) -> None:
         """``access``: the tokens ``run_raw`` checks (None: it refuses every command that needs
-        a role); ``control``: the control owner operator commands claim."""
+        a role); ``control``: the control owner operator commands claim; ``limiter``: the
+        per-client command rate (None: no limit)."""
         self.runner = runner
         self.store = store
         self.access = access
         self.control = control if control is not None else ControlLock()
+        self.limiter = limiter
+
+    def admit(self, client: str) -> None:
+        """Count a command against ``client`` (``server.ratelimit.client_key``); 429 with
+        ``Retry-After`` when its bucket is empty. REST routes call it as a dependency, the
+        WebSocket in :meth:`run_ws`."""
+        wait = self.limiter.acquire(client) if self.limiter is not None else 0.0
+        if wait > 0:
+            after = retry_after(wait)
+            msg = f"too many commands from this client: retry in {after} s"
+            exc = errors.error(429, msg, "rate_limited")
+            exc.headers["Retry-After"] = after
+            raise exc
 
     async def run(
         self,
@@ -79,13 +95,27 @@ class CommandBus:
         return await self.run(name, args, source=source, prefix=prefix)
 
     async def run_ws(
-        self, name: Any, raw_args: Any, token: str | None, client: str = auth.DEFAULT_CLIENT
+        self,
+        name: Any,
+        raw_args: Any,
+        token: str | None,
+        client: str = auth.DEFAULT_CLIENT,
+        peer: str | None = None,
     ) -> tuple[bool, Any]:
-        """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``."""
+        """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``; rate
+        limited per client like REST (reads such as ``get_gains`` are not counted)."""
         try:
+            spec = commands.COMMANDS.get(name) if isinstance(name, str) else None
+            if spec is None or spec.role != "viewer":
+                self.admit(client_key(token, peer))
             result = await self.run_raw(name, raw_args, "ws", token, ("args",), client)
         except errors.ApiError as exc:
-            return False, {"status": exc.status, "detail": exc.detail}
+            out: dict[str, Any] = {"status": exc.status, "detail": exc.detail}
+            if "Retry-After" in exc.headers:  # 429: when to try again [s]
+                out["retry_after_s"] = int(exc.headers["Retry-After"])
+            if exc.trace_id is not None:
+                out["trace_id"] = exc.trace_id
+            return False, out
         return True, result.model_dump(mode="json")
 
     async def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:

@@ -237,7 +237,8 @@ async def _handle_message(
         return
     cmd_id = msg.get("id")
     bus = client.ws.app.state.bus
-    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token, who)
+    peer = client.ws.client.host if client.ws.client is not None else None
+    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token, who, peer)
     ack: dict[str, Any] = {"type": "ack", "id": cmd_id, "ok": ok, "name": msg.get("name")}
     ack["result" if ok else "error"] = payload
     client.offer(dumps(ack))

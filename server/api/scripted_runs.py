@@ -16,6 +16,8 @@ from typing import Any, Literal
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from server.api.deps import command_rate_limit
+from server.api.responses import STORE, responses
 from server.auth import authorise
 from server.errors import ApiError, field_path
 from server.run_service import RunConflict, RunService
@@ -23,6 +25,10 @@ from sim.runs.spec import MAX_SEED, Controller, RunSpec, Scalar, SpecError, Swee
 
 router = APIRouter(tags=["runs"])
 RunId = Path(ge=1, le=2**62, description="the run's id")
+
+
+#: the scenarios a run may name (sim.scenarios.REGISTRY)
+ScenarioName = Literal["abuse", "controller-check", "insert", "screw-physics", "two-screws"]
 
 
 class RunCreate(BaseModel):
@@ -38,7 +44,7 @@ class RunCreate(BaseModel):
         },
     )  # fmt: skip
 
-    scenario: str
+    scenario: ScenarioName
     controller: Controller | None = None
     overrides: dict[str, Scalar] = Field(default_factory=dict)
     seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
@@ -91,7 +97,7 @@ class SweepCreate(BaseModel):
         },
     )  # fmt: skip
 
-    scenario: str
+    scenario: ScenarioName
     controller: Controller | None = None
     overrides: dict[str, Scalar] = Field(default_factory=dict)
     seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
@@ -141,13 +147,9 @@ def _conflict(exc: RunConflict) -> ApiError:
 
 
 #: operator actions that never move the live robot: no control owner needed (claim=False)
-_OPERATOR = [Depends(authorise("operator", claim=False))]
+_OPERATOR = [Depends(authorise("operator", claim=False)), Depends(command_rate_limit)]
 _VIEWER = [Depends(authorise("viewer"))]
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    404: {"description": "no such run, or the store is disabled"},
-    409: {"description": "the run's state does not allow it"},
-    422: {"description": "a bad spec: the key and the reason"},
-}
+_ERRORS = responses(400, 401, 403, 404, 409, 413, 422, 429, 500)
 
 
 @router.post(
@@ -167,7 +169,7 @@ async def create_run(body: RunCreate, svc: RunService = Depends(get_service)) ->
     return {"id": run_id, "status": "queued"}
 
 
-@router.get("/api/runs/{run_id}", response_model=RunOut, dependencies=_VIEWER, responses=_ERRORS)
+@router.get("/api/runs/{run_id}", response_model=RunOut, dependencies=_VIEWER, responses=STORE)
 async def get_run(run_id: int = RunId, svc: RunService = Depends(get_service)) -> dict[str, Any]:
     row = await asyncio.to_thread(svc.records.get, run_id)
     if row is None:
@@ -215,10 +217,10 @@ async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, 
     return cols, meta, row
 
 
-_FILES = {**_ERRORS, 200: {"description": "the file"}}
+_FILES = {**STORE, 200: {"description": "the file"}}
 
 
-@router.get("/api/scenarios", dependencies=_VIEWER)
+@router.get("/api/scenarios", dependencies=_VIEWER, responses=STORE)
 def list_scenarios() -> list[dict[str, Any]]:
     """The scenarios a run can name, with the keys each reads itself (besides the cell config's
     dotted keys; ``screw-physics`` takes ``rig.*``, ``screw.*``, ``drill.*`` only)."""
@@ -231,7 +233,7 @@ def list_scenarios() -> list[dict[str, Any]]:
     ]  # fmt: skip
 
 
-@router.get("/api/runs/{run_id}/telemetry", dependencies=_VIEWER, responses=_ERRORS)
+@router.get("/api/runs/{run_id}/telemetry", dependencies=_VIEWER, responses=STORE)
 async def telemetry_columns(
     run_id: int = RunId,
     columns: str = Query("t,F_ext_T.z", max_length=2000, description="comma-separated names"),
@@ -305,9 +307,15 @@ async def summary_png(run_id: int = RunId, svc: RunService = Depends(get_service
     "/api/sweeps", status_code=201, response_model=SweepCreated, dependencies=_OPERATOR,
     responses=_ERRORS,
 )  # fmt: skip
-async def create_sweep(body: SweepCreate, svc: RunService = Depends(get_service)) -> Any:
+async def create_sweep(
+    body: SweepCreate, request: Request, svc: RunService = Depends(get_service)
+) -> Any:
     """Queue a grid (or list) of runs as one sweep, on the local pool or on Ray."""
     fields = body.model_dump(exclude={"executor", "record_hz"})
+    allowed = request.app.state.settings.run_executors
+    if body.executor not in allowed:
+        msg = f"executor {body.executor!r} is not enabled on this server ({', '.join(allowed)})"
+        raise ApiError(422, [{"loc": ["body", "executor"], "msg": msg, "type": "value_error"}])
     try:
         spec = SweepSpec.model_validate(fields)
         spec.expand()
@@ -322,7 +330,7 @@ async def create_sweep(body: SweepCreate, svc: RunService = Depends(get_service)
 
 
 @router.get(
-    "/api/sweeps/{sweep_id}", response_model=SweepOut, dependencies=_VIEWER, responses=_ERRORS
+    "/api/sweeps/{sweep_id}", response_model=SweepOut, dependencies=_VIEWER, responses=STORE
 )
 async def get_sweep(
     sweep_id: int = Path(ge=1, le=2**62), svc: RunService = Depends(get_service)

@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Request, Response
 
 from server.api.deps import get_runner
+from server.api.responses import READ
 from server.auth import authorise
 from server.commands import COMMANDS
 from server.errors import ApiError
@@ -16,7 +17,7 @@ from server.runner import Frame, SimRunner
 from server.schemas import HealthResponse, InfoResponse
 from server.ws import dumps, telemetry_message
 
-router = APIRouter(prefix="/api", tags=["system"])
+router = APIRouter(prefix="/api", tags=["system"], responses=READ)
 _VIEWER = [Depends(authorise("viewer"))]
 
 
