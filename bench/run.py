@@ -2,6 +2,10 @@
 
 Headless: the full loop of the twin (physics + estimator + contact-adaptive controller + planner
 + FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core.
+``tick_stages_us``: µs per tick by named stage; ``tick_us_by_holes`` (and
+``bare_step_us_by_holes``): a cell with 1, 6 and 24 holes, an idle screw in each;
+``rtf_two_screws_vision`` and ``detection_ms`` (p50, max): ``cotwin run two-screws`` with vision
+on (bench/stages.py says how each is measured).
 Live (when ``bench/live.py`` is present and ``--no-live`` is not given): a real server with
 WebSocket and viser clients on loopback.
 """
@@ -15,6 +19,7 @@ import time
 
 import mujoco
 
+from bench.stages import detection_figures, stage_profile, tick_us_by_holes
 from sim.config import apply_overrides, load_config
 from sim.twin import Twin
 
@@ -81,10 +86,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="bench.json")
     p.add_argument("--ticks", type=int, default=5000)
     p.add_argument("--no-live", action="store_true")
+    p.add_argument("--no-vision", action="store_true", help="skip the two-screw vision run")
     args = p.parse_args(argv)
     result: dict[str, object] = {"headless": headless(args.ticks)}
     result.update(result["headless"])  # type: ignore[arg-type]
     result["tick_profile"] = tick_profile()
+    result["tick_stages_us"] = stage_profile()
+    result.update(tick_us_by_holes())
+    if not args.no_vision:
+        result.update(detection_figures())
     if not args.no_live:
         try:
             from bench.live import run_live_bench

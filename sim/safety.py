@@ -201,6 +201,8 @@ class ReflexMonitor:
         if q is not None:
             over = np.maximum(self.q_min - q, q - self.q_max)
             np.maximum(self._q_allow, over + 0.005, out=self._q_allow)
+        self._allow_min = float(self._q_allow.min())  # for the position test's fast path
+        self._sat_any = False
 
     def margins(self) -> dict[str, float | str]:
         """How close the run came to each threshold (see :class:`Peaks`), as numbers."""
@@ -243,13 +245,20 @@ class ReflexMonitor:
         pk = self.peaks
         # joint position: trip ahead of the limit by the brake's stopping distance (q̇/ω), so
         # that the braked arm stops at the limit rather than past it
-        q_stop = q + dq * self._inv_om
-        lo_side = self.q_min - np.minimum(q, q_stop)
-        hi_side = np.maximum(q, q_stop) - self.q_max
-        over = np.maximum(lo_side, hi_side)
-        pk.q_distance = min(pk.q_distance, -float(np.maximum(self.q_min - q, q - self.q_max).max()))
-        over -= self._q_allow
-        if over.max() > 0:
+        # closest distance to a limit: min_j min(q − q_min, q_max − q) = −max(q_min − q, q − q_max)
+        d_lim = min(float((q - self.q_min).min()), float((self.q_max - q).min()))
+        pk.q_distance = min(pk.q_distance, d_lim)
+        # Fast path: every stopping point q + q̇/ω lies within max|q̇|/ω of q, so no joint can
+        # trip while d_lim − max|q̇|/ω + min(allowance) > 0 (a 1 µrad margin for rounding).
+        over = None  # the exact test, only where the fast one cannot rule a trip out
+        if d_lim - float(np.abs(dq).max()) * self._inv_om + self._allow_min <= 1e-6:
+            q_stop = q + dq * self._inv_om
+            q_lo, q_hi = np.minimum(q, q_stop), np.maximum(q, q_stop)
+            lo_side = self.q_min - q_lo
+            hi_side = q_hi - self.q_max
+            over = np.maximum(lo_side, hi_side)
+            over -= self._q_allow
+        if over is not None and over.max() > 0:
             j = int(over.argmax())
             lim = self.q_min[j] if lo_side[j] > hi_side[j] else self.q_max[j]
             return Reflex(
@@ -262,9 +271,10 @@ class ReflexMonitor:
             )  # fmt: skip
         r = np.abs(dq)
         r *= self._inv_dq_max
-        j = int(r.argmax())
-        pk.dq_fraction = max(pk.dq_fraction, float(r[j]))
-        if r[j] > 1.0:
+        r_max = float(r.max())
+        pk.dq_fraction = max(pk.dq_fraction, r_max)
+        if r_max > 1.0:
+            j = int(r.argmax())
             return Reflex(
                 "joint_velocity_limit",
                 f"joint {j + 1} at {dq[j]:.3f} rad/s over its limit {self.dq_max[j]:.3f} rad/s",
@@ -283,11 +293,18 @@ class ReflexMonitor:
                 )
         at_limit = np.abs(tau_cmd) >= self._tau_trip
         cnt = self._sat_count
-        cnt *= at_limit
-        cnt += at_limit
-        j = int(cnt.argmax())
-        pk.sat_ticks = max(pk.sat_ticks, int(cnt[j]))
-        if cnt[j] >= self._sat_ticks:
+        j, longest = 0, 0
+        if at_limit.any():  # a run of ticks at the limit goes on (or starts) per joint
+            cnt *= at_limit
+            cnt += at_limit
+            self._sat_any = True
+            j = int(cnt.argmax())
+            longest = int(cnt[j])
+            pk.sat_ticks = max(pk.sat_ticks, longest)
+        elif self._sat_any:  # every joint's run ends
+            cnt.fill(0)
+            self._sat_any = False
+        if longest >= self._sat_ticks:
             return Reflex(
                 "torque_limit",
                 f"joint {j + 1} held at its torque limit {self.tau_max[j]:.0f} N·m for "
@@ -311,10 +328,11 @@ class ReflexMonitor:
             )
         rf = np.abs(ft)
         rf *= self._inv_ft_range
-        k = int(rf.argmax())
-        if rf[k] > pk.ft_fraction:
-            pk.ft_fraction, pk.ft_axis = float(rf[k]), FT_AXES[k]
-        if ft_saturated or rf[k] >= 1.0:  # the sensor's status bit, or a reading at its range
+        rf_max = float(rf.max())
+        if rf_max > pk.ft_fraction:
+            pk.ft_fraction, pk.ft_axis = rf_max, FT_AXES[int(rf.argmax())]
+        if ft_saturated or rf_max >= 1.0:  # the sensor's status bit, or a reading at its range
+            k = int(rf.argmax())
             return Reflex(
                 "ft_range",
                 f"F/T sensor saturated: {FT_AXES[k]} at its range {self.ft_range[k]:.0f}",

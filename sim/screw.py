@@ -279,6 +279,20 @@ class ScrewDrive:
                 )
             )
         self._geom_screw = {g: k for k, s in enumerate(self.screws) for g in s.geoms}
+        # id -> screw index (−1: none), for the vectorised per-tick reads of contacts and rows
+        self._screw_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
+        for g, k in self._geom_screw.items():
+            self._screw_of_geom[g] = k
+        self._screw_of_eq = np.full(max(model.neq, 1), -1, dtype=np.int64)
+        self._screw_of_jnt = np.full(max(model.njnt, 1), -1, dtype=np.int64)
+        for k, s in enumerate(self.screws):
+            self._screw_of_eq[s.eq] = k
+            self._screw_of_jnt[s.depth_jnt] = k
+        self._head_sites = np.array([s.head_site for s in self.screws], dtype=np.int64)
+        self._touched: list[int] = []  # screws whose wrench is non-zero (the last measure)
+        self._rel = np.zeros((n_screws, 3))  # work buffers of apply
+        self._z = np.zeros((n_screws, 3))
+        self._along = np.zeros(n_screws)
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
         # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
         # real 6e-8 kg m^2) would then make the thread as soft as a rubber band. Its true share
@@ -321,6 +335,7 @@ class ScrewDrive:
     def remove(self, data: mujoco.MjData, index: int) -> None:
         s = self.screws[index]
         s.placed = s.engaged = False
+        s.torque = s.clamp = 0.0
         data.eq_active[s.eq] = 0
         self.any_placed = any(x.placed for x in self.screws)
         data.qpos[s.depth_q] = 0.0
@@ -380,22 +395,36 @@ class ScrewDrive:
         bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
         cos_tol = math.cos(math.radians(dc.angle_tol_deg))
         spindle = self.spindle_angle(data)
+        # The bit far above a screw's head can engage nothing there: one vectorised pass over
+        # the screws finds them (along = (tip − head)·z_out), and only the others are treated
+        # one by one. The 1 mm margin dwarfs any rounding difference between the two passes.
+        rel_all, z_all, along_all = self._rel, self._z, self._along
+        np.take(data.site_xpos, self._head_sites, axis=0, out=rel_all)
+        np.subtract(tip, rel_all, out=rel_all)
+        np.take(data.site_xmat[:, 2::3], self._head_sites, axis=0, out=z_all)  # z of each R
+        np.einsum("ij,ij->i", rel_all, z_all, out=along_all)
+        far = (along_all > dc.insert_engage_m + 1e-3).tolist()
+        fl = m.dof_frictionloss
+        any_engaged = False
         for k, s in enumerate(self.screws):
             if not s.placed:
+                continue
+            s.axial = axial.get(k, 0.0)
+            # Thread friction grows with the load on the flanks: the bit's push during run-down,
+            # the clamp force of the seated head (+ head friction) once seated.
+            fl[s.turn_v] = (
+                sc.rundown_torque_nm
+                + sc.rundown_load_m * max(s.axial, 0.0)
+                + sc.seat_friction_m * s.clamp
+            )
+            if far[k] and not s.engaged:
+                s.lateral = math.nan  # read-out only: screw_state computes it when asked
                 continue
             R = data.site_xmat[s.head_site].reshape(3, 3)
             z_out = R[:, 2]
             rel = tip - data.site_xpos[s.head_site]
             along = float(rel @ z_out)
             s.lateral = float(np.linalg.norm(rel - along * z_out))
-            s.axial = axial.get(k, 0.0)
-            # Thread friction grows with the load on the flanks: the bit's push during run-down,
-            # the clamp force of the seated head (+ head friction) once seated.
-            m.dof_frictionloss[s.turn_v] = (
-                sc.rundown_torque_nm
-                + sc.rundown_load_m * max(s.axial, 0.0)
-                + sc.seat_friction_m * s.clamp
-            )
             tilt_cos = float(-bit_axis @ z_out)
             tilted = tilt_cos < cos_tol
             aligned = s.lateral <= dc.lateral_tol_m and not tilted
@@ -445,7 +474,8 @@ class ScrewDrive:
                         )  # fmt: skip
                     else:
                         self.events.append(("disengaged", k))
-        if any(s.engaged for s in self.screws):
+            any_engaged |= s.engaged
+        if any_engaged:
             data.xfrc_applied[self.housing_body, 3:] += self._housing_torque
 
     def measure(self, data: mujoco.MjData) -> None:
@@ -456,30 +486,34 @@ class ScrewDrive:
 
     def _constraint_forces(self, data: mujoco.MjData) -> None:
         """Per screw, from this step's constraint rows: the torque the hex lock transmits
-        (``torque``, + = tightening) and the clamp force of the seat limit (``clamp``, N)."""
-        for s in self.screws:
-            s.torque, s.clamp = 0.0, 0.0
+        (``torque``, + = tightening) and the clamp force of the seat limit (``clamp``, N).
+        Rows are matched to screws through id lookups (one vectorised pass, no search)."""
         self._housing_torque[:] = 0.0
         if not self.any_placed:
             return  # no screw: no row to read (the common case between screws)
-        lock = {s.eq: s for s in self.screws if s.engaged}
-        limit = {s.depth_jnt: s for s in self.screws if s.placed}
+        for s in self.screws:
+            if s.placed:
+                s.torque, s.clamp = 0.0, 0.0
         n = data.nefc
         types, ids, force = data.efc_type[:n], data.efc_id[:n], data.efc_force[:n]
-        if lock:
+        screws = self.screws
+        if any(s.engaged for s in screws):
             axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
-            rows = np.flatnonzero((types == _EQ) & np.isin(ids, list(lock)))
-            for r in rows.tolist():
-                s = lock[int(ids[r])]
+            rows = np.flatnonzero(types == _EQ)
+            for r, k in zip(rows.tolist(), self._screw_of_eq[ids[rows]].tolist(), strict=True):
+                if k < 0 or not screws[k].engaged:
+                    continue  # a thread equality, or an idle lock
+                s = screws[k]
                 f = float(force[r])  # on the tendon rotor + spindle - turn
                 s.torque = -f  # the turn dof receives -f
                 # the spindle receives +f about its axis; the hinges put -f on the housing,
                 # which the housing must not feel (the screw, not the housing, resists the bit)
                 self._housing_torque += f * axis
                 self.peak_torque = max(self.peak_torque, abs(f))
-        rows = np.flatnonzero((types == _LIM) & np.isin(ids, list(limit)))
-        for r in rows.tolist():
-            limit[int(ids[r])].clamp = abs(float(force[r]))
+        rows = np.flatnonzero(types == _LIM)
+        for r, k in zip(rows.tolist(), self._screw_of_jnt[ids[rows]].tolist(), strict=True):
+            if k >= 0 and screws[k].placed:
+                screws[k].clamp = abs(float(force[r]))
 
     def _contact_wrenches(self, data: mujoco.MjData) -> dict[int, float]:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
@@ -492,39 +526,46 @@ class ScrewDrive:
         (``_Screw.wrench``), and the axial force [N] = net force along the screw's insertion axis
         (−z of X_S, into the hole): signed, > 0 pushing the screw in, < 0 pulling it out. Rim
         contacts that push sideways or upward cancel instead of adding (the axial force is *not*
-        a sum of magnitudes). Returns {screw index: axial force}.
+        a sum of magnitudes). Returns {screw index: axial force} (0 for a placed screw the bit
+        does not touch). The bit-screw contacts are found with one vectorised pass.
         """
         out: dict[int, float] = {}
         f6 = self._f6
         bit = self.bit_geom
-        touching: set[int] = set()
-        for s in self.screws:
-            s.wrench[:] = 0.0
-        for i in range(data.ncon):
-            con = data.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if bit not in (g1, g2):
-                continue
-            other = g2 if g1 == bit else g1
-            k = self._geom_screw.get(other)
-            if k is None:
-                continue
-            mujoco.mj_contactForce(self.m, data, i, f6)
-            frame = con.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
-            f_world = frame.T @ f6[:3]
-            if other == g1:  # the screw is geom1: it receives the opposite force
-                f_world = -f_world
-            s = self.screws[k]
-            lever = con.pos - data.site_xpos[s.head_site]
-            s.wrench[:3] += f_world
-            s.wrench[3:] += np.cross(lever, f_world)
-            if f6[0] > 0.0:
-                touching.add(k)
-        for k, s in enumerate(self.screws):
-            s.in_contact = k in touching
+        screws = self.screws
+        for k in self._touched:
+            screws[k].wrench[:] = 0.0
+            screws[k].in_contact = False
+        touched: list[int] = []
+        n = data.ncon
+        if n:
+            con = data.contact
+            g1, g2 = con.geom1[:n], con.geom2[:n]
+            other = np.where(g1 == bit, g2, np.where(g2 == bit, g1, -1))
+            k_of = np.where(other >= 0, self._screw_of_geom[np.maximum(other, 0)], -1)
+            for i in np.flatnonzero(k_of >= 0).tolist():
+                k = int(k_of[i])
+                mujoco.mj_contactForce(self.m, data, i, f6)
+                frame = con.frame[i].reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
+                f_world = frame.T @ f6[:3]
+                if int(other[i]) == int(g1[i]):  # the screw is geom1: it receives the opposite
+                    f_world = -f_world
+                s = screws[k]
+                lever = con.pos[i] - data.site_xpos[s.head_site]
+                s.wrench[:3] += f_world
+                s.wrench[3:] += np.cross(lever, f_world)
+                if k not in touched:
+                    touched.append(k)
+                if f6[0] > 0.0:
+                    s.in_contact = True
+        self._touched = touched
+        for k, s in enumerate(screws):
             if s.placed:
-                z_in = -data.site_xmat[s.head_site].reshape(3, 3)[:, 2]
-                out[k] = float(s.wrench[:3] @ z_in)
+                if k in touched:
+                    z_in = -data.site_xmat[s.head_site].reshape(3, 3)[:, 2]
+                    out[k] = float(s.wrench[:3] @ z_in)
+                else:
+                    out[k] = 0.0
         return out
 
     def joint_reaction_axial(self, data: mujoco.MjData, index: int) -> float:
@@ -571,8 +612,14 @@ class ScrewDrive:
             torque_nm=s.torque,
             axial_force_n=self._axial.get(index, 0.0) if s.placed else 0.0,
             coupling_error_m=depth - self.c * turn,
-            lateral_offset_m=s.lateral,
+            lateral_offset_m=self._lateral(data, s) if math.isnan(s.lateral) else s.lateral,
         )
+
+    def _lateral(self, data: mujoco.MjData, s: _Screw) -> float:
+        """Distance [m] of the bit tip from the screw's axis now."""
+        z_out = data.site_xmat[s.head_site].reshape(3, 3)[:, 2]
+        rel = data.site_xpos[self.tcp] - data.site_xpos[s.head_site]
+        return float(np.linalg.norm(rel - float(rel @ z_out) * z_out))
 
     def drill_state(self, data: mujoco.MjData) -> DrillState:
         eng = next((k for k, s in enumerate(self.screws) if s.engaged), None)

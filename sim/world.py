@@ -28,7 +28,7 @@ from typing import Literal
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim.control.state import Pose, RobotState
 from sim.ft_sensor import FtReading, FtSensor, FtSensorConfig
@@ -45,6 +45,7 @@ from sim.screw import (
 MODELS = Path(__file__).resolve().parent.parent / "models"
 N_ARM = 7
 TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+_NEG_TAU_MAX = -TAU_MAX
 #: "ready" pose: bit pointing down, tip ~0.35 m above the table, in front of the robot.
 Q_HOME = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, 0.785398])
 TouchPoint = Literal["flange", "tool"]
@@ -75,6 +76,18 @@ class WorldConfig(BaseModel):
         "joint torque sensors; 0 for exact values)",
     )
     ft_sensor: FtSensorConfig = FtSensorConfig()
+    hole_grid: tuple[int, int] | None = Field(
+        None,
+        description="None: the holes of models/cell.xml; (rows, cols): a grid of rows × cols "
+        "holes over the plate instead (how the tick scales with the screws in the cell)",
+    )
+
+    @field_validator("hole_grid")
+    @classmethod
+    def _grid(cls, v: tuple[int, int] | None) -> tuple[int, int] | None:
+        if v is not None and not (1 <= v[0] <= 8 and 1 <= v[1] <= 8):
+            raise ValueError("hole_grid rows and cols must be in 1..8")
+        return v
 
 
 def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
@@ -89,6 +102,8 @@ def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
         if cfg.table.tilt_axis == "x"
         else [math.cos(a), 0.0, math.sin(a), 0.0]
     )
+    if cfg.hole_grid is not None:
+        _replace_holes(cell, plate, *cfg.hole_grid)
     holes = sorted(
         (s for s in cell.sites if s.name.startswith("hole_")), key=lambda s: int(s.name[5:])
     )
@@ -99,6 +114,24 @@ def build_model(cfg: WorldConfig) -> tuple[mujoco.MjModel, int]:
             add_screw(cell, site, i, cfg.screw)
         add_hex_couplings(cell, len(holes))
     return quiet_compile(cell), len(holes)
+
+
+#: the plate's hole field [m, plate frame]: x ±0.06, y ±0.11 (plate_g is 0.18 × 0.28 m)
+_HOLE_FIELD = (0.06, 0.11)
+
+
+def _replace_holes(spec: mujoco.MjSpec, plate: mujoco.MjsBody, rows: int, cols: int) -> None:
+    """Replace the model's hole sites by a rows × cols grid over the plate (row-major names)."""
+    for site in [s for s in spec.sites if s.name.startswith("hole_")]:
+        spec.delete(site)
+    hx, hy = _HOLE_FIELD
+    xs = np.linspace(-hx, hx, rows) if rows > 1 else np.zeros(1)
+    ys = np.linspace(-hy, hy, cols) if cols > 1 else np.zeros(1)
+    for i, (x, y) in enumerate((x, y) for x in xs for y in ys):
+        site = plate.add_site()
+        site.name = f"hole_{i}"
+        site.pos = [float(x), float(y), 0.0]
+        site.size = [0.003, 0.0, 0.0]
 
 
 def add_screw(spec: mujoco.MjSpec, site: mujoco.MjsSite, index: int, cfg: ScrewConfig) -> None:
@@ -216,8 +249,6 @@ class World:
         self._cforce = np.zeros(6)
         # Preallocated work arrays.
         self._M = np.zeros((m.nv, m.nv))
-        self._J = np.zeros((3, m.nv))
-        self._Jr = np.zeros((3, m.nv))
         self._tau_cmd = np.zeros(N_ARM)
         self._tau_J = np.zeros(N_ARM)
         self._ft = np.zeros(6)
@@ -227,7 +258,37 @@ class World:
         self._A_diag = np.diag(self.armature)
         self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True
+        self._bind_views()
         self.reset()
+
+    def _bind_views(self) -> None:
+        """Views into MjData taken once (its buffers never move): the per-tick path indexes
+        none of MuJoCo's arrays anew. Also the blocks of torque-sensor noise (one draw per
+        ``NOISE_BLOCK`` ticks; the same values, in the same order, as one draw per tick)."""
+        d, m = self.data, self.model
+        self._v_q = d.qpos[self.qs]
+        self._v_dq = d.qvel[self.vs]
+        self._v_qvel = d.qvel
+        self._v_bias = d.qfrc_bias[self.vs]
+        self._v_grav = self._grav[self.vs]
+        self._v_M = self._M[self.vs, self.vs]
+        self._v_ctrl = d.ctrl[self.acts]
+        self._v_act = d.qfrc_actuator[self.vs]
+        self._v_passive = d.qfrc_passive[self.vs]
+        self._v_qacc = d.qacc[self.vs]
+        self._v_qfrc = d.qfrc_applied
+        self._v_xfrc = d.xfrc_applied
+        xmat = d.site_xmat.reshape(m.nsite, 3, 3)
+        arm_sites = (self.site_E, self.site_T, self.site_C)
+        self._v_site = {i: (d.site_xpos[i], xmat[i]) for i in arm_sites}
+        #: (6, nv): rows 0-2 linear, 3-5 angular; mj_jacSite writes both halves in place
+        self._J6 = np.zeros((6, m.nv))
+        self._J6_arm = self._J6[:, self.vs]
+        self._ft_adjacent = self.ft_t.start == self.ft_f.stop
+        self._v_ft = d.sensordata[self.ft_f.start : self.ft_t.stop]
+        self._tmp7 = np.zeros(N_ARM)
+        self._noise_block = np.zeros((0, N_ARM))
+        self._noise_k = self.NOISE_BLOCK
 
     # ------------------------------------------------------------------ state
     def reset(self, q: np.ndarray | None = None) -> None:
@@ -271,10 +332,14 @@ class World:
 
     def jacobian(self, site_id: int, out: np.ndarray) -> np.ndarray:
         """Geometric Jacobian (6, 7) of a site in X_B, [linear; angular], arm columns."""
-        mujoco.mj_jacSite(self.model, self.data, self._J, self._Jr, site_id)
-        out[:3] = self._J[:, self.vs]
-        out[3:] = self._Jr[:, self.vs]
+        J6 = self._J6
+        mujoco.mj_jacSite(self.model, self.data, J6[:3], J6[3:], site_id)
+        np.copyto(out, self._J6_arm)
         return out
+
+    def _site_pose(self, site_id: int) -> Pose:
+        p, R = self._v_site[site_id]
+        return Pose(p.copy(), R.copy())
 
     def ft_reading(self) -> FtReading:
         """One F/T sample now, as the sensor reports it (tool on sensor, X_T; sim.ft_sensor)."""
@@ -282,55 +347,75 @@ class World:
         # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
         # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
         ft = np.empty(6)
-        np.negative(d.sensordata[self.ft_f], out=ft[:3])
-        np.negative(d.sensordata[self.ft_t], out=ft[3:])
+        if self._ft_adjacent:
+            np.negative(self._v_ft, out=ft)
+        else:
+            np.negative(d.sensordata[self.ft_f], out=ft[:3])
+            np.negative(d.sensordata[self.ft_t], out=ft[3:])
         return self.ft_sensor.read(ft)
 
+    #: torque-sensor noise samples drawn at once [ticks]
+    NOISE_BLOCK = 1024
+
+    def _tau_noise(self) -> np.ndarray:
+        """The next (7,) sample of the joint-torque noise: σ·z, z standard normal. Drawn in
+        blocks; numpy's normal(0, σ) is 0 + σ·z from the same stream, so the values are the
+        ones a per-tick draw gives."""
+        if self._noise_k >= self.NOISE_BLOCK:
+            z = self.tau_rng.standard_normal((self.NOISE_BLOCK, N_ARM))
+            self._noise_block = z * self.config.torque_sensor_noise_nm
+            self._noise_k = 0
+        row = self._noise_block[self._noise_k]
+        self._noise_k += 1
+        return row
+
     def robot_state(self) -> RobotState:
-        """What the controller measures this tick (valid after mj_step1, i.e. between steps)."""
+        """What the controller measures this tick (valid after mj_step1, i.e. between steps).
+
+        Every array of the returned state is new (the state is an immutable sample); the MuJoCo
+        side is read through views bound once (:meth:`_bind_views`)."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
-        M = self._M[self.vs, self.vs] - self._A_diag  # link side: rotor inertia removed
-        bias = d.qfrc_bias[self.vs].copy()
+        M = np.subtract(self._v_M, self._A_diag)  # link side: rotor inertia removed
         # g(q): bias at zero velocity (mj_rne with the velocities zeroed for one call).
-        qvel = self._qvel_buf
-        np.copyto(qvel, d.qvel)
-        d.qvel[:] = 0.0
+        qvel, buf = self._v_qvel, self._qvel_buf
+        np.copyto(buf, qvel)
+        qvel.fill(0.0)
         mujoco.mj_rne(m, d, 0, self._grav)
-        np.copyto(d.qvel, qvel)
+        np.copyto(qvel, buf)
         JE = self.jacobian(self.site_E, np.empty((6, N_ARM)))
         JC = self.jacobian(self.site_C, np.empty((6, N_ARM)))
-        dq = qvel[self.vs].copy()
-        # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
-        # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
+        dq = self._v_dq.copy()
         reading = self.ft_reading()  # range, saturation, bias, noise (sim.ft_sensor)
         self.ft_saturated = reading.saturated
-        tau_J = self._tau_J.copy()
         if self.config.torque_sensor_noise_nm > 0:
-            tau_J += self.tau_rng.normal(0.0, self.config.torque_sensor_noise_nm, N_ARM)
+            tau_J = np.add(self._tau_J, self._tau_noise())
+        else:
+            tau_J = self._tau_J.copy()
         return RobotState(
-            q=d.qpos[self.qs].copy(),
-            dq=dq,
-            tau_J=tau_J,
-            tau_cmd=self._tau_cmd.copy(),
-            M=M,
-            bias=bias,
-            gravity=self._grav[self.vs].copy(),
-            X_E=self.pose(self.site_E),
-            X_T=self.pose(self.site_T),
-            X_C=self.pose(self.site_C),
-            J_E=JE,
-            J_C=JC,
-            v_C=JC @ dq,
-            ft_T=reading.wrench,
-            t=float(d.time),
-            ft_saturated=reading.saturated,
+            self._v_q.copy(),
+            dq,
+            tau_J,
+            self._tau_cmd.copy(),
+            M,
+            self._v_bias.copy(),
+            self._v_grav.copy(),
+            self._site_pose(self.site_E),
+            self._site_pose(self.site_T),
+            self._site_pose(self.site_C),
+            JE,
+            JC,
+            np.dot(JC, dq),
+            reading.wrench,
+            float(d.time),
+            reading.saturated,
         )
 
     # ------------------------------------------------------------------ inputs
     def set_arm_torque(self, tau: np.ndarray) -> None:
         """Commanded link-side torques [N m] for the next step (clipped to the Panda's limits)."""
-        np.clip(tau, -TAU_MAX, TAU_MAX, out=self._tau_cmd)
+        np.minimum(tau, TAU_MAX, out=self._tau_cmd)
+        np.maximum(self._tau_cmd, _NEG_TAU_MAX, out=self._tau_cmd)
 
     def set_human_wrench(
         self, point: TouchPoint, force: np.ndarray, torque: np.ndarray | None = None
@@ -360,11 +445,10 @@ class World:
     def step(self) -> None:
         """Finish this tick with the commanded torque, then start the next (mj_step2, mj_step1)."""
         m, d = self.model, self.data
-        qfrc = d.qfrc_applied
-        xfrc = d.xfrc_applied
+        qfrc, xfrc = self._v_qfrc, self._v_xfrc
         if self._dirty_applied:  # only what was written last tick needs clearing
-            qfrc[:] = 0.0
-            xfrc[:] = 0.0
+            qfrc.fill(0.0)
+            xfrc.fill(0.0)
         self._dirty_applied = bool(self.human) or self.drive.any_placed
         for h in self.human.values():
             # Cartesian (at the body's COM), so that the F/T sensor sees a hand on the drill:
@@ -376,16 +460,17 @@ class World:
         self.drive.apply(d, qfrc)
         # residual Coulomb friction on the motor side (smoothed over 0.02 rad/s)
         friction = self._friction
-        np.multiply(d.qvel[self.vs], 50.0, out=friction)
+        np.multiply(self._v_dq, 50.0, out=friction)
         np.tanh(friction, out=friction)
         friction *= self.coulomb
-        np.subtract(self._tau_cmd, friction, out=d.ctrl[self.acts])
+        np.subtract(self._tau_cmd, friction, out=self._v_ctrl)
         mujoco.mj_step2(m, d)
         self.drive.measure(d)
-        # Link-side torque the joint sensors read for this step.
-        self._tau_J[:] = (
-            d.qfrc_actuator[self.vs] + d.qfrc_passive[self.vs] - self.armature * d.qacc[self.vs]
-        )
+        # Link-side torque the joint sensors read for this step: actuator + passive − A q̈.
+        tau_J, tmp = self._tau_J, self._tmp7
+        np.add(self._v_act, self._v_passive, out=tau_J)
+        np.multiply(self.armature, self._v_qacc, out=tmp)
+        tau_J -= tmp
         mujoco.mj_step1(m, d)
 
     # ------------------------------------------------------------------ read-out

@@ -305,6 +305,7 @@ class ToolCompensator:
         self._Ad12 = np.vstack((np.eye(6), np.eye(6)))
         self._S12 = self.sign * self._Ad12
         self._G12 = self._Ad12 @ self._A_gz
+        self._AdA = self._Ad12 @ self._A
         self._g12 = np.zeros(12)
         self._F12T = np.zeros(12)
         self._F12T_43 = self._F12T.reshape(4, 3)
@@ -368,6 +369,7 @@ class ToolCompensator:
             Ad[o + 2, 0], Ad[o + 2, 1] = -r1, r0
         np.multiply(Ad, self.sign, out=self._S12)
         _dot(Ad, self._A_gz, self._G12)
+        _dot(Ad, self._A, self._AdA)  # the inertial path's Ad A, once per binding
 
     def external_two(self, ft_T: Vec, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
         """[F_ext^T about p_a ; F_ext^T about p_b] (12,) in X_B, for the points of
@@ -378,7 +380,7 @@ class ToolCompensator:
             _dot(self._G12, R_T_B[2], self._g12)  # Ad W_T
         else:
             g = self.gravity if a_com_B is None else self.gravity - a_com_B
-            _dot(_dot(self._Ad12, self._A), R_T_B.T @ g, self._g12)
+            _dot(self._AdA, R_T_B.T @ g, self._g12)
         F -= self._g12
         _dot(self._F12T_43, R_T_B.T, self._F12B_43)  # every 3-block rotated into X_B
         return self._F12B
@@ -403,9 +405,10 @@ class ToolCompensator:
 
     def com_acceleration(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
         """Low-passed finite-difference acceleration of the tool COM in X_B (3,) [m/s²]."""
-        w = v_C[3:]
-        p_com = X_T.p + X_T.R @ self._com
-        v = v_C[:3] + _cross(w, p_com - X_C.p)
+        # v_com = v_C + ω × (p_com − p_C), the cross product in floats (as mju_cross does it)
+        w0, w1, w2 = v_C[3:].tolist()
+        r0, r1, r2 = (X_T.p + X_T.R @ self._com - X_C.p).tolist()
+        v = v_C[:3] + np.array((w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0))
         if self._v_prev is None:
             self._v_prev = v
             return np.zeros(3)

@@ -74,7 +74,11 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     min_clear = np.inf
     collisions = 0
     m = w.model
-    env_geoms = {m.geom("table").id, m.geom("plate_g").id}
+    env_geom = np.zeros(m.ngeom, dtype=bool)  # the table and the plate
+    env_geom[[m.geom("table").id, m.geom("plate_g").id]] = True
+    d = w.data
+    tip = d.site_xpos[w.site_C]  # a view: the bit tip as MuJoCo moves it
+    hole0 = w.hole_frame(HOLES[0])  # the plate does not move
     hole_of = {f"screw-{h}": h for h in HOLES}
 
     op.place_screw(HOLES[0])
@@ -97,12 +101,12 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
                     raw_peak[cur], raw_peak_i[cur] = f_raw, len(curves[cur]) - 1
         # clearance of the bit tip above the plate outside S2 (no collision on the way)
         if fo.state is not FsmState.S2:
-            tip = w.pose(w.site_C).p
-            hole_frame = w.hole_frame(HOLES[0])
-            min_clear = min(min_clear, float((tip - hole_frame.p) @ hole_frame.R[:, 2]))
-        for c in w.data.contact[: w.data.ncon]:  # robot or drill against the table or plate
-            if c.geom1 in env_geoms or c.geom2 in env_geoms:
-                collisions += 1
+            min_clear = min(min_clear, float((tip - hole0.p) @ hole0.R[:, 2]))
+        n_con = d.ncon
+        if n_con:  # contacts of anything with the table or plate (robot, drill)
+            con = d.contact
+            g1, g2 = con.geom1[:n_con], con.geom2[:n_con]
+            collisions += int(np.count_nonzero(env_geom[g1] | env_geom[g2]))
         if tw.fault:
             failure = f"reflex: {tw.fault.cause}: {tw.fault.message}"
             break

@@ -1,0 +1,203 @@
+"""Where a tick's time goes, by named stage, and how it grows with the screws in the cell.
+
+:func:`stage_profile` wraps the functions that make up :meth:`sim.twin.Twin._tick_once` with
+exclusive timers (a stage's own time, without the stages it calls) and runs a representative
+stretch: a screw placed and detected, GO, the robot moving to it (S1, a planned trajectory, the
+FSM and the operator active). Stages:
+
+* ``world``: measurement (``World.robot_state``: mass matrix, g(q), Jacobians, F/T and torque
+  sensors) and the physics step (``World.step`` without the screw model);
+* ``screw``: the drill, bit and screw model (``ScrewDrive.apply`` / ``measure``);
+* ``estimator``: momentum observer, wrench map, tool compensation, their low-pass filters;
+* ``controller``: the adaptive law (Eqs. 5-9), the impedance (Eq. 4) and the glue between;
+* ``planner``: sampling the active trajectory; ``fsm``: seat/outcome bookkeeping, FSM events;
+* ``operator``: the simulated human; ``vision``: :class:`sim.perception.Perception` (off here,
+  as in the headless figure); ``reflexes``: the safety checks, cell contacts, soft limits;
+* ``rest``: what is left of the tick (the twin's own glue between the stages).
+
+The timers cost about 0.2-0.4 µs per wrapped call; ``wrapped_us_per_tick`` against
+``us_per_tick`` (the same stretch unwrapped) shows how much. Figures are µs per tick.
+
+:func:`tick_us_by_holes`: the plate with 1, 6 (the model's) and 24 holes
+(``world.hole_grid``), a screw placed (idle) in every hole, the robot at home: the tick and a
+bare ``mj_step`` of the same model.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import mujoco
+import numpy as np
+
+import sim.twin
+from sim.config import apply_overrides, load_config
+from sim.planner import CartesianTrajectory
+from sim.twin import Twin
+
+STAGE_NAMES = (
+    "world", "screw", "estimator", "controller", "planner", "fsm", "operator", "vision",
+    "reflexes",
+)  # fmt: skip
+
+
+class _Timers:
+    """Exclusive timers: each wrapped call adds its time minus its wrapped callees' time."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = dict.fromkeys(STAGE_NAMES, 0.0)
+        self._child = [0.0]  # time spent in wrapped callees of the running call, a stack
+
+    def wrap(self, stage: str, f: Callable[..., Any]) -> Callable[..., Any]:
+        clock, stack, total = time.perf_counter, self._child, self.total
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            stack.append(0.0)
+            t0 = clock()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                dt = clock() - t0
+                inner = stack.pop()
+                total[stage] += dt - inner
+                stack[-1] += dt
+
+        return timed
+
+
+def _s1_twin(cfg_overrides: dict[str, Any] | None = None) -> Twin:
+    """A twin with screw 1 placed and detected (vision off), GO pressed: S1 under way."""
+    cfg = apply_overrides(load_config(), {"vision.enabled": False, **(cfg_overrides or {})})
+    tw = Twin(cfg)
+    tw.world.place_screw(1)
+    tw.advance(200)
+    tw.register_detection(1, tw.world.screw_frame(1), {"hole": 1})
+    tw.press("GO")
+    tw.advance(100)
+    return tw
+
+
+def stage_profile(ticks: int = 2000) -> dict[str, float]:
+    """µs per tick by stage (exclusive), over ``ticks`` ticks of S1 (see module docstring)."""
+    plain = _s1_twin()
+    t0 = time.perf_counter()
+    plain.advance(ticks)
+    plain_us = (time.perf_counter() - t0) / ticks * 1e6
+
+    tw = _s1_twin()
+    tm = _Timers()
+    w, c, tool = tw.world, tw.controller, tw.controller.tool
+    patches: list[tuple[Any, str, Any, bool]] = []  # (where, name, original, was its own)
+
+    def wrap(obj: Any, name: str, stage: str) -> None:
+        own = isinstance(obj, type) or not hasattr(obj, "__dict__") or name in vars(obj)
+        patches.append((obj, name, getattr(obj, name), own))
+        setattr(obj, name, tm.wrap(stage, getattr(obj, name)))
+
+    for name in ("robot_state", "step", "is_finite"):
+        wrap(w, name, "world")
+    wrap(w, "cell_contact", "reflexes")
+    for name in ("apply", "measure"):
+        wrap(w.drive, name, "screw")
+    for name in ("_obs_step", "_wmap", "_tool_two", "_ft_lpf"):
+        wrap(c, name, "estimator")
+    wrap(tool, "com_acceleration", "estimator")
+    for name in ("update", "_law_update", "_torque"):
+        wrap(c, name, "controller")
+    wrap(c.law, "hold_human", "controller")
+    for name in ("_check_seated", "_fsm"):
+        wrap(tw, name, "fsm")
+    wrap(tw.operator, "update", "operator")
+    wrap(tw.perception, "update", "vision")
+    wrap(tw.reflexes, "check", "reflexes")
+    for name in ("joint_limit_torque", "guide_scale"):
+        wrap(sim.twin, name, "reflexes")
+    for name in ("sample", "done"):
+        wrap(CartesianTrajectory, name, "planner")
+    tick = tm.wrap("rest", Twin._tick_once)
+    tm.total["rest"] = 0.0
+    try:
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            tick(tw)
+        wrapped = time.perf_counter() - t0
+    finally:
+        for obj, name, orig, own in reversed(patches):
+            if own:
+                setattr(obj, name, orig)
+            else:  # an instance attribute shadowing the class's method: remove it
+                delattr(obj, name)
+    out = {f"{k}_us": v / ticks * 1e6 for k, v in tm.total.items()}
+    out["wrapped_us_per_tick"] = wrapped / ticks * 1e6
+    out["us_per_tick"] = plain_us
+    return out
+
+
+def _idle_cell(hole_grid: tuple[int, int] | None) -> Twin:
+    over: dict[str, Any] = {"vision.enabled": False}
+    if hole_grid is not None:
+        over["world.hole_grid"] = list(hole_grid)
+    tw = Twin(apply_overrides(load_config(), over))
+    for i in range(tw.world.n_holes):
+        tw.world.place_screw(i)
+    tw.advance(200)
+    return tw
+
+
+def tick_us_by_holes(ticks: int = 2000) -> dict[str, dict[str, float]]:
+    """{holes: µs per tick} and {holes: µs per bare mj_step}, a screw idle in every hole."""
+    tick: dict[str, float] = {}
+    bare: dict[str, float] = {}
+    for grid in ((1, 1), None, (4, 6)):
+        tw = _idle_cell(grid)
+        n = str(tw.world.n_holes)
+        t0 = time.perf_counter()
+        tw.advance(ticks)
+        tick[n] = (time.perf_counter() - t0) / ticks * 1e6
+        m, d = tw.world.model, tw.world.data
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            mujoco.mj_step(m, d)
+        bare[n] = (time.perf_counter() - t0) / ticks * 1e6
+    return {"tick_us_by_holes": tick, "bare_step_us_by_holes": bare}
+
+
+def detection_figures(seed: int = 0) -> dict[str, Any]:
+    """``cotwin run two-screws`` with vision on: its real-time factor and the wall time of each
+    screw detection (``Perception._detect``: depth frames + point-cloud fit) [ms]."""
+    import sim.perception
+    from sim.scenarios import two_screws
+
+    times: list[float] = []
+    orig = sim.perception.Perception._detect
+
+    def timed(self: Any, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return orig(self, *args)
+        finally:
+            times.append((time.perf_counter() - t0) * 1e3)
+
+    sim.perception.Perception._detect = timed  # type: ignore[method-assign]
+    try:
+        t0 = time.perf_counter()
+        res = two_screws.run(seed=seed)
+        wall = time.perf_counter() - t0
+    finally:
+        sim.perception.Perception._detect = orig  # type: ignore[method-assign]
+    errs = [s["detection_error_mm"] for s in res["screws"]]
+    return {
+        "rtf_two_screws_vision": res["sim_time_s"] / wall,
+        "two_screws_success": res["success"],
+        "detection_ms": {
+            "p50": float(np.median(times)) if times else None,
+            "max": max(times) if times else None,
+            "n": len(times),
+        },
+        "detection_error_mm_max": max(e for e in errs if e is not None) if errs else None,
+        "normal_error_deg_max": max(
+            s["normal_error_deg"] for s in res["screws"] if s["normal_error_deg"] is not None
+        ),
+    }
