@@ -60,6 +60,8 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim.control.state import cross3
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -553,7 +555,7 @@ class ScrewDrive:
                 s = screws[k]
                 lever = con.pos[i] - data.site_xpos[s.head_site]
                 s.wrench[:3] += f_world
-                s.wrench[3:] += np.cross(lever, f_world)
+                s.wrench[3:] += cross3(lever, f_world)
                 if k not in touched:
                     touched.append(k)
                 if f6[0] > 0.0:

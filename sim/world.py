@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from sim.control.state import Pose, RobotState
+from sim.control.state import Pose, RobotState, cross3
 from sim.ft_sensor import FtReading, FtSensor, FtSensorConfig
 from sim.safety import NO_CONTACT, CellContact
 from sim.screw import (
@@ -456,7 +456,7 @@ class World:
             b = self.touch_body[h.point]
             lever = d.site_xpos[self.touch_site[h.point]] - d.xipos[b]
             xfrc[b, :3] += h.force
-            xfrc[b, 3:] += h.torque + np.cross(lever, h.force)
+            xfrc[b, 3:] += h.torque + cross3(lever, h.force)
         self.drive.apply(d, qfrc)
         # residual Coulomb friction on the motor side (smoothed over 0.02 rad/s)
         friction = self._friction

@@ -18,6 +18,14 @@ from numpy.typing import NDArray
 Vec = NDArray[np.float64]
 
 
+def cross3(a: Vec, b: Vec) -> Vec:
+    """a × b of two 3-vectors (new array): numpy.cross's arithmetic (a₁b₂ − a₂b₁, …) in
+    Python floats, without its per-call overhead (≈ 10× cheaper on 3-vectors)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
 @dataclass(frozen=True, slots=True)
 class Pose:
     """A rigid pose in X_B: position ``p`` (3,) [m] and rotation ``R`` (3, 3) (columns = axes)."""

@@ -191,8 +191,11 @@ def fit_plane_disparity(
     if not np.any(good):
         raise ScrewNotFoundError("degenerate pixel set (collinear)")
     coef = np.linalg.solve(As[good], ws[good][..., None])[..., 0]  # (K, 3)
-    res = np.abs(w[None, :] - coef @ A.T)
-    inl = res[int(np.argmax(np.sum(res < tol / z2, axis=1)))] < tol / z2
+    res = coef @ A.T  # (K, N), then |w − coef·A| in place
+    np.subtract(w, res, out=res)
+    np.abs(res, out=res)
+    thr = tol / z2
+    inl = res[int(np.argmax(np.count_nonzero(res < thr, axis=1)))] < thr
     for _ in range(3):
         if np.count_nonzero(inl) < 3:
             raise ScrewNotFoundError("too few plane inliers")
@@ -370,10 +373,9 @@ class ScrewDetector:
         # fit the head model to the depths of the pixels that can see it
         reach = cfg.head_radius + cfg.search_radius + 0.002
         fit = (_segment_distance(o, d, c0, H0 + 0.003) < reach) & (z > 0)
-        oo = np.broadcast_to(o, d[fit].shape)
-        c, H = _fit_head_model(oo, d[fit], z[fit], c0, H0, cfg, max(3.0 * sigma, 0.0015))
-        ov = np.broadcast_to(o, d.shape)
-        on_top = _hits_top(ov, d, c[None, :], np.array([H]), cfg.head_radius)[0] & (z > 0)
+        # every ray starts at the camera: the origin o (3,) is shared (broadcast in the models)
+        c, H = _fit_head_model(o, d[fit], z[fit], c0, H0, cfg, max(3.0 * sigma, 0.0015))
+        on_top = _hits_top(o, d, c[None, :], np.array([H]), cfg.head_radius)[0] & (z > 0)
         n_top = int(np.count_nonzero(on_top))
         if n_top < cfg.min_head_pixels:
             raise ScrewNotFoundError(f"only {n_top} pixels on the head top")
@@ -406,25 +408,34 @@ def _segment_distance(o: Vec, d: Vec, c: Vec, z_top: float) -> Vec:
     return np.linalg.norm(a + t[:, None] * ab - c, axis=1)
 
 
+def _origin(o: Vec) -> tuple[Vec, Vec, Vec]:
+    """Ray origins as broadcastable (1, P) rows, or (1,) when one origin (3,) is shared."""
+    if o.ndim == 1:
+        return o[0:1], o[1:2], o[2:3]
+    return o[None, :, 0], o[None, :, 1], o[None, :, 2]
+
+
 def _hits_top(o: Vec, d: Vec, c: Vec, H: Vec, r: float) -> NDArray[np.bool_]:
     """(K, P): does ray p (origins o (P, 3), directions d (P, 3)) hit the top disk of candidate
     k (centre c (K, 2), height H (K,))?"""
-    s = (H[:, None] - o[None, :, 2]) / d[None, :, 2]
-    x = o[None, :, 0] + s * d[None, :, 0] - c[:, 0:1]
-    y = o[None, :, 1] + s * d[None, :, 1] - c[:, 1:2]
+    ox, oy, oz = _origin(o)
+    s = (H[:, None] - oz) / d[None, :, 2]
+    x = ox + s * d[None, :, 0] - c[:, 0:1]
+    y = oy + s * d[None, :, 1] - c[:, 1:2]
     return x * x + y * y <= r * r
 
 
 def _wall_hit(o: Vec, d: Vec, c: Vec, r: float, z_lo: Vec, z_hi: Vec) -> Vec:
     """(K, P) z-depth where each ray enters a vertical cylinder wall (radius r, axis at c (K, 2),
     heights z_lo..z_hi (K,)); +inf where it does not."""
-    qx = o[None, :, 0] - c[:, 0:1]
-    qy = o[None, :, 1] - c[:, 1:2]
+    ox, oy, oz = _origin(o)
+    qx = ox - c[:, 0:1]  # (K, 1) for one shared origin, else (K, P)
+    qy = oy - c[:, 1:2]
     a = d[None, :, 0] ** 2 + d[None, :, 1] ** 2
     b = 2.0 * (qx * d[None, :, 0] + qy * d[None, :, 1])
     disc = b * b - 4.0 * a * (qx * qx + qy * qy - r * r)
     s = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-    z = o[None, :, 2] + s * d[None, :, 2]
+    z = oz + s * d[None, :, 2]
     ok = (disc >= 0.0) & (s > 0.0) & (z >= z_lo[:, None]) & (z <= z_hi[:, None])
     return np.where(ok, s, np.inf)
 
@@ -432,8 +443,9 @@ def _wall_hit(o: Vec, d: Vec, c: Vec, r: float, z_lo: Vec, z_hi: Vec) -> Vec:
 def _model_depth(o: Vec, d: Vec, c: Vec, H: Vec, cfg: ScrewDetectorConfig) -> Vec:
     """(K, P) z-depth of an ideal screw (head disk + wall, shank) standing on the plane z = 0."""
     r, hh = cfg.head_radius, cfg.head_height
-    s_top = (H[:, None] - o[None, :, 2]) / d[None, :, 2]
-    model = np.where(_hits_top(o, d, c, H, r), s_top, -o[None, :, 2] / d[None, :, 2])
+    oz = _origin(o)[2]
+    s_top = (H[:, None] - oz) / d[None, :, 2]
+    model = np.where(_hits_top(o, d, c, H, r), s_top, -oz / d[None, :, 2])
     bottom = np.maximum(H - hh, 0.0)
     np.minimum(model, _wall_hit(o, d, c, r, bottom, H), out=model)
     if np.any(bottom > 0.0):
@@ -451,7 +463,9 @@ def _fit_head_model(
     """Head centre c (2,) and top height H by a coarse-to-fine grid search of the truncated
     squared depth residuals between the measured depths z (P,) and :func:`_model_depth`."""
     valid = z > 0.0
-    o, d, z = o[valid], d[valid], z[valid]
+    if o.ndim == 2:
+        o = o[valid]
+    d, z = d[valid], z[valid]
     c, H = np.asarray(c0, dtype=np.float64), float(H0)
     for frac, steps in _SEARCH_STAGES:
         g = np.linspace(-frac * cfg.search_radius, frac * cfg.search_radius, steps)
