@@ -291,6 +291,12 @@ class ScrewDrive:
             self._screw_of_eq[s.eq] = k
             self._screw_of_jnt[s.depth_jnt] = k
         self._head_sites = np.array([s.head_site for s in self.screws], dtype=np.int64)
+        dj = [s.depth_jnt for s in self.screws] or [0]
+        margin = float(model.jnt_margin[dj].max()) + 1e-6
+        self._depth_inside = (
+            float(model.jnt_range[dj, 0].max()) + margin,
+            float(model.jnt_range[dj, 1].min()) - margin,
+        )
         self._touched: list[int] = []  # screws whose wrench is non-zero (the last measure)
         self._rel = np.zeros((n_screws, 3))  # work buffers of apply
         self._z = np.zeros((n_screws, 3))
@@ -512,6 +518,11 @@ class ScrewDrive:
                 # which the housing must not feel (the screw, not the housing, resists the bit)
                 self._housing_torque += f * axis
                 self.peak_torque = max(self.peak_torque, abs(f))
+        # MuJoCo makes a joint-limit row only within jnt_margin of the range (or past it):
+        # none can belong to a placed screw whose depth is 1 µm further inside
+        lo, hi = self._depth_inside
+        if not any(s.placed and not lo < data.qpos[s.depth_q] < hi for s in screws):
+            return
         rows = np.flatnonzero(types == _LIM)
         for r, k in zip(rows.tolist(), self._screw_of_jnt[ids[rows]].tolist(), strict=True):
             if k >= 0 and screws[k].placed:

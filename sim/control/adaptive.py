@@ -303,6 +303,8 @@ class AdaptiveLaw:
         a, b, c, d, e, f = self._xq_int.tolist()
         nl = math.sqrt(a * a + b * b + c * c)
         na = math.sqrt(d * d + e * e + f * f)
+        if nl == 0.0 and na == 0.0:
+            return  # nothing to relax (the common case off the screw)
         lam = self._leak
         if nl * lam > self._leak_lin:
             lam = self._leak_lin / nl
