@@ -1,7 +1,8 @@
 """``make bench``: performance figures as one JSON object (also written to ``--out``).
 
 Headless: the full loop of the twin (physics + estimator + contact-adaptive controller + planner
-+ FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core.
++ FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core
+(CPU time, the least of 5 runs: :func:`bench.stages.cpu_us_per_call`).
 ``tick_stages_us``: µs per tick by named stage; ``tick_us_by_holes`` (and
 ``bare_step_us_by_holes``): a cell with 1, 6 and 24 holes, an idle screw in each;
 ``rtf_two_screws_vision`` and ``detection_ms`` (p50, max): ``cotwin run two-screws`` with vision
@@ -15,11 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 import mujoco
 
-from bench.stages import detection_figures, stage_profile, tick_us_by_holes
+from bench.stages import cpu_us_per_call, detection_figures, stage_profile, tick_us_by_holes
 from sim.config import apply_overrides, load_config
 from sim.twin import Twin
 
@@ -28,14 +28,9 @@ def headless(ticks: int = 5000) -> dict[str, float]:
     cfg = apply_overrides(load_config(), {"vision.enabled": False})
     tw = Twin(cfg)
     tw.advance(200)  # warm-up
-    t0 = time.perf_counter()
-    tw.advance(ticks)
-    full = (time.perf_counter() - t0) / ticks
+    full = cpu_us_per_call(tw.advance, ticks) * 1e-6  # CPU time, least of 5 runs
     m, d = tw.world.model, tw.world.data
-    t0 = time.perf_counter()
-    for _ in range(ticks):
-        mujoco.mj_step(m, d)
-    bare = (time.perf_counter() - t0) / ticks
+    bare = cpu_us_per_call(lambda: mujoco.mj_step(m, d), ticks) * 1e-6
     dt = tw.dt
     return {
         "rtf_headless": dt / full,

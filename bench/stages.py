@@ -15,8 +15,10 @@ FSM and the operator active). Stages:
   as in the headless figure); ``reflexes``: the safety checks, cell contacts, soft limits;
 * ``rest``: what is left of the tick (the twin's own glue between the stages).
 
-The timers cost about 0.2-0.4 µs per wrapped call; ``wrapped_us_per_tick`` against
-``us_per_tick`` (the same stretch unwrapped) shows how much. Figures are µs per tick.
+Stage figures: each stage's least over 50 short windows (wall clock: a window that a preemption
+fell into is left out, so the stages add up to a little less than the tick). The timers cost
+about 0.2-0.4 µs per wrapped call; ``wrapped_us_per_tick`` (the least window) against
+``us_per_tick`` (the same stretch unwrapped, CPU time) shows how much. Figures: µs per tick.
 
 :func:`tick_us_by_holes`: the plate with 1, 6 (the model's) and 24 holes
 (``world.hole_grid``), a screw placed (idle) in every hole, the robot at home: the tick and a
@@ -41,6 +43,25 @@ STAGE_NAMES = (
     "world", "screw", "estimator", "controller", "planner", "fsm", "operator", "vision",
     "reflexes",
 )  # fmt: skip
+
+
+REPEATS = 5
+
+
+def cpu_us_per_call(fn: Callable[[], object], calls: int, repeats: int = REPEATS) -> float:
+    """µs of this process's CPU time per call of ``fn``: the least over ``repeats`` runs of
+    ``calls // repeats`` calls each. CPU time, not wall time, and the least of several runs:
+    on a loaded machine a run is preempted (wall time) or shares its core's caches (CPU time)
+    for part of its length; the quietest run is the figure that holds from one machine to the
+    next. A ratio of two such figures from one run is what to compare across runs."""
+    n = max(1, calls // repeats)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for _ in range(n):
+            fn()
+        best = min(best, time.process_time() - t0)
+    return best / n * 1e6
 
 
 class _Timers:
@@ -82,9 +103,7 @@ def _s1_twin(cfg_overrides: dict[str, Any] | None = None) -> Twin:
 def stage_profile(ticks: int = 2000) -> dict[str, float]:
     """µs per tick by stage (exclusive), over ``ticks`` ticks of S1 (see module docstring)."""
     plain = _s1_twin()
-    t0 = time.perf_counter()
-    plain.advance(ticks)
-    plain_us = (time.perf_counter() - t0) / ticks * 1e6
+    plain_us = cpu_us_per_call(plain.advance, ticks)
 
     tw = _s1_twin()
     tm = _Timers()
@@ -118,19 +137,30 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
         wrap(CartesianTrajectory, name, "planner")
     tick = tm.wrap("rest", Twin._tick_once)
     tm.total["rest"] = 0.0
+    # The timers read the wall clock (a CPU-time clock costs ~1 µs a read): many short
+    # windows, each stage's least over them, leave out the windows a preemption fell into.
+    best: dict[str, float] = {}
+    windows = 50
+    n = max(1, ticks // windows)
     try:
-        t0 = time.perf_counter()
-        for _ in range(ticks):
-            tick(tw)
-        wrapped = time.perf_counter() - t0
+        wrapped = float("inf")
+        for _ in range(windows):
+            for k in tm.total:
+                tm.total[k] = 0.0
+            t0 = time.perf_counter()
+            for _ in range(n):
+                tick(tw)
+            wrapped = min(wrapped, time.perf_counter() - t0)
+            for k, v in tm.total.items():
+                best[k] = min(best.get(k, float("inf")), v)
     finally:
         for obj, name, orig, own in reversed(patches):
             if own:
                 setattr(obj, name, orig)
             else:  # an instance attribute shadowing the class's method: remove it
                 delattr(obj, name)
-    out = {f"{k}_us": v / ticks * 1e6 for k, v in tm.total.items()}
-    out["wrapped_us_per_tick"] = wrapped / ticks * 1e6
+    out = {f"{k}_us": v / n * 1e6 for k, v in best.items()}
+    out["wrapped_us_per_tick"] = wrapped / n * 1e6
     out["us_per_tick"] = plain_us
     return out
 
@@ -152,15 +182,10 @@ def tick_us_by_holes(ticks: int = 2000) -> dict[str, dict[str, float]]:
     bare: dict[str, float] = {}
     for grid in ((1, 1), None, (4, 6)):
         tw = _idle_cell(grid)
-        n = str(tw.world.n_holes)
-        t0 = time.perf_counter()
-        tw.advance(ticks)
-        tick[n] = (time.perf_counter() - t0) / ticks * 1e6
+        key = str(tw.world.n_holes)
+        tick[key] = cpu_us_per_call(tw.advance, ticks)
         m, d = tw.world.model, tw.world.data
-        t0 = time.perf_counter()
-        for _ in range(ticks):
-            mujoco.mj_step(m, d)
-        bare[n] = (time.perf_counter() - t0) / ticks * 1e6
+        bare[key] = cpu_us_per_call(lambda m=m, d=d: mujoco.mj_step(m, d), ticks)
     return {"tick_us_by_holes": tick, "bare_step_us_by_holes": bare}
 
 
@@ -174,22 +199,23 @@ def detection_figures(seed: int = 0) -> dict[str, Any]:
     orig = sim.perception.Perception._detect
 
     def timed(self: Any, *args: Any) -> Any:
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time of the detection (see cpu_us_per_call)
         try:
             return orig(self, *args)
         finally:
-            times.append((time.perf_counter() - t0) * 1e3)
+            times.append((time.process_time() - t0) * 1e3)
 
     sim.perception.Perception._detect = timed  # type: ignore[method-assign]
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = two_screws.run(seed=seed)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         sim.perception.Perception._detect = orig  # type: ignore[method-assign]
     errs = [s["detection_error_mm"] for s in res["screws"]]
     return {
         "rtf_two_screws_vision": res["sim_time_s"] / wall,
+        "rtf_two_screws_vision_cpu": res["sim_time_s"] / cpu,  # the same on CPU time
         "two_screws_success": res["success"],
         "detection_ms": {
             "p50": float(np.median(times)) if times else None,
