@@ -1,7 +1,12 @@
 """``make bench``: performance figures as one JSON object (also written to ``--out``).
 
 Headless: the full loop of the twin (physics + estimator + contact-adaptive controller + planner
-+ FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core.
++ FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core
+(CPU time, the least of 5 runs: :func:`bench.stages.cpu_us_per_call`).
+``tick_stages_us``: µs per tick by named stage; ``tick_us_by_holes`` (and
+``bare_step_us_by_holes``): a cell with 1, 6 and 24 holes, an idle screw in each;
+``rtf_two_screws_vision`` and ``detection_ms`` (p50, max): ``cotwin run two-screws`` with vision
+on (bench/stages.py says how each is measured).
 Live (when ``bench/live.py`` is present and ``--no-live`` is not given): a real server with
 WebSocket and viser clients on loopback, and GO's latency during a burst of steps
 (``bench/bounds.py``). Load (``bench/load.py``, unless ``--no-load``): a
@@ -14,10 +19,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 import mujoco
 
+from bench.stages import cpu_us_per_call, detection_figures, stage_profile, tick_us_by_holes
 from sim.config import apply_overrides, load_config
 from sim.twin import Twin
 
@@ -26,14 +31,9 @@ def headless(ticks: int = 5000) -> dict[str, float]:
     cfg = apply_overrides(load_config(), {"vision.enabled": False})
     tw = Twin(cfg)
     tw.advance(200)  # warm-up
-    t0 = time.perf_counter()
-    tw.advance(ticks)
-    full = (time.perf_counter() - t0) / ticks
+    full = cpu_us_per_call(tw.advance, ticks) * 1e-6  # CPU time, least of 5 runs
     m, d = tw.world.model, tw.world.data
-    t0 = time.perf_counter()
-    for _ in range(ticks):
-        mujoco.mj_step(m, d)
-    bare = (time.perf_counter() - t0) / ticks
+    bare = cpu_us_per_call(lambda: mujoco.mj_step(m, d), ticks) * 1e-6
     dt = tw.dt
     return {
         "rtf_headless": dt / full,
@@ -84,12 +84,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="bench.json")
     p.add_argument("--ticks", type=int, default=5000)
     p.add_argument("--no-live", action="store_true")
+    p.add_argument("--no-vision", action="store_true", help="skip the two-screw vision run")
     p.add_argument("--no-runs", action="store_true", help="skip the scripted-run figures")
     p.add_argument("--no-load", action="store_true", help="skip bench/load.py (50 clients, resets)")
     args = p.parse_args(argv)
     result: dict[str, object] = {"headless": headless(args.ticks)}
     result.update(result["headless"])  # type: ignore[arg-type]
     result["tick_profile"] = tick_profile()
+    result["tick_stages_us"] = stage_profile()
+    result.update(tick_us_by_holes())
+    if not args.no_vision:
+        result.update(detection_figures())
     if not args.no_runs:
         from bench.runs import run_runs_bench
 
