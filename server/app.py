@@ -115,6 +115,7 @@ def create_app(
         app.state.bus = CommandBus(runner, store, app.state.access, app.state.control, limiter)
         access.attach(app, runner, store, hub)
         app.state.run_service = None
+        app.state.live_recording = None
         if settings.db_path is not None:  # scripted runs live in the same store file
             from server.run_records import RunRecords
             from server.run_service import RunService
@@ -122,6 +123,9 @@ def create_app(
             records = await asyncio.to_thread(RunRecords, settings.db_path)
             app.state.run_service = RunService(records, workers=settings.run_workers)
             app.state.run_service.listeners.append(hub.broadcast)
+            from server.live_recording import LiveRecording
+
+            app.state.live_recording = LiveRecording(runner, records)
         app.state.viewer = None
         app.state.viser_port = None
         app.state.n_holes = await runner.call(
@@ -150,6 +154,9 @@ def create_app(
         finally:
             if app.state.viewer is not None:
                 await asyncio.to_thread(app.state.viewer.stop)
+            live_rec = getattr(app.state, "live_recording", None)
+            if live_rec is not None and live_rec.status()["active"]:
+                await asyncio.to_thread(live_rec.stop)  # a recording running at shutdown is kept
             if app.state.run_service is not None:
                 await asyncio.to_thread(app.state.run_service.shutdown)
             hub.detach()

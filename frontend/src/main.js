@@ -178,6 +178,25 @@ $("[data-testid=sim-speed]").addEventListener("change", async (ev) => {
   if (!ack.ok) showError(ack);
 });
 
+// Recording the live twin (a run of scenario live-recording, opened on the Runs page).
+const recBtn = $("[data-testid=btn-record]");
+async function showRecording() {
+  const st = await api("/api/recording").then((r) => (r.ok ? r.json() : null)).catch(() => null);
+  recBtn.dataset.active = st?.active ? "true" : "false";
+  recBtn.textContent = st?.active ? `■ Stop rec (run ${st.id}, ${st.samples} samples)` : "● Rec";
+}
+recBtn.addEventListener("click", async () => {
+  const path = recBtn.dataset.active === "true" ? "/api/recording/stop" : "/api/recording/start";
+  const res = await api(path, { method: "POST" });
+  if (!res.ok) {
+    const body = await res.json().catch(() => ({}));
+    showError({ ok: false, error: { status: res.status, detail: body.detail } });
+  }
+  showRecording();
+});
+setInterval(showRecording, 2000);
+showRecording();
+
 setupPad($("[data-testid=pad]"), conn, showError);
 
 // The twin's recent events, so that a page opened mid-run shows what happened.

@@ -66,6 +66,7 @@ async function submit(ev) {
       seed: Number(form.seed.value || 0),
       tags: form.tags.value.split(",").map((t) => t.trim()).filter(Boolean),
       overrides: parseLines(form.overrides.value, false),
+      record_hz: 100, // the page plots and exports what was recorded
     };
     if (action === "sweep") {
       body.grid = parseLines(form.grid.value, true);
@@ -103,7 +104,7 @@ function renderRuns(rows) {
         <td data-testid="status-${r.id}">${r.status}${r.error ? `: ${r.error}` : ""}</td>
         <td>${fmt(s.peak_force_z_raw_n)} / ${fmt(s.peak_force_z_n)}</td><td>${fmt(r.wall_time_s)}</td>
         <td>${r.scenario === "live" ? "" : `<button data-testid="open-${r.id}">open</button>`}
-        ${["queued", "running"].includes(r.status) ? `<button data-testid="cancel-${r.id}">cancel</button>` : ""}</td>`;
+        ${r.scenario !== "live" && ["queued", "running"].includes(r.status) ? `<button data-testid="cancel-${r.id}">cancel</button>` : ""}</td>`;
       return tr;
     }),
   );

@@ -2,7 +2,7 @@
 sim clock, run records and the control owner. Every route but ``/api/health`` depends on
 ``server.auth.authorise``."""
 
-from server.api import cell, config, control, runs, scripted_runs, sim, system
+from server.api import cell, config, control, recording, runs, scripted_runs, sim, system
 
 ROUTERS = (
     system.router,
@@ -11,5 +11,6 @@ ROUTERS = (
     sim.router,
     runs.router,
     scripted_runs.router,
+    recording.router,
     control.router,
 )

@@ -76,10 +76,15 @@ def _quat(R: np.ndarray) -> np.ndarray:
 class Recording:
     """Samples a Twin every ``1/rate_hz`` of sim time; ``to_npz()`` gives the blob."""
 
-    def __init__(self, rate_hz: float = 100.0) -> None:
+    def __init__(self, rate_hz: float = 100.0, max_samples: int | None = None) -> None:
         if not 1.0 <= rate_hz <= 1000.0:
             raise ValueError(f"record rate must be in 1..1000 Hz, got {rate_hz}")
         self.rate_hz = rate_hz
+        #: at most this many samples (None: no limit); then ``ended`` is "limit"
+        self.max_samples = max_samples
+        #: why sampling stopped by itself: "limit", or "reset" (the twin's time went back)
+        self.ended: str | None = None
+        self._last_t = -1.0
         self.rows: list[np.ndarray] = []
         self.fsm_states: list[str] = []
         self.events: list[dict[str, Any]] = []
@@ -94,7 +99,16 @@ class Recording:
 
     def __call__(self, twin: Twin) -> None:
         t = twin.world.t
+        if self.ended is not None:
+            return
+        if t < self._last_t:  # a reset: this recording is of the run before it
+            self.ended = "reset"
+            return
+        self._last_t = t
         if t + 1e-9 < self._next_t:
+            return
+        if self.max_samples is not None and len(self.rows) >= self.max_samples:
+            self.ended = "limit"
             return
         self._next_t += 1.0 / self.rate_hz
         self.rows.append(self._sample(twin, t))

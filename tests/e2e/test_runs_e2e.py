@@ -23,9 +23,7 @@ def test_a_sweep_from_the_runs_page_then_open_and_compare(
     try:
         page.goto(cotwin_server.gui("/runs"))
         tid = page.get_by_test_id
-        page.wait_for_function(
-            "document.querySelectorAll('[data-testid=f-scenario] option').length > 3"
-        )
+        expect(page.locator("[data-testid=f-scenario] option")).to_have_count(5)
         # a refused spec: the reason, naming the key, beside the form
         tid("f-scenario").select_option("insert")
         tid("f-overrides").fill("nokey=1")
