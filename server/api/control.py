@@ -6,17 +6,11 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, Request
 
+from server.api.deps import command_rate_limit
+from server.api.responses import COMMAND, responses
 from server.auth import authorise
-from server.schemas import ErrorResponse
 
-router = APIRouter(
-    prefix="/api/control",
-    tags=["control"],
-    responses={
-        401: {"model": ErrorResponse, "description": "no or an unknown token"},
-        403: {"model": ErrorResponse, "description": "the token's role is too low"},
-    },
-)
+router = APIRouter(prefix="/api/control", tags=["control"], responses=responses(401, 403, 500))
 
 
 @router.get("", dependencies=[Depends(authorise("viewer"))])
@@ -27,7 +21,11 @@ def get_control(request: Request) -> dict[str, Any]:
     return out
 
 
-@router.post("/take", dependencies=[Depends(authorise("operator", claim=False))])
+@router.post(
+    "/take",
+    dependencies=[Depends(authorise("operator", claim=False)), Depends(command_rate_limit)],
+    responses=COMMAND,
+)
 def take_control(request: Request) -> dict[str, Any]:
     """Take control for the caller's client id (``X-Cotwin-Client``); the previous owner's
     commands get 409 from now on, and every client sees a ``control`` event."""

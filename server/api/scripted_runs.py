@@ -21,6 +21,7 @@ from server.api.responses import STORE, responses
 from server.auth import authorise
 from server.errors import ApiError, field_path
 from server.run_service import RunConflict, RunService
+from server.schemas import JsonInt
 from sim.runs.spec import MAX_SEED, Controller, RunSpec, Scalar, SpecError, SweepSpec
 
 router = APIRouter(tags=["runs"])
@@ -47,7 +48,7 @@ class RunCreate(BaseModel):
     scenario: ScenarioName
     controller: Controller | None = None
     overrides: dict[str, Scalar] = Field(default_factory=dict)
-    seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
+    seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
     tags: list[str] = Field(default_factory=list, max_length=16)
     record_hz: float | None = Field(100.0, ge=1.0, le=1000.0, description="telemetry rate")
 
@@ -100,7 +101,7 @@ class SweepCreate(BaseModel):
     scenario: ScenarioName
     controller: Controller | None = None
     overrides: dict[str, Scalar] = Field(default_factory=dict)
-    seed: int = Field(0, ge=0, le=MAX_SEED, strict=True)
+    seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
     grid: dict[str, list[Scalar]] = Field(default_factory=dict)
     cases: list[dict[str, Scalar]] = Field(default_factory=list, max_length=1000)
     tags: list[str] = Field(default_factory=list, max_length=16)
@@ -163,8 +164,10 @@ async def create_run(body: RunCreate, svc: RunService = Depends(get_service)) ->
         spec = RunSpec.model_validate(fields).check()
     except SpecError as exc:
         raise _spec_error(exc) from None
-    except ValidationError as exc:  # pragma: no cover - the body model already checked it
-        raise ApiError(422, [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]) from None
+    except ValidationError as exc:  # a value the body's schema lets through, sim refuses
+        first = exc.errors()[0]
+        loc = ["body", *[str(p) for p in first["loc"]]]
+        raise ApiError(422, [{"loc": loc, "msg": first["msg"], "type": "value_error"}]) from None
     run_id = await asyncio.to_thread(svc.submit, spec, body.record_hz)
     return {"id": run_id, "status": "queued"}
 
@@ -321,6 +324,10 @@ async def create_sweep(
         spec.expand()
     except SpecError as exc:
         raise _spec_error(exc) from None
+    except ValidationError as exc:  # a value the body's schema lets through, sim refuses
+        first = exc.errors()[0]
+        loc = ["body", *[str(p) for p in first["loc"]]]
+        raise ApiError(422, [{"loc": loc, "msg": first["msg"], "type": "value_error"}]) from None
     try:
         return await asyncio.to_thread(svc.sweep, spec, body.executor, body.record_hz)
     except ValueError as exc:  # the executor could not start (Ray missing or unreachable)

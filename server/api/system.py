@@ -9,7 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Request, Response
 
 from server.api.deps import get_runner
-from server.api.responses import READ
+from server.api.responses import responses
 from server.auth import authorise
 from server.commands import COMMANDS
 from server.errors import ApiError
@@ -17,7 +17,8 @@ from server.runner import Frame, SimRunner
 from server.schemas import HealthResponse, InfoResponse
 from server.ws import dumps, telemetry_message
 
-router = APIRouter(prefix="/api", tags=["system"], responses=READ)
+# 401/403 are added per route by server.auth.document_refusals (health is open)
+router = APIRouter(prefix="/api", tags=["system"], responses=responses(413, 422, 500, 503, 504))
 _VIEWER = [Depends(authorise("viewer"))]
 
 

@@ -43,7 +43,7 @@ class BuggyTwin(FakeTwin):
 @pytest.fixture(scope="module")
 def buggy(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     app = create_app(make_settings(tmp_path_factory.mktemp("err")), twin_factory=BuggyTwin)
-    with TestClient(app, raise_server_exceptions=False) as c:
+    with TestClient(app, raise_server_exceptions=False, headers=OP_HEADERS) as c:
         yield c
 
 
@@ -92,12 +92,11 @@ def test_bugs_over_the_websocket_are_500_too(tmp_path: Any) -> None:
 def test_an_exception_in_a_read_route_is_a_500_with_trace_id(
     buggy: TestClient, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    store = buggy.app.state.store  # type: ignore[attr-defined]
-
-    def broken(limit: int) -> Any:
+    def broken(*args: Any) -> Any:
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(store, "list_runs", broken)
+    records = buggy.app.state.run_service.records  # type: ignore[attr-defined]
+    monkeypatch.setattr(records, "query", broken)
     r = buggy.get("/api/runs")
     assert r.status_code == 500 and r.json()["trace_id"]
     assert "disk on fire" not in r.text
@@ -129,7 +128,7 @@ def real(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     from tests.server.conftest import real_twin_factory
 
     app = create_app(make_settings(tmp_path_factory.mktemp("real")), real_twin_factory())
-    with TestClient(app) as c:
+    with TestClient(app, headers=OP_HEADERS) as c:
         yield c
 
 
@@ -178,10 +177,14 @@ def test_openapi_agrees_with_the_twin(real: TestClient) -> None:
     for path, ops in doc["paths"].items():
         for method, op in ops.items():
             codes = set(op["responses"])
-            if method in ("post", "patch"):
-                want = {"400", "401", "403", "409", "413", "422", "429", "500", "503", "504"}
+            scripted = path.startswith(("/api/runs", "/api/sweeps"))  # never the sim thread
+            if method in ("post", "patch", "delete"):
+                want = {"400", "401", "403", "409", "413", "422", "429", "500"}
+                want |= {"404"} if scripted else {"503", "504"}
                 assert want <= codes, (path, sorted(codes))
                 assert "Retry-After" in op["responses"]["429"]["headers"]
+            elif path == "/api/health":  # open: the container's HEALTHCHECK, no token
+                assert "500" in codes and "401" not in codes, (path, sorted(codes))
             else:
                 assert {"401", "403", "500"} <= codes, (path, sorted(codes))
 

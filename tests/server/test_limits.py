@@ -139,7 +139,7 @@ def test_token_bucket() -> None:
 
 def test_rest_commands_rate_limited_per_client(tmp_path: Any) -> None:
     settings = make_settings(tmp_path, command_rate_per_s=0.5, command_burst=3)
-    with TestClient(create_app(settings, twin_factory=FakeTwin)) as c:
+    with TestClient(create_app(settings, twin_factory=FakeTwin), headers=OP_HEADERS) as c:
         codes = [c.post("/api/buttons/go", headers=OP_HEADERS).status_code for _ in range(5)]
         assert codes == [200, 200, 200, 429, 429]
         r = c.post("/api/sim/pause", headers=OP_HEADERS)
@@ -184,7 +184,7 @@ def test_push_burst_leaves_one_pending_and_a_screw_is_placed_after(
     tmp_path: Any, twin_factory: Callable[[], Any]
 ) -> None:
     settings = make_settings(tmp_path)
-    with TestClient(create_app(settings, twin_factory=twin_factory)) as c:
+    with TestClient(create_app(settings, twin_factory=twin_factory), headers=OP_HEADERS) as c:
         runner: SimRunner = c.app.state.runner  # type: ignore[attr-defined]
         push = {"point": "flange", "force": [0.0, 0.0, 1.0], "duration_s": 10.0}
         codes = [c.post("/api/human/force", json=push, headers=OP_HEADERS) for _ in range(50)]
@@ -205,7 +205,9 @@ def test_push_burst_leaves_one_pending_and_a_screw_is_placed_after(
 
 
 def test_step_is_bounded(tmp_path: Any) -> None:
-    with TestClient(create_app(make_settings(tmp_path), twin_factory=FakeTwin)) as c:
+    with TestClient(
+        create_app(make_settings(tmp_path), twin_factory=FakeTwin), headers=OP_HEADERS
+    ) as c:
         r = c.post("/api/sim/step", json={"n": 5001}, headers=OP_HEADERS)
         assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "n"]
         c.post("/api/sim/pause", headers=OP_HEADERS)
