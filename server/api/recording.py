@@ -21,7 +21,7 @@ _OPERATOR = [Depends(authorise("operator", claim=False)), Depends(command_rate_l
 
 
 class RecordingStart(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     rate_hz: float = Field(100.0, ge=1.0, le=1000.0, description="samples per second of sim time")
     tags: list[str] = Field(default_factory=list, max_length=16)

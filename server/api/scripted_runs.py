@@ -37,6 +37,7 @@ class RunCreate(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
+        strict=True,
         json_schema_extra={
             "examples": [
                 {"scenario": "insert", "controller": "adaptive", "overrides": {"kf_z": 0.003},
@@ -90,6 +91,7 @@ class RunOut(BaseModel):
 class SweepCreate(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
+        strict=True,
         json_schema_extra={
             "examples": [
                 {"scenario": "insert", "grid": {"kf_z": [0.001, 0.003], "seed": [0, 1]},
