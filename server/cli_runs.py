@@ -184,20 +184,12 @@ def _submit_local(records: Any, args: argparse.Namespace) -> Any:
 
 
 def _export_local(records: Any, args: argparse.Namespace, row: dict[str, Any]) -> int:
-    from sim.runs.export import to_csv, to_mcap, to_png
-    from sim.runs.record import load
+    from sim.runs.export import render
 
     blob = records.telemetry(args.id)
     if blob is None:
         raise ValueError(f"run {args.id} has no recorded telemetry (status {row['status']})")
-    cols, meta = load(blob)
-    if args.format == "csv":
-        data = to_csv(cols, meta).encode()
-    elif args.format == "mcap":
-        data = to_mcap(cols, meta)
-    else:
-        data = to_png(cols, f"run {args.id}: {row['scenario']} seed {row['seed']}")
-    return _write(args, data)
+    return _write(args, render(blob, args.format, f"run {args.id}: {row['scenario']}"))
 
 
 def _write(args: argparse.Namespace, data: bytes) -> int:

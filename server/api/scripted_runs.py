@@ -32,8 +32,20 @@ RunId = Path(ge=1, le=2**62, description="the run's id")
 ScenarioName = Literal["abuse", "controller-check", "insert", "screw-physics", "two-screws"]
 
 
-class RunCreate(BaseModel):
-    """A run: scenario + controller + overrides + seed (validated like ``--set``)."""
+class _Spec(BaseModel):
+    """What a run and a sweep both name (validated like ``--set`` by ``sim.runs.spec``)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    scenario: ScenarioName
+    controller: Controller | None = None
+    overrides: dict[str, Scalar] = Field(default_factory=dict)
+    seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
+    tags: list[str] = Field(default_factory=list, max_length=16)
+
+
+class RunCreate(_Spec):
+    """A run: scenario + controller + overrides + seed."""
 
     model_config = ConfigDict(
         extra="forbid",
@@ -46,11 +58,6 @@ class RunCreate(BaseModel):
         },
     )  # fmt: skip
 
-    scenario: ScenarioName
-    controller: Controller | None = None
-    overrides: dict[str, Scalar] = Field(default_factory=dict)
-    seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
-    tags: list[str] = Field(default_factory=list, max_length=16)
     record_hz: float | None = Field(100.0, ge=1.0, le=1000.0, description="telemetry rate")
 
 
@@ -88,7 +95,9 @@ class RunOut(BaseModel):
     n_events: int = 0
 
 
-class SweepCreate(BaseModel):
+class SweepCreate(_Spec):
+    """A sweep: the runs of a grid (or a list of override sets) of one scenario."""
+
     model_config = ConfigDict(
         extra="forbid",
         strict=True,
@@ -100,13 +109,8 @@ class SweepCreate(BaseModel):
         },
     )  # fmt: skip
 
-    scenario: ScenarioName
-    controller: Controller | None = None
-    overrides: dict[str, Scalar] = Field(default_factory=dict)
-    seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
     grid: dict[str, list[Scalar]] = Field(default_factory=dict)
     cases: list[dict[str, Scalar]] = Field(default_factory=list, max_length=1000)
-    tags: list[str] = Field(default_factory=list, max_length=16)
     executor: Literal["local", "ray"] = "local"
     record_hz: float | None = Field(None, ge=1.0, le=1000.0)
 
@@ -275,37 +279,38 @@ async def telemetry_columns(
     return out
 
 
+async def _export(svc: RunService, run_id: int, fmt: str, suffix: str) -> Response:
+    from sim.runs.export import MEDIA, render
+
+    row = await asyncio.to_thread(svc.records.get, run_id)
+    if row is None:
+        raise _missing(run_id)
+    blob = await asyncio.to_thread(svc.records.telemetry, run_id)
+    if blob is None:
+        msg = f"run {run_id} has no recorded telemetry (status {row['status']})"
+        raise ApiError(404, [{"loc": ["path", "run_id"], "msg": msg, "type": "not_found"}])
+    title = f"run {run_id}: {row['scenario']} {row['controller'] or ''} seed {row['seed']}"
+    data = await asyncio.to_thread(render, blob, fmt, title)
+    name = f'attachment; filename="cotwin-run-{run_id}{suffix}"'
+    return Response(data, media_type=MEDIA[fmt], headers={"Content-Disposition": name})
+
+
 @router.get("/api/runs/{run_id}/export.csv", dependencies=_VIEWER, responses=_FILES)
 async def export_csv(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
     """One row per sample, a header ``name [unit]`` (frames and units: ``sim.runs.record``)."""
-    from sim.runs.export import to_csv
-
-    cols, meta, _row = await _telemetry(svc, run_id)
-    text = await asyncio.to_thread(to_csv, cols, meta)
-    disp = {"Content-Disposition": f'attachment; filename="cotwin-run-{run_id}.csv"'}
-    return Response(text, media_type="text/csv; charset=utf-8", headers=disp)
+    return await _export(svc, run_id, "csv", ".csv")
 
 
 @router.get("/api/runs/{run_id}/export.mcap", dependencies=_VIEWER, responses=_FILES)
 async def export_mcap(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
     """MCAP with JSON-schema channels (Foxglove opens and plots it)."""
-    from sim.runs.export import to_mcap
-
-    cols, meta, _row = await _telemetry(svc, run_id)
-    data = await asyncio.to_thread(to_mcap, cols, meta)
-    disp = {"Content-Disposition": f'attachment; filename="cotwin-run-{run_id}.mcap"'}
-    return Response(data, media_type="application/octet-stream", headers=disp)
+    return await _export(svc, run_id, "mcap", ".mcap")
 
 
 @router.get("/api/runs/{run_id}/summary.png", dependencies=_VIEWER, responses=_FILES)
 async def summary_png(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
     """Forces, E and screw depth over time, like the paper's figures."""
-    from sim.runs.export import to_png
-
-    cols, _meta, row = await _telemetry(svc, run_id)
-    title = f"run {run_id}: {row['scenario']} {row['controller'] or ''} seed {row['seed']}"
-    data = await asyncio.to_thread(to_png, cols, title)
-    return Response(data, media_type="image/png")
+    return await _export(svc, run_id, "png", ".png")
 
 
 @router.post(

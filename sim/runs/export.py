@@ -329,24 +329,31 @@ def to_png(cols: dict[str, np.ndarray], title: str = "") -> bytes:
 
 
 FORMATS = (".npz", ".csv", ".mcap", ".png")
+#: each export format's media type
+MEDIA = {"csv": "text/csv; charset=utf-8", "mcap": "application/octet-stream", "png": "image/png"}
+
+
+def render(blob: bytes, fmt: str, title: str = "") -> bytes:
+    """A recording (:meth:`Recording.to_npz` blob) as ``npz``, ``csv``, ``mcap`` or ``png``."""
+    from sim.runs.record import load
+
+    if fmt == "npz":
+        return blob
+    cols, meta = load(blob)
+    if fmt == "csv":
+        return to_csv(cols, meta).encode()
+    if fmt == "mcap":
+        return to_mcap(cols, meta)
+    if fmt == "png":
+        return to_png(cols, title)
+    raise ValueError(f"unknown export format {fmt!r}; choose one of npz, csv, mcap, png")
 
 
 def write(path: str, blob: bytes, title: str = "") -> None:
     """Write a recording to ``path`` in the format its suffix names (:data:`FORMATS`)."""
     from pathlib import Path
 
-    from sim.runs.record import load
-
     p = Path(path)
     if p.suffix not in FORMATS:
         raise ValueError(f"--record: the file must end in one of {', '.join(FORMATS)}: {path}")
-    if p.suffix == ".npz":
-        p.write_bytes(blob)
-        return
-    cols, meta = load(blob)
-    if p.suffix == ".csv":
-        p.write_text(to_csv(cols, meta), encoding="utf-8")
-    elif p.suffix == ".mcap":
-        p.write_bytes(to_mcap(cols, meta))
-    else:
-        p.write_bytes(to_png(cols, title))
+    p.write_bytes(render(blob, p.suffix[1:], title))
