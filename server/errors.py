@@ -61,7 +61,7 @@ def error(status: int, msg: str, kind: str, loc: list[str | int] | None = None) 
 def field_path(field: str) -> list[str | int]:
     """A dotted key as a ``loc`` path: ``"impedance.tau_max.0"`` → ``["impedance", "tau_max",
     0]`` (a twin names a config value by its dotted key)."""
-    return [int(p) if p.isdigit() else p for p in field.split(".") if p]
+    return [int(p) if p.isascii() and p.isdigit() else p for p in field.split(".") if p]
 
 
 def from_validation(exc: ValidationError, prefix: tuple[str | int, ...]) -> ApiError:

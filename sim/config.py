@@ -77,10 +77,15 @@ def _parse(value: str) -> Any:
         return value
 
 
+def _is_index(part: str) -> bool:
+    """ASCII digits only (``"²".isdigit()`` is true, ``int("²")`` fails)."""
+    return part.isascii() and part.isdigit()
+
+
 def _has(node: Any, part: str) -> bool:
     if isinstance(node, dict):
         return part in node
-    return isinstance(node, list) and part.isdigit() and int(part) < len(node)
+    return isinstance(node, list) and _is_index(part) and int(part) < len(node)
 
 
 def apply_overrides(cfg: CellConfig, overrides: dict[str, Any]) -> CellConfig:

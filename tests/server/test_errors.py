@@ -200,3 +200,10 @@ def test_the_documented_gain_examples_are_accepted(real: TestClient) -> None:
     real.patch("/api/config/gains", json={"K_f": {"z": 0.003}}, headers=OP_HEADERS)
     assert real.get("/api/config/gains").json()["planner"]["kf_S"][2] == 0.003
     assert real.post("/api/sim/reset", json={"seed": 7}, headers=OP_HEADERS).status_code == 200
+
+
+def test_a_gain_key_with_a_non_ascii_digit_is_a_422(real: TestClient) -> None:
+    """Found by schemathesis: ``"¹".isdigit()`` is true but ``int("¹")`` fails (was a 500)."""
+    for body in ({"controller": {"x": {"¹": 1}}}, {"planner.kf_S.²": 0.001}):
+        r = real.patch("/api/config/gains", json=body, headers=OP_HEADERS)
+        assert r.status_code == 422, r.text
