@@ -118,12 +118,14 @@ class RunRecords:
             )  # fmt: skip
             return int(cur.lastrowid or 0)
 
-    def set_running(self, run_id: int) -> None:
+    def set_running(self, run_id: int) -> bool:
+        """A queued run is now running; False if it was not queued (cancelled meanwhile)."""
         with self._connect() as con:
-            con.execute(
+            cur = con.execute(
                 "UPDATE runs SET job_status = 'running' WHERE id = ? AND job_status = 'queued'",
                 (run_id,),
             )
+            return bool(cur.rowcount)
 
     def finish(self, run_id: int, result: dict[str, Any], telemetry: bytes | None) -> bool:
         """Store a finished run (``result``: a ``RunResult`` as JSON). False if it was
@@ -188,21 +190,17 @@ class RunRecords:
     ) -> list[dict[str, Any]]:
         where: list[str] = []
         args: list[Any] = []
-        if scenario is not None:
-            where.append("r.scenario = ?")
-            args.append(scenario)
-        if controller is not None:
-            where.append("r.controller = ?")
-            args.append(controller)
-        if sweep_id is not None:
-            where.append("r.sweep_id = ?")
-            args.append(sweep_id)
-        if tag is not None:
-            where.append("EXISTS (SELECT 1 FROM json_each(r.tags) WHERE value = ?)")
-            args.append(tag)
-        if status is not None:
-            where.append(f"({_STATUS_SQL}) = ?")
-            args.append(status)
+        filters = {
+            "r.scenario = ?": scenario,
+            "r.controller = ?": controller,
+            "r.sweep_id = ?": sweep_id,
+            "EXISTS (SELECT 1 FROM json_each(r.tags) WHERE value = ?)": tag,
+            f"({_STATUS_SQL}) = ?": status,
+        }
+        for sql, value in filters.items():
+            if value is not None:
+                where.append(sql)
+                args.append(value)
         clause = ("WHERE " + " AND ".join(where)) if where else ""
         return self._select(clause, tuple(args), limit, offset)
 

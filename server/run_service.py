@@ -43,6 +43,7 @@ class RunService:
         self._futures: dict[int, tuple[Future[RunResult], Executor, int | None]] = {}
         self._lock = threading.Lock()
         self.listeners: list[Listener] = []
+        self._seen_running: set[int] = set()
         self._stop = threading.Event()
         self._monitor = threading.Thread(target=self._watch, name="cotwin-runs", daemon=True)
         self._monitor.start()
@@ -146,6 +147,7 @@ class RunService:
     def _finished(self, run_id: int, fut: Future[RunResult]) -> None:
         with self._lock:
             entry = self._futures.pop(run_id, None)
+        self._seen_running.discard(run_id)
         sweep_id = entry[2] if entry else None
         if fut.cancelled():
             return
@@ -164,10 +166,9 @@ class RunService:
             with self._lock:
                 items = list(self._futures.items())
             for run_id, (fut, _ex, sweep_id) in items:
-                if fut.running():
-                    row = self.records.get(run_id)
-                    if row is not None and row["status"] == "queued":
-                        self.records.set_running(run_id)
+                if run_id not in self._seen_running and fut.running():
+                    self._seen_running.add(run_id)  # one store write per run, not a read a poll
+                    if self.records.set_running(run_id):  # False: cancelled meanwhile
                         self._notify(run_id, "running", 0.0, sweep_id)
 
     def _notify(

@@ -144,6 +144,12 @@ def _spec_error(exc: SpecError) -> ApiError:
                            "type": "value_error"}])  # fmt: skip
 
 
+def _invalid(exc: ValidationError) -> ApiError:
+    first = exc.errors()[0]
+    loc = ["body", *[str(p) for p in first["loc"]]]
+    return ApiError(422, [{"loc": loc, "msg": first["msg"], "type": "value_error"}])
+
+
 def _missing(run_id: int, what: str = "run") -> ApiError:
     return ApiError(404, [{"loc": ["path", "run_id"], "msg": f"no such {what} {run_id}",
                            "type": "not_found"}])  # fmt: skip
@@ -171,9 +177,7 @@ async def create_run(body: RunCreate, svc: RunService = Depends(get_service)) ->
     except SpecError as exc:
         raise _spec_error(exc) from None
     except ValidationError as exc:  # a value the body's schema lets through, sim refuses
-        first = exc.errors()[0]
-        loc = ["body", *[str(p) for p in first["loc"]]]
-        raise ApiError(422, [{"loc": loc, "msg": first["msg"], "type": "value_error"}]) from None
+        raise _invalid(exc) from None
     run_id = await asyncio.to_thread(svc.submit, spec, body.record_hz)
     return {"id": run_id, "status": "queued"}
 
@@ -212,9 +216,8 @@ async def delete_run(run_id: int = RunId, svc: RunService = Depends(get_service)
     return Response(status_code=204)
 
 
-async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, Any]]:
-    from sim.runs.record import load
-
+async def _recorded(svc: RunService, run_id: int) -> tuple[bytes, dict[str, Any]]:
+    """A run's telemetry blob and its row; 404 when there is no such run or no recording."""
     row = await asyncio.to_thread(svc.records.get, run_id)
     if row is None:
         raise _missing(run_id)
@@ -222,6 +225,13 @@ async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, 
     if blob is None:
         msg = f"run {run_id} has no recorded telemetry (status {row['status']})"
         raise ApiError(404, [{"loc": ["path", "run_id"], "msg": msg, "type": "not_found"}])
+    return blob, row
+
+
+async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, Any]]:
+    from sim.runs.record import load
+
+    blob, row = await _recorded(svc, run_id)
     cols, meta = await asyncio.to_thread(load, blob)
     return cols, meta, row
 
@@ -282,13 +292,7 @@ async def telemetry_columns(
 async def _export(svc: RunService, run_id: int, fmt: str, suffix: str) -> Response:
     from sim.runs.export import MEDIA, render
 
-    row = await asyncio.to_thread(svc.records.get, run_id)
-    if row is None:
-        raise _missing(run_id)
-    blob = await asyncio.to_thread(svc.records.telemetry, run_id)
-    if blob is None:
-        msg = f"run {run_id} has no recorded telemetry (status {row['status']})"
-        raise ApiError(404, [{"loc": ["path", "run_id"], "msg": msg, "type": "not_found"}])
+    blob, row = await _recorded(svc, run_id)
     title = f"run {run_id}: {row['scenario']} {row['controller'] or ''} seed {row['seed']}"
     data = await asyncio.to_thread(render, blob, fmt, title)
     name = f'attachment; filename="cotwin-run-{run_id}{suffix}"'
@@ -332,9 +336,7 @@ async def create_sweep(
     except SpecError as exc:
         raise _spec_error(exc) from None
     except ValidationError as exc:  # a value the body's schema lets through, sim refuses
-        first = exc.errors()[0]
-        loc = ["body", *[str(p) for p in first["loc"]]]
-        raise ApiError(422, [{"loc": loc, "msg": first["msg"], "type": "value_error"}]) from None
+        raise _invalid(exc) from None
     try:
         return await asyncio.to_thread(svc.sweep, spec, body.executor, body.record_hz)
     except ValueError as exc:  # the executor could not start (Ray missing or unreachable)
