@@ -34,7 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-import sim.twin
+import sim.twin_core
 from sim.config import apply_overrides, load_config
 from sim.planner import CartesianTrajectory
 from sim.twin import Twin
@@ -132,7 +132,7 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
     wrap(tw.perception, "update", "vision")
     wrap(tw.reflexes, "check", "reflexes")
     for name in ("joint_limit_torque", "guide_scale"):
-        wrap(sim.twin, name, "reflexes")
+        wrap(sim.twin_core, name, "reflexes")
     for name in ("sample", "done"):
         wrap(CartesianTrajectory, name, "planner")
     tick = tm.wrap("rest", Twin._tick_once)

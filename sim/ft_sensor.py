@@ -30,6 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim.kernels.cell import ft_sample
+
 Vec6 = tuple[float, float, float, float, float, float]
 
 
@@ -89,10 +91,6 @@ class FtSensor:
         w = np.asarray(true_wrench, dtype=float)
         if not self.config.enabled:
             return FtReading(w.copy(), False)
-        y = w + self.bias
-        y += self._noise()
-        r = self.range
-        if (np.abs(y) < r).all():
-            return FtReading(y, False)
-        np.clip(y, -r, r, out=y)
-        return FtReading(y, True)
+        y = np.empty(6)
+        saturated = ft_sample(w, self.bias, self._noise(), self.range, y)  # + bias + noise, clip
+        return FtReading(y, bool(saturated))

@@ -35,6 +35,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from sim.kernels.safety import PEAK_FIELDS, REFLEX_CODES, reflex_scan
+from sim.kernels.safety import guide_scale as _guide_scale
+from sim.kernels.safety import joint_limit_torque as _joint_limit_torque
+
 Vec = NDArray[np.float64]
 
 #: Panda datasheet: maximum joint velocities [rad/s]
@@ -129,27 +133,18 @@ def guide_scale(dq: Vec, dq_max: Vec, start: float = 0.5, stop: float = 0.9) -> 
     joint runs below ``start`` of its speed limit, falling linearly to 0 at ``stop``. Near a
     singularity or the workspace boundary a slow Cartesian motion needs fast joints; the human
     term then stops pushing the command further instead of driving the arm into a reflex."""
-    r = float((np.abs(dq) / dq_max).max())
-    if r <= start:
-        return 1.0
-    return max(0.0, (stop - r) / (stop - start))
+    return float(_guide_scale(dq, dq_max, start, stop))
 
 
 def joint_limit_torque(q: Vec, dq: Vec, q_min: Vec, q_max: Vec, cfg: ReflexConfig) -> Vec | None:
     """Soft repulsion (7,) [N·m] inside ``q_soft_margin_rad`` of a limit; None when no joint is
     near one (the common case: nothing to add). Spring K_limit·(depth into the zone), damping
     D_limit only on the velocity towards the limit."""
-    m = cfg.q_soft_margin_rad
-    lo = q_min + m - q  # > 0: inside the lower zone
-    hi = q - (q_max - m)  # > 0: inside the upper zone
-    if m <= 0 or np.maximum(lo, hi).max() <= 0:
-        return None
-    lo = np.maximum(lo, 0.0)
-    hi = np.maximum(hi, 0.0)
-    tau = cfg.K_limit * (lo - hi)
-    tau -= cfg.D_limit * (np.where(lo > 0, np.minimum(dq, 0.0), 0.0))
-    tau -= cfg.D_limit * (np.where(hi > 0, np.maximum(dq, 0.0), 0.0))
-    return np.asarray(tau)
+    tau = np.empty(q.shape[0])
+    inside = _joint_limit_torque(
+        q, dq, q_min, q_max, cfg.q_soft_margin_rad, cfg.K_limit, cfg.D_limit, tau
+    )
+    return tau if inside else None
 
 
 @dataclass
@@ -185,14 +180,24 @@ class ReflexMonitor:
         self.dq_max = np.asarray(cfg.dq_max, float)
         self.ft_range = np.asarray(ft_range, float)
         self._sat_ticks = max(1, round(cfg.tau_saturated_s / dt))
-        self._sat_count = np.zeros(7, dtype=int)
+        self._sat_count = np.zeros(7, dtype=np.int64)
         self._q_allow = np.zeros(7)
         self._inv_om = 1.0 / cfg.brake_omega
         self._inv_dq_max = 1.0 / self.dq_max
         self._inv_ft_range = 1.0 / self.ft_range
         self._tau_trip = self.tau_max * 0.999
-        self.peaks = Peaks()
+        self._limits = np.array([cfg.v_C_max, cfg.v_E_max, cfg.collision_force_n])
+        # the closest approaches (PEAK_FIELDS), kept by the compiled check
+        self._peaks = np.array([math.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
         self.reset()
+
+    @property
+    def peaks(self) -> Peaks:
+        """The closest approach to each threshold since construction (a new :class:`Peaks`)."""
+        v = dict(zip(PEAK_FIELDS, self._peaks.tolist(), strict=True))
+        k = int(v.pop("ft_axis"))
+        v["sat_ticks"] = int(v["sat_ticks"])
+        return Peaks(**v, ft_axis=FT_AXES[k] if k >= 0 else "")  # type: ignore[arg-type]
 
     def reset(self, q: Vec | None = None) -> None:
         """Clear the timers; ``q``: the posture at a recover (its overshoot is tolerated)."""
@@ -202,7 +207,6 @@ class ReflexMonitor:
             over = np.maximum(self.q_min - q, q - self.q_max)
             np.maximum(self._q_allow, over + 0.005, out=self._q_allow)
         self._allow_min = float(self._q_allow.min())  # for the position test's fast path
-        self._sat_any = False
 
     def margins(self) -> dict[str, float | str]:
         """How close the run came to each threshold (see :class:`Peaks`), as numbers."""
@@ -235,32 +239,37 @@ class ReflexMonitor:
         contact: CellContact,
     ) -> Reflex | None:
         """The first reflex that trips this tick (in the table's order), or None; updates
-        :attr:`peaks`. One pass of a few vector operations: this runs every tick."""
+        :attr:`peaks`. One compiled pass (:func:`sim.kernels.safety.reflex_scan`)."""
         if not self.cfg.enabled:
             return None
-        if not math.isfinite(float(q.sum() + dq.sum() + tau_cmd.sum())):
+        code, j, lim = reflex_scan(
+            q, dq, tau_cmd, ft, ft_saturated, v_C, v_E, contact.force_n, self.q_min, self.q_max,
+            self._q_allow, self._allow_min, self._inv_om, self._inv_dq_max, self._tau_trip,
+            self._sat_count, self._sat_ticks, self._inv_ft_range, self._limits, self._peaks,
+        )  # fmt: skip
+        if code == 0:
+            return None
+        return self._reflex(REFLEX_CODES[code], j, lim, t, q, dq, tau_cmd, v_C, v_E, contact)
+
+    def _reflex(
+        self,
+        code: str,
+        j: int,
+        lim: float,
+        t: float,
+        q: Vec,
+        dq: Vec,
+        tau_cmd: Vec,
+        v_C: float,
+        v_E: float,
+        contact: CellContact,
+    ) -> Reflex:
+        """The tripped reflex, with its sentence and values (``j``: the joint or F/T axis)."""
+        if code == "non_finite_joint":
             return Reflex("non_finite", "non-finite joint state or torque", t)
-        if not math.isfinite(float(ft.sum())):
+        if code == "non_finite_ft":
             return Reflex("non_finite", "non-finite F/T reading", t)
-        pk = self.peaks
-        # joint position: trip ahead of the limit by the brake's stopping distance (q̇/ω), so
-        # that the braked arm stops at the limit rather than past it
-        # closest distance to a limit: min_j min(q − q_min, q_max − q) = −max(q_min − q, q − q_max)
-        d_lim = min(float((q - self.q_min).min()), float((self.q_max - q).min()))
-        pk.q_distance = min(pk.q_distance, d_lim)
-        # Fast path: every stopping point q + q̇/ω lies within max|q̇|/ω of q, so no joint can
-        # trip while d_lim − max|q̇|/ω + min(allowance) > 0 (a 1 µrad margin for rounding).
-        over = None  # the exact test, only where the fast one cannot rule a trip out
-        if d_lim - float(np.abs(dq).max()) * self._inv_om + self._allow_min <= 1e-6:
-            q_stop = q + dq * self._inv_om
-            q_lo, q_hi = np.minimum(q, q_stop), np.maximum(q, q_stop)
-            lo_side = self.q_min - q_lo
-            hi_side = q_hi - self.q_max
-            over = np.maximum(lo_side, hi_side)
-            over -= self._q_allow
-        if over is not None and over.max() > 0:
-            j = int(over.argmax())
-            lim = self.q_min[j] if lo_side[j] > hi_side[j] else self.q_max[j]
+        if code == "joint_position_limit":
             return Reflex(
                 "joint_position_limit",
                 f"joint {j + 1} at {q[j]:.4f} rad, moving {dq[j]:.3f} rad/s, would pass its "
@@ -269,42 +278,26 @@ class ReflexMonitor:
                 {"joint": j + 1, "q_rad": float(q[j]), "dq_rad_s": float(dq[j]),
                  "limit_rad": float(lim)},
             )  # fmt: skip
-        r = np.abs(dq)
-        r *= self._inv_dq_max
-        r_max = float(r.max())
-        pk.dq_fraction = max(pk.dq_fraction, r_max)
-        if r_max > 1.0:
-            j = int(r.argmax())
+        if code == "joint_velocity_limit":
             return Reflex(
                 "joint_velocity_limit",
                 f"joint {j + 1} at {dq[j]:.3f} rad/s over its limit {self.dq_max[j]:.3f} rad/s",
                 t,
                 {"joint": j + 1, "dq_rad_s": float(dq[j]), "limit_rad_s": float(self.dq_max[j])},
             )
-        pk.v_C = max(pk.v_C, v_C)
-        pk.v_E = max(pk.v_E, v_E)
-        for name, v, vmax in (("X_C", v_C, self.cfg.v_C_max), ("X_E", v_E, self.cfg.v_E_max)):
-            if v > vmax:
-                return Reflex(
-                    "cartesian_speed",
-                    f"{name} moves at {v:.3f} m/s, over {vmax:.3f} m/s",
-                    t,
-                    {"frame": name, "speed_m_s": float(v), "limit_m_s": float(vmax)},
-                )
-        at_limit = np.abs(tau_cmd) >= self._tau_trip
-        cnt = self._sat_count
-        j, longest = 0, 0
-        if at_limit.any():  # a run of ticks at the limit goes on (or starts) per joint
-            cnt *= at_limit
-            cnt += at_limit
-            self._sat_any = True
-            j = int(cnt.argmax())
-            longest = int(cnt[j])
-            pk.sat_ticks = max(pk.sat_ticks, longest)
-        elif self._sat_any:  # every joint's run ends
-            cnt.fill(0)
-            self._sat_any = False
-        if longest >= self._sat_ticks:
+        if code in ("cartesian_speed_C", "cartesian_speed_E"):
+            name, v, vmax = (
+                ("X_C", v_C, self.cfg.v_C_max)
+                if code == "cartesian_speed_C"
+                else ("X_E", v_E, self.cfg.v_E_max)
+            )
+            return Reflex(
+                "cartesian_speed",
+                f"{name} moves at {v:.3f} m/s, over {vmax:.3f} m/s",
+                t,
+                {"frame": name, "speed_m_s": float(v), "limit_m_s": float(vmax)},
+            )
+        if code == "torque_limit":
             return Reflex(
                 "torque_limit",
                 f"joint {j + 1} held at its torque limit {self.tau_max[j]:.0f} N·m for "
@@ -312,8 +305,7 @@ class ReflexMonitor:
                 t,
                 {"joint": j + 1, "tau_nm": float(tau_cmd[j]), "limit_nm": float(self.tau_max[j])},
             )
-        pk.contact_n = max(pk.contact_n, contact.force_n)
-        if contact.force_n > self.cfg.collision_force_n:
+        if code == "collision":
             return Reflex(
                 "collision",
                 f"{contact.robot_geom} hit {contact.cell_geom} with {contact.force_n:.0f} N "
@@ -326,17 +318,9 @@ class ReflexMonitor:
                     "limit_n": float(self.cfg.collision_force_n),
                 },
             )
-        rf = np.abs(ft)
-        rf *= self._inv_ft_range
-        rf_max = float(rf.max())
-        if rf_max > pk.ft_fraction:
-            pk.ft_fraction, pk.ft_axis = rf_max, FT_AXES[int(rf.argmax())]
-        if ft_saturated or rf_max >= 1.0:  # the sensor's status bit, or a reading at its range
-            k = int(rf.argmax())
-            return Reflex(
-                "ft_range",
-                f"F/T sensor saturated: {FT_AXES[k]} at its range {self.ft_range[k]:.0f}",
-                t,
-                {"axis": FT_AXES[k], "range": float(self.ft_range[k])},
-            )
-        return None
+        return Reflex(
+            "ft_range",
+            f"F/T sensor saturated: {FT_AXES[j]} at its range {self.ft_range[j]:.0f}",
+            t,
+            {"axis": FT_AXES[j], "range": float(self.ft_range[j])},
+        )

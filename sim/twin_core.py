@@ -30,7 +30,6 @@ the detected screw origin, which carries the vision error.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -54,6 +53,7 @@ from sim.fsm import (
     ScrewSeated,
     TrajectoryDone,
 )
+from sim.kernels.cell import point_speeds
 from sim.operator import Operator
 from sim.outcome import DriveMonitor
 from sim.perception import Perception
@@ -253,18 +253,11 @@ class TwinCore:
         if rep is not None:  # soft joint limits, in the nullspace of the task
             tau = tau + self.controller.impedance.N @ rep
         w.set_arm_torque(tau)
-        v_E = state.J_E[:3] @ state.dq  # flange velocity [m/s]
+        v_C, v_E = point_speeds(state.J_E, state.dq, state.v_C)  # bit tip, flange [m/s]
         reflex = self.reflexes.check(
-            t,
-            state.q,
-            state.dq,
-            w.tau_cmd,
-            math.sqrt(float(state.v_C[:3] @ state.v_C[:3])),
-            math.sqrt(float(v_E @ v_E)),
-            state.ft_saturated,
-            state.ft_T,
+            t, state.q, state.dq, w.tau_cmd, v_C, v_E, state.ft_saturated, state.ft_T,
             w.cell_contact(),
-        )
+        )  # fmt: skip
         if reflex is not None:
             self._trip(reflex)
             self._brake(w.robot_state())

@@ -28,6 +28,7 @@ from sim.collisions import robot_on_cell
 from sim.control.impedance import PANDA_TAU_MAX
 from sim.control.state import Pose, RobotState, cross3
 from sim.ft_sensor import FtReading, FtSensor
+from sim.kernels.cell import all_finite, clip_torque, joint_drive, joint_torque_sensors
 from sim.safety import CellContact
 from sim.screw import (
     DrillState,
@@ -44,7 +45,6 @@ from sim.world_model import quiet_compile as quiet_compile
 N_ARM = 7
 #: the Panda's joint torque limits [N·m] (one home: ``sim.control.impedance.PANDA_TAU_MAX``)
 TAU_MAX = np.array(PANDA_TAU_MAX)
-_NEG_TAU_MAX = -TAU_MAX
 #: "ready" pose: bit pointing down, tip ~0.35 m above the table, in front of the robot.
 Q_HOME = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, 0.785398])
 TouchPoint = Literal["flange", "tool"]
@@ -134,7 +134,6 @@ class World:
         self._ft = np.zeros(6)
         self._grav = np.zeros(m.nv)
         self._qvel_buf = np.zeros(m.nv)
-        self._friction = np.zeros(N_ARM)
         self._A_diag = np.diag(self.armature)
         self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True
@@ -148,6 +147,7 @@ class World:
         d, m = self.data, self.model
         self._v_q = d.qpos[self.qs]
         self._v_dq = d.qvel[self.vs]
+        self._v_qpos = d.qpos
         self._v_qvel = d.qvel
         self._v_bias = d.qfrc_bias[self.vs]
         self._v_grav = self._grav[self.vs]
@@ -166,7 +166,6 @@ class World:
         self._J6_arm = self._J6[:, self.vs]
         self._ft_adjacent = self.ft_t.start == self.ft_f.stop
         self._v_ft = d.sensordata[self.ft_f.start : self.ft_t.stop]
-        self._tmp7 = np.zeros(N_ARM)
         self._noise_block = np.zeros((0, N_ARM))
         self._noise_k = self.NOISE_BLOCK
 
@@ -294,8 +293,7 @@ class World:
     # ------------------------------------------------------------------ inputs
     def set_arm_torque(self, tau: np.ndarray) -> None:
         """Commanded link-side torques [N m] for the next step (clipped to the Panda's limits)."""
-        np.minimum(tau, TAU_MAX, out=self._tau_cmd)
-        np.maximum(self._tau_cmd, _NEG_TAU_MAX, out=self._tau_cmd)
+        clip_torque(tau, TAU_MAX, self._tau_cmd)
 
     def set_human_wrench(
         self, point: TouchPoint, force: np.ndarray, torque: np.ndarray | None = None
@@ -355,18 +353,11 @@ class World:
         m, d = self.model, self.data
         self.drive.apply(d, self._v_qfrc)
         # residual Coulomb friction on the motor side (smoothed over 0.02 rad/s)
-        friction = self._friction
-        np.multiply(self._v_dq, 50.0, out=friction)
-        np.tanh(friction, out=friction)
-        friction *= self.coulomb
-        np.subtract(self._tau_cmd, friction, out=self._v_ctrl)
+        joint_drive(self._v_dq, self.coulomb, self._tau_cmd, self._v_ctrl)
         mujoco.mj_step2(m, d)
         self.drive.measure(d)
         # Link-side torque the joint sensors read for this step: actuator + passive − A q̈.
-        tau_J, tmp = self._tau_J, self._tmp7
-        np.add(self._v_act, self._v_passive, out=tau_J)
-        np.multiply(self.armature, self._v_qacc, out=tmp)
-        tau_J -= tmp
+        joint_torque_sensors(self._v_act, self._v_passive, self.armature, self._v_qacc, self._tau_J)
         mujoco.mj_step1(m, d)
 
     # ------------------------------------------------------------------ read-out
@@ -388,5 +379,4 @@ class World:
         return robot_on_cell(self.model, self.data, self._robot_geom, self._cell_geom, self._cforce)
 
     def is_finite(self) -> bool:
-        d = self.data
-        return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        return bool(all_finite(self._v_qpos, self._v_qvel))

@@ -74,6 +74,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.state import Pose
+from sim.kernels.control import ADAPTIVE_PARAMS, adaptive_update
 from sim.so3 import oplus
 
 Vec = NDArray[np.float64]
@@ -165,7 +166,6 @@ class AdaptiveLaw:
         #: factor on the integrated human term, set by the caller each tick (1: unrestricted;
         #: the twin lowers it as the joints near their speed limits, sim.safety.guide_scale)
         self.guide_scale = 1.0
-        self._moved = False  # the human term added an increment on the last update
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled
         # state
@@ -174,14 +174,23 @@ class AdaptiveLaw:
         self._x_d = np.zeros(6)
         self._x_q = np.zeros(6)
         self._v_offset = np.zeros(6)
-        # work buffers: S rows = deadband scale / K_f1 and / K_f2; O = F_H ⊙ S
-        self._S = np.zeros((2, 6))
+        # work buffer: O = [F_H / K_f1 ; F_H / K_f2], deadbanded and saturated
         self._O = np.zeros((2, 6))
         self._O_inc = self._O[0]  # this tick's human increment (zero inside the deadband)
         self._O_prop = self._O[1]
-        self._sf = self._sm = 0.0
         self._kF = np.zeros(6)
-        self.in_contact = False
+        self._sc = np.zeros(4)  # [sf, sm, moved, in_contact] of the last update
+        self._zero66 = np.zeros((6, 6))
+        values = {
+            "db_f": self._db_f, "db_m": self._db_m, "db_f2": self._db_f2, "db_m2": self._db_m2,
+            "gf": self._gf, "gm": self._gm, "cap_f": self._cap_f, "cap_m": self._cap_m,
+            "ik1_t": self._ik1_t, "ik1_r": self._ik1_r, "ik2_t": self._ik2_t,
+            "ik2_r": self._ik2_r, "inv_dt": self._inv_dt, "k3dt": self._k3dt, "k3": self._k3,
+            "k4": self._k4, "c_f2": self._c_f2, "c_m2": self._c_m2, "leak": self._leak,
+            "leak_lin": self._leak_lin, "leak_ang": self._leak_ang,
+            "human": float(self._human), "tool": float(self._tool),
+        }  # fmt: skip
+        self._par = np.array([values[k] for k in ADAPTIVE_PARAMS])
 
     # ---- state access ---------------------------------------------------------------------
     def reset(self) -> None:
@@ -236,7 +245,7 @@ class AdaptiveLaw:
     @property
     def deadband_scale(self) -> tuple[float, float]:
         """(force, torque) factors the deadband applied to F_H on the last tick (0 = inside)."""
-        return self._sf, self._sm
+        return float(self._sc[0]), float(self._sc[1])
 
     def fold_into(self, x_p: Pose, human: bool = True, tool: bool = True) -> Pose:
         """Return x_p ⊕ (x_d_int [+ x_q_int]) and clear the folded integral(s).
@@ -282,89 +291,29 @@ class AdaptiveLaw:
             mujoco.mju_addToScl(self._v_offset, corr, -self._inv_dt)  # ẋ_d taken back too
         return corr
 
-    def _relax(self) -> None:
-        """x_q_int ← (1 − λ) x_q_int, λ = min(1 − e^(−dt/T), speed caps / |x_q_int|)."""
-        a, b, c, d, e, f = self._xq_int.tolist()
-        nl = math.sqrt(a * a + b * b + c * c)
-        na = math.sqrt(d * d + e * e + f * f)
-        if nl == 0.0 and na == 0.0:
-            return  # nothing to relax (the common case off the screw)
-        lam = self._leak
-        if nl * lam > self._leak_lin:
-            lam = self._leak_lin / nl
-        if na * lam > self._leak_ang:
-            lam = self._leak_ang / na
-        if lam != 0.0:
-            self._xq_int *= 1.0 - lam
-
     # ---- per tick --------------------------------------------------------------------------
     def update(self, F_H: Vec, F_T: Vec, kf_B: Vec | None) -> tuple[Vec, Vec, Vec]:
         """Advance one tick; returns new arrays (x_d, x_q, x_d + x_q), each (6,) [m, rad].
 
         F_H (6,): human wrench about X_E; F_T (6,): tool wrench about X_C; both in X_B.
         kf_B (6, 6): K_f^B of Eq. (9) (None: K_f = 0 everywhere, the cheaper path).
+        One compiled pass (:func:`sim.kernels.control.adaptive_update`).
         """
-        v_off = self._v_offset
-        moving = False  # does the human term contribute a velocity this tick?
-        self._moved = False
-        if self._human:  # Eq. (7)
-            f0, f1, f2, m0, m1, m2 = F_H.tolist()
-            ff = f0 * f0 + f1 * f1 + f2 * f2
-            mm = m0 * m0 + m1 * m1 + m2 * m2
-            if ff <= self._db_f2 and mm <= self._db_m2:  # inside the deadband: x_d holds
-                self._sf = self._sm = 0.0
-                self._O_inc.fill(0.0)
-                x_d = self._xd_int.copy()
-            else:
-                moving = self._moved = True
-                nf, nm = math.sqrt(ff), math.sqrt(mm)
-                # deadband, then saturation: the effective magnitude min(|f| − db, f_max)
-                ef = min(nf - self._db_f, self._gf) if nf > self._db_f else 0.0
-                em = min(nm - self._db_m, self._gm) if nm > self._db_m else 0.0
-                self._sf = sf = ef / nf if nf > 0.0 else 0.0
-                self._sm = sm = em / nm if nm > 0.0 else 0.0
-                # the integral follows at most guide_speed_max / guide_rate_max
-                g = self.guide_scale
-                si_f = g * min(ef, self._cap_f) / nf if nf > 0.0 else 0.0
-                si_m = g * min(em, self._cap_m) / nm if nm > 0.0 else 0.0
-                S = self._S
-                S[0, 0] = S[0, 1] = S[0, 2] = si_f * self._ik1_t
-                S[0, 3] = S[0, 4] = S[0, 5] = si_m * self._ik1_r
-                S[1, 0] = S[1, 1] = S[1, 2] = sf * self._ik2_t
-                S[1, 3] = S[1, 4] = S[1, 5] = sm * self._ik2_r
-                np.multiply(F_H, S, self._O)  # [F_H / K_f1 ; F_H / K_f2]
-                self._xd_int += self._O_inc  # x_d_int ← x_d_int + F_H / K_f1
-                x_d = self._O_prop + self._xd_int  # x_d = x_d_int + F_H / K_f2
-                mujoco.mju_scl(v_off, self._O_inc, self._inv_dt)  # ẋ_d = F_H / (K_f1 dt)
-        else:
-            x_d = np.zeros(6)
-        xq_int = self._xq_int
-        if self._tool and kf_B is not None:  # Eq. (8)
-            kF = self._kF
-            np.dot(kf_B, F_T, kF)
-            mujoco.mju_addToScl(xq_int, kF, self._k3dt)  # x_q_int += K_f3 F dt
-            f0, f1, f2, m0, m1, m2 = F_T.tolist()
-            self.in_contact = (
-                f0 * f0 + f1 * f1 + f2 * f2 >= self._c_f2
-                or m0 * m0 + m1 * m1 + m2 * m2 >= self._c_m2
-            )
-            if not self.in_contact and self._leak != 0.0:
-                self._relax()  # relaxation without contact
-            if self._k4 == 1.0:
-                x_q = np.add(xq_int, kF)  # x_q = x_q_int + K_f4 F
-            else:
-                x_q = kF * self._k4
-                x_q += xq_int
-            if moving:
-                mujoco.mju_addToScl(v_off, kF, self._k3)  # + ẋ_q = K_f3 F
-            else:
-                mujoco.mju_scl(v_off, kF, self._k3)
-        else:  # K_f = 0 everywhere (or tool term off): only the relaxation of the integral
-            self.in_contact = False
-            if self._leak != 0.0:
-                self._relax()
-            x_q = xq_int.copy()
-            if not moving:
-                v_off.fill(0.0)
+        x_d, x_q, E = np.empty(6), np.empty(6), np.empty(6)
+        adaptive_update(
+            F_H, F_T, self._zero66 if kf_B is None else kf_B, kf_B is not None,
+            self.guide_scale, self._par, self._xd_int, self._xq_int, self._O, self._v_offset,
+            self._kF, self._sc, x_d, x_q, E,
+        )  # fmt: skip
         self._x_d, self._x_q = x_d, x_q
-        return x_d, x_q, np.add(x_d, x_q)
+        return x_d, x_q, E
+
+    @property
+    def _moved(self) -> bool:
+        """The human term added an increment on the last update."""
+        return bool(self._sc[2] != 0.0)
+
+    @property
+    def in_contact(self) -> bool:
+        """The tool wrench was above the contact thresholds on the last update (Eq. (8) on)."""
+        return bool(self._sc[3] != 0.0)

@@ -37,7 +37,6 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
@@ -47,6 +46,7 @@ from sim.control.estimator import FirstOrderFilter, MomentumObserver, WrenchMap
 from sim.control.impedance import CartesianImpedance, ImpedanceConfig
 from sim.control.state import Pose, RobotState
 from sim.control.tool import Reading, ToolCompensator, ToolParams
+from sim.kernels.control import command_pose, estimate
 
 Vec = NDArray[np.float64]
 Mode = Literal["adaptive", "impedance"]
@@ -129,24 +129,19 @@ class ContactAdaptiveController:
         self._ft_filter = FirstOrderFilter(12, bw, dt)
         self._lpf_E = self._ft_filter.y[:6]
         self._lpf_C = self._ft_filter.y[6:]
-        self._match = cfg.match_observer_filter
-        self._ft_delay = cfg.ft_one_tick_ahead
         self._inertial = cfg.tool_inertial
         self._mode: Mode = cfg.mode
-        self._F12B_E = self.tool._F12B[:6]  # F_ext^T about X_E (a view of the tool's buffer)
         self._bind_every = cfg.impedance.refresh_every
-        self._obs_step = self.observer.step  # bound once: the per-tick path
-        self._wmap = self.wrench_map.map
-        self._tool_two = self.tool.external_two
+        # F_H from the unfiltered F_ext^T (0), the filter of the last tick (1), or of this one (2)
+        self._est_mode = 0 if not cfg.match_observer_filter else 1 if cfg.ft_one_tick_ahead else 2
+        self._wmap_current = self.wrench_map.current  # bound once: the per-tick path
         self._law_update = self.law.update
-        self._ft_lpf = self._ft_filter.update
         self._torque = self.impedance.torque
         self._lag = self.impedance.lag  # x_c − x of the last tick (a view, 6,)
         self._tick = 0
-        self._phi_last = (0.0, 0.0, 0.0)
         self._q_phi = np.zeros(4)
         self._R_phi = np.zeros((3, 3))
-        self._R_phi_flat = self._R_phi.reshape(9)
+        self._zero6 = np.zeros(6)
         self._ready = False
 
     # ---- mode and reset --------------------------------------------------------------------
@@ -195,26 +190,25 @@ class ContactAdaptiveController:
         if not self._ready:
             self.reset(state)
         X_C, X_E = state.X_C, state.X_E
+        tool, obs = self.tool, self.observer
         # 1. F_ext^E from the joint torques: y = τ_ext/K_O, mapped with J_E (at X_E, in X_B)
-        y = self._obs_step(state.tau_J, state.M, state.dq, state.bias)
-        F_E = self._wmap(state.J_E, y)
+        P = self._wmap_current(state.J_E)
         # 2. F_ext^T from the F/T sensor (at X_E, in X_B) and moved to the bit tip X_C
-        a_com = self.tool.com_acceleration(state.X_T, X_C, state.v_C) if self._inertial else None
         if self._tick % self._bind_every == 0:
-            self.tool.bind_points(state.X_T, X_E.p, X_C.p)
+            tool.bind_points(state.X_T, X_E.p, X_C.p)
         self._tick += 1
-        F12 = self._tool_two(state.ft_T, state.X_T.R, a_com)
-        F_T = self._F12B_E.copy()
-        # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)
-        if not self._match:
-            self._ft_lpf(F12)
-            F_H = np.subtract(F_E, F_T)
-        elif self._ft_delay:  # the F/T sample is one tick ahead of the observer's estimate
-            F_H = np.subtract(F_E, self._lpf_E)
-            self._ft_lpf(F12)
+        if self._inertial:  # W_T with m (g − a_com): G = Ad A, gv = R_TBᵀ (g − a_com)
+            G, gv = tool._AdA, tool.inertial_gravity(state.X_T, X_C, state.v_C)
         else:
-            self._ft_lpf(F12)
-            F_H = np.subtract(F_E, self._lpf_E)
+            G, gv = tool.gravity_terms(state.X_T.R, None)
+        # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)
+        F_E, F_T, F_H = np.empty(6), np.empty(6), np.empty(6)
+        estimate(
+            obs._y, obs._M_prev, obs._dq_prev, state.tau_J, state.M, state.dq, state.bias,
+            obs._c, self.dt, P, state.ft_T, tool.tare, tool._S12, G, gv, state.X_T.R,
+            tool._F12T, tool._F12B, self._ft_filter.y, self._ft_filter.alpha, self._est_mode,
+            F_E, F_T, F_H,
+        )  # fmt: skip
         # 4. x_c = x_p + x_d + x_q,  ẋ_c = ẋ_p + ẋ_d + ẋ_q                      # Eqs. (5)-(8)
         v_c: Vec | None
         if self._mode == "adaptive":
@@ -225,22 +219,11 @@ class ContactAdaptiveController:
             if corr is not None:
                 x_d -= corr
                 E -= corr
-            p_c = x_p.p + E[:3]
-            _, _, _, a, b, c = E.tolist()
-            th2 = a * a + b * b + c * c
-            if th2 == 0.0:
-                R_c = x_p.R.copy()
-            else:  # R_c = Exp(φ) R_p
-                phi = (a, b, c)
-                if phi != self._phi_last:  # Exp(φ) only when φ changed
-                    self._phi_last = phi
-                    th = math.sqrt(th2)
-                    sh = math.sin(0.5 * th) / th
-                    qp = self._q_phi
-                    qp[0], qp[1], qp[2], qp[3] = math.cos(0.5 * th), sh * a, sh * b, sh * c
-                    mujoco.mju_quat2Mat(self._R_phi_flat, qp)
-                R_c = np.dot(self._R_phi, x_p.R)
-            v_c = law.v_offset.copy() if v_p is None else np.add(law.v_offset, v_p)
+            p_c, R_c, v_c = np.empty(3), np.empty((3, 3)), np.empty(6)
+            command_pose(
+                x_p.p, x_p.R, E, law.v_offset, self._zero6 if v_p is None else v_p,
+                self._q_phi, self._R_phi, p_c, R_c, v_c,
+            )  # fmt: skip
         else:
             p_c, R_c = x_p.p.copy(), x_p.R.copy()
             v_c = None if v_p is None else np.array(v_p, dtype=float)

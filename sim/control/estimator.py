@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.control.state import Pose
+from sim.kernels.control import lowpass, observer_step
 
 Vec = NDArray[np.float64]
 
@@ -101,15 +102,10 @@ class MomentumObserver:
             raise ValueError(f"observer gain K_O must be in (0, 1/dt), got {K_O}")
         self.K_O = K
         self.dt = dt
-        self._mdt = -dt
-        self._scalar = bool(np.all(K[0] == K))
-        self._c0 = float(1.0 - K[0] * dt)
         self._c = 1.0 - K * dt
         self._M_prev = np.zeros((n, n))
         self._dq_prev = np.zeros(n)
-        self._d = np.zeros(n)
         self._y = np.zeros(n)
-        self._y_next = np.zeros(n)
         self._ready = False
 
     def reset(self, M: Vec, dq: Vec) -> None:
@@ -124,20 +120,8 @@ class MomentumObserver:
         if not self._ready:
             self.reset(M, dq)
             return self._y
-        d, y, t = self._d, self._y, self._y_next
-        _sub(dq, self._dq_prev, d)
-        _dot(self._M_prev, d, t)  # M_{k−1} (q̇_k − q̇_{k−1})
-        if self._scalar:
-            mujoco.mju_addToScl(t, y, self._c0)  # + (1 − K_O dt) y_{k−1}
-        else:
-            y *= self._c
-            t += y
-        _sub(tau_J, bias, d)
-        mujoco.mju_addToScl(t, d, self._mdt)  # − dt (τ_J − bias)
-        self._y, self._y_next = t, y
-        _copyto(self._M_prev, M)
-        _copyto(self._dq_prev, dq)
-        return t
+        observer_step(self._y, self._M_prev, self._dq_prev, tau_J, M, dq, bias, self._c, self.dt)
+        return self._y
 
     def update(self, tau_J: Vec, M: Vec, dq: Vec, bias: Vec) -> Vec:
         """One tick; returns τ_ext (7,) [N·m] as a new array."""
@@ -196,10 +180,14 @@ class WrenchMap:
 
     def map(self, J: Vec, tau: Vec) -> Vec:
         """F (6,) as a new array (J: the Jacobian of the point the wrench is wanted at)."""
+        return cast("NDArray[np.float64]", _dot(self.current(J), tau))
+
+    def current(self, J: Vec) -> Vec:
+        """The map P (6, 7) for this tick: refreshed from ``J`` when due (one call a tick)."""
         if self._tick % self.refresh_every == 0:
             self.refresh(J)
         self._tick += 1
-        return cast("NDArray[np.float64]", _dot(self.P, tau))
+        return self.P
 
 
 class FirstOrderFilter:
@@ -212,20 +200,13 @@ class FirstOrderFilter:
         a = np.broadcast_to(np.asarray(bandwidth, dtype=float) * dt, (n,)).copy()
         if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError("bandwidth·dt must be in (0, 1]")
-        self._scalar = bool(np.all(a[0] == a))
-        self.alpha: float | Vec = float(a[0]) if self._scalar else a
+        self.alpha: Vec = a  # (n,)
         self.y = np.zeros(n)
-        self._tmp = np.zeros(n)
 
     def reset(self, x: Vec | None = None) -> None:
         self.y[:] = 0.0 if x is None else x
 
     def update(self, x: Vec) -> Vec:
         """Returns the filtered value (internal buffer)."""
-        _sub(x, self.y, self._tmp)
-        if self._scalar:
-            mujoco.mju_addToScl(self.y, self._tmp, self.alpha)
-        else:
-            self._tmp *= self.alpha
-            self.y += self._tmp
+        lowpass(self.y, x, self.alpha)
         return self.y

@@ -33,21 +33,20 @@ from __future__ import annotations
 import math
 from typing import cast
 
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy.linalg import lapack
 
 from sim.control.state import RobotState
+from sim.kernels.control import impedance_torque
 
 Vec = NDArray[np.float64]
 
 N_JOINTS = 7
 
 # numpy entry points bound once (positional ``out``, np.dot: the cheapest small-array calls)
-_dot, _sub, _add, _copyto = np.dot, np.subtract, np.add, np.copyto
-_minimum, _maximum = np.minimum, np.maximum
+_dot = np.dot
 PANDA_TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 PANDA_DTAU_MAX = 1000.0  # N·m/s
 
@@ -139,10 +138,7 @@ class CartesianImpedance:
         self._k = cfg.stiffness
         self._zsk = cfg.damping_ratio * np.sqrt(self._k)
         self._tau_max = np.array(cfg.tau_max)
-        self._neg_tau_max = -self._tau_max
         self._dtau = cfg.dtau_max * dt
-        self._dtau_v = np.full(n, self._dtau)
-        self._neg_dtau_v = -self._dtau_v
         self._q_ns = np.zeros(n) if cfg.q_ns is None else np.array(cfg.q_ns)
         self._I = np.eye(n)
         # cached dynamics (refreshed every N ticks)
@@ -151,25 +147,16 @@ class CartesianImpedance:
         self.N = np.eye(n)
         self._KDn = np.zeros((6, 12))  # −[K_d | D_d]:  F = KDn @ [e; v − v_c]
         self._KDn[:, :6] = -np.diag(self._k)
-        # u = w @ B, w = [F (6); q_ns − q (7); q̇ (7)], B = [J_C; K_ns Nᵀ; −D_ns Nᵀ] (20, 7)
+        # u = Fᵀ J_C + [q_ns − q; q̇]ᵀ B[6:], B = [(J_C, unused); K_ns Nᵀ; −D_ns Nᵀ] (20, 7)
         self._B = np.zeros((6 + 2 * n, n))
-        self._B_J = self._B[:6]
-        self._w = np.zeros(6 + 2 * n)
-        self._F = self._w[:6]
-        self._w_q = self._w[6 : 6 + n]
-        self._w_dq = self._w[6 + n :]
+        self._F = np.zeros(6)
         # work buffers (no allocation per tick)
         self._eev = np.zeros(12)
-        self._e_lin = self._eev[0:3]
-        self._e_rot = self._eev[3:6]
-        self._ev = self._eev[6:12]
         self._RRc = np.zeros((3, 3))
-        self._RRc_flat = self._RRc.reshape(9)
         self._qerr = np.zeros(4)
         self._lag = np.zeros(6)
-        self._u = np.zeros(n)
-        self._d = np.zeros(n)
         self._u_last = np.zeros(n)
+        self._zero6 = np.zeros(6)
         self._tick = 0
 
     # ---- state -----------------------------------------------------------------------------
@@ -223,38 +210,14 @@ class CartesianImpedance:
             self.refresh(state.M, state.J_C)
         self._tick += 1
         X = state.X_C
-        # pose error [p − p_c ; Log(R R_cᵀ)]
-        _dot(X.R, R_c.T, self._RRc)
-        mujoco.mju_mat2Quat(self._qerr, self._RRc_flat)
-        mujoco.mju_quat2Vel(self._e_rot, self._qerr, 1.0)  # short way round, |angle| ≤ π
-        _sub(X.p, p_c, self._e_lin)
-        np.negative(self._eev[:6], out=self._lag)
-        if v_c is None:
-            _copyto(self._ev, state.v_C)
-        else:
-            _sub(state.v_C, v_c, self._ev)
-        # F = −K e − D (v − v_c)                                                    # Eq. (4)
-        _dot(self._KDn, self._eev, self._F)
-        # τ = J_Cᵀ F + N (K_ns (q_ns − q) − D_ns q̇) + bias  (nullspace gains are in B)
-        _sub(self._q_ns, state.q, self._w_q)
-        _copyto(self._w_dq, state.dq)
-        _copyto(self._B_J, state.J_C)
-        tau = _dot(self._w, self._B)
-        tau += state.bias
-        # saturation: rate limit of the user torque u = τ − g, then the torque limits
-        g = state.gravity
-        u, d = self._u, self._d
-        _sub(tau, g, u)
-        _sub(u, self._u_last, d)
-        if mujoco.mju_norm(d) > self._dtau:  # (‖d‖ ≤ dτ is enough for every |d_i| ≤ dτ)
-            _minimum(d, self._dtau_v, out=d)
-            _maximum(d, self._neg_dtau_v, out=d)
-            _add(self._u_last, d, u)
-            _add(u, g, tau)
-        _minimum(tau, self._tau_max, out=tau)
-        _maximum(tau, self._neg_tau_max, out=tau)
-        _sub(tau, g, self._u_last)
-        return cast("NDArray[np.float64]", tau)
+        tau = np.empty(N_JOINTS)
+        impedance_torque(
+            X.R, X.p, state.v_C, R_c, p_c, self._zero6 if v_c is None else v_c, self._KDn,
+            self._eev, self._RRc, self._qerr, self._lag, self._F, self._q_ns, state.q, state.dq,
+            state.J_C, self._B, state.bias, state.gravity, self._u_last, self._dtau,
+            self._tau_max, tau,
+        )  # fmt: skip
+        return tau
 
     @property
     def last_wrench(self) -> Vec:

@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim.control.estimator import FirstOrderFilter
 from sim.control.state import Pose
+from sim.kernels.control import tool_gravity_inertial, tool_two
 
 Vec = NDArray[np.float64]
 
@@ -82,7 +83,9 @@ class ToolCompensator:
         self._A = p.mass_kg * np.vstack((np.eye(3), skew))
         self._com = c
         self._acc = FirstOrderFilter(3, accel_bandwidth, dt)
-        self._v_prev: Vec | None = None
+        self._v_prev = np.zeros(3)  # v_com of the last tick
+        self._started = False  # com_acceleration has a last tick
+        self._gv = np.zeros(3)
         # gravity along z of X_B only (the usual case): W_T = (g_z A) @ R_TB[2, :]
         self._gz_only = bool(self.gravity[0] == 0.0 and self.gravity[1] == 0.0)
         self._A_gz = self._A * self.gravity[2]
@@ -97,11 +100,8 @@ class ToolCompensator:
         self._S12 = self.sign * self._Ad12
         self._G12 = self._Ad12 @ self._A_gz
         self._AdA = self._Ad12 @ self._A
-        self._g12 = np.zeros(12)
         self._F12T = np.zeros(12)
-        self._F12T_43 = self._F12T.reshape(4, 3)
         self._F12B = np.zeros(12)
-        self._F12B_43 = self._F12B.reshape(4, 3)
         #: the sensor's zero offset found at start-up (X_T, 6,), taken off every reading
         self.tare = np.zeros(6)
         self._ft_tared = np.zeros(6)
@@ -167,16 +167,17 @@ class ToolCompensator:
     def external_two(self, ft_T: Vec, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
         """[F_ext^T about p_a ; F_ext^T about p_b] (12,) in X_B, for the points of
         :meth:`bind_points` (internal buffer). Four small matrix products per tick."""
-        F = self._F12T
-        _dot(self._S12, _sub(ft_T, self.tare, self._ft_tared), F)  # s·Ad (ft − tare)
-        if a_com_B is None and self._gz_only:
-            _dot(self._G12, R_T_B[2], self._g12)  # Ad W_T
-        else:
-            g = self.gravity if a_com_B is None else self.gravity - a_com_B
-            _dot(self._AdA, R_T_B.T @ g, self._g12)
-        F -= self._g12
-        _dot(self._F12T_43, R_T_B.T, self._F12B_43)  # every 3-block rotated into X_B
+        G, gv = self.gravity_terms(R_T_B, a_com_B)
+        tool_two(ft_T, self.tare, self._S12, G, gv, R_T_B, self._F12T, self._F12B)
         return self._F12B
+
+    def gravity_terms(self, R_T_B: Vec, a_com_B: Vec | None) -> tuple[Vec, Vec]:
+        """(G, gv) with Ad W_T = G gv (12,) for :meth:`external_two`: (Ad A g_z, R_TB[2]) for
+        gravity along z of X_B, else (Ad A, R_TBᵀ (g − a))."""
+        if a_com_B is None and self._gz_only:
+            return self._G12, R_T_B[2]
+        g = self.gravity if a_com_B is None else self.gravity - a_com_B
+        return self._AdA, R_T_B.T @ g
 
     def _to_base(self, ft_T: Vec, R: Vec, a_com_B: Vec | None, F: Vec) -> None:
         """F = rotate(s·(ft_T − tare) − W_T) into X_B, still about the sensor origin."""
@@ -197,20 +198,23 @@ class ToolCompensator:
         _dot(self._FT2, R.T, F.reshape(2, 3))  # [R f; R m]
 
     def com_acceleration(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
-        """Low-passed finite-difference acceleration of the tool COM in X_B (3,) [m/s²]."""
-        # v_com = v_C + ω × (p_com − p_C), the cross product in floats (as mju_cross does it)
-        w0, w1, w2 = v_C[3:].tolist()
-        r0, r1, r2 = (X_T.p + X_T.R @ self._com - X_C.p).tolist()
-        v = v_C[:3] + np.array((w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0))
-        if self._v_prev is None:
-            self._v_prev = v
-            return np.zeros(3)
-        a = (v - self._v_prev) / self.dt
-        self._v_prev = v
-        return self._acc.update(a).copy()
+        """Low-passed finite-difference acceleration of the tool COM in X_B (3,) [m/s²]
+        (zero on the first call); v_com = v_C + ω × (p_com − p_C). A new array."""
+        self.inertial_gravity(X_T, X_C, v_C)
+        return self._acc.y.copy() if self._started else np.zeros(3)
+
+    def inertial_gravity(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
+        """One tick of :meth:`com_acceleration`; returns gv = R_TBᵀ (g − a_com) (3,), the
+        inertial gravity term of :meth:`gravity_terms` (an internal buffer; G = Ad A)."""
+        tool_gravity_inertial(
+            v_C, X_T.p, X_T.R, self._com, X_C.p, self._v_prev, self._started, self.dt,
+            self._acc.y, self._acc.alpha, self.gravity, self._gv,
+        )  # fmt: skip
+        self._started = True
+        return self._gv
 
     def reset(self) -> None:
-        self._v_prev = None
+        self._started = False
         self._acc.reset()
 
 

@@ -34,6 +34,7 @@ from collections import deque
 import mujoco
 import numpy as np
 
+from sim.kernels.cell import heads_along
 from sim.screw.clutch import TWO_PI, DrillMotor
 from sim.screw.config import DrillConfig, ScrewConfig
 from sim.screw.engagement import HexEngagement
@@ -92,9 +93,7 @@ class ScrewDrive:
         #: substeps of a fast bit impact (the stepping loops run them; see sim.screw.impact)
         self.impact = ImpactSubsteps(model, self.screws, bit_geom, self.tcp)
         self._head_sites = np.array([s.head_site for s in self.screws], dtype=np.int64)
-        self._rel = np.zeros((n_screws, 3))  # work buffers of apply
-        self._z = np.zeros((n_screws, 3))
-        self._along = np.zeros(n_screws)
+        self._along = np.zeros(n_screws)  # the bit tip above each head [m] (apply)
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
         # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
         # real 6e-8 kg m^2) would then make the thread as soft as a rubber band. Its true share
@@ -214,12 +213,8 @@ class ScrewDrive:
         # The bit far above a screw's head can engage nothing there: one vectorised pass over
         # the screws finds them (along = (tip − head)·z_out), and only the others are treated
         # one by one. The 1 mm margin dwarfs any rounding difference between the two passes.
-        rel_all, z_all, along_all = self._rel, self._z, self._along
-        np.take(data.site_xpos, self._head_sites, axis=0, out=rel_all)
-        np.subtract(tip, rel_all, out=rel_all)
-        np.take(data.site_xmat[:, 2::3], self._head_sites, axis=0, out=z_all)  # z of each R
-        np.einsum("ij,ij->i", rel_all, z_all, out=along_all)
-        far = (along_all > dc.insert_engage_m + 1e-3).tolist()
+        heads_along(tip, data.site_xpos, data.site_xmat, self._head_sites, self._along)
+        far = (self._along > dc.insert_engage_m + 1e-3).tolist()
         fl = self.m.dof_frictionloss
         any_engaged = False
         for k, s in enumerate(self.screws):

@@ -1,0 +1,32 @@
+"""The per-tick arithmetic of the twin, compiled (numba ``njit``): the one implementation.
+
+Each function here is the body of a per-tick method elsewhere in :mod:`sim` (the classes keep
+the state and the configuration, call these with their buffers, and own the docstrings that
+give the equations in full):
+
+* :mod:`sim.kernels.rotation`: rotation matrix ↔ quaternion ↔ rotation vector;
+* :mod:`sim.kernels.control`: the observer, the tool compensation, the contact-adaptive law,
+  the Cartesian impedance (``sim.control``);
+* :mod:`sim.kernels.safety`: the reflex checks, the soft joint limits (``sim.safety``);
+* :mod:`sim.kernels.cell`: the world's per-tick reads (``sim.world``, ``sim.screw``).
+
+Compiled because a 1 ms tick of small-vector numpy is dominated by the cost of each call
+(≈ 0.5 µs per ufunc on 6- and 7-vectors), not by the arithmetic: ``make bench``
+(``tick_stages_us``, ``ratio_headless_to_bare``) measures the difference. Every function writes
+into arrays the caller owns (no allocation) and takes float64 arrays.
+
+Shapes and frames (all in X_B, 6-vectors [linear (3); angular (3)]): q, dq, τ (7,); M (7, 7);
+J (6, 7); R (3, 3) with columns = axes; quaternions MuJoCo's [w, x, y, z].
+
+Compiled once per machine and cached in ``__pycache__`` next to these files (numba's
+``cache=True``; where that folder is not writable, each process compiles at its first call
+instead, a few seconds in all).
+"""
+
+from __future__ import annotations
+
+import numba
+
+#: the decorator of every kernel: compiled, cached on disk, no GIL needed, NumPy's float
+#: semantics (a division by zero gives inf or NaN, never an exception)
+jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
