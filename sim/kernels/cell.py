@@ -106,3 +106,101 @@ def point_speeds(J_E: np.ndarray, dq: np.ndarray, v_C: np.ndarray) -> tuple[floa
             acc += J_E[i, j] * dq[j]
         ve += acc * acc
     return vc, math.sqrt(ve)
+
+
+@_jit
+def screw_constraint_rows(
+    efc_type: np.ndarray,
+    efc_id: np.ndarray,
+    efc_force: np.ndarray,
+    eq_type: int,
+    lim_type: int,
+    screw_of_eq: np.ndarray,
+    screw_of_jnt: np.ndarray,
+    engaged: np.ndarray,
+    placed: np.ndarray,
+    depth_q: np.ndarray,
+    qpos: np.ndarray,
+    lo: float,
+    hi: float,
+    torque: np.ndarray,
+    clamp: np.ndarray,
+) -> tuple[float, float]:
+    """sim.screw.wrench.BitScrewWrench.constraint_forces, the row scan: per screw k, the
+    torque its engaged hex lock transmits (torque[k] = −f of its equality row, + = tightening)
+    and the clamp force of its seat limit (clamp[k] = |f| of its joint-limit row) [N·m, N];
+    returns (Σ f over the engaged locks' rows, max |f|). Limit rows are looked at only when a
+    placed screw's depth lies outside (lo, hi), within the joints' margin of its range."""
+    for k in range(placed.shape[0]):
+        if placed[k]:
+            torque[k] = 0.0
+            clamp[k] = 0.0
+    any_engaged = False
+    check_lim = False
+    for k in range(placed.shape[0]):
+        any_engaged = any_engaged or engaged[k]
+        if placed[k] and not lo < qpos[depth_q[k]] < hi:
+            check_lim = True
+    fsum, peak = 0.0, 0.0
+    for r in range(efc_type.shape[0]):
+        t = efc_type[r]
+        if t == eq_type and any_engaged:
+            k = screw_of_eq[efc_id[r]]
+            if k >= 0 and engaged[k]:
+                f = efc_force[r]  # on the tendon rotor + spindle − turn
+                torque[k] = -f
+                fsum += f
+                peak = max(peak, abs(f))
+        elif t == lim_type and check_lim:
+            k = screw_of_jnt[efc_id[r]]
+            if k >= 0 and placed[k]:
+                clamp[k] = abs(efc_force[r])
+    return fsum, peak
+
+
+@_jit
+def bit_screw_contacts(
+    geom1: np.ndarray, geom2: np.ndarray, bit: int, screw_of_geom: np.ndarray, idx: np.ndarray
+) -> int:
+    """The contacts between the bit's geom and a screw's: idx[j] = [contact index, screw index,
+    1 if the screw is geom1 else 0] for j < the returned count (at most len(idx))."""
+    n = 0
+    for i in range(geom1.shape[0]):
+        if n >= idx.shape[0]:
+            break
+        if geom1[i] == bit:
+            other, screw_first = geom2[i], 0
+        elif geom2[i] == bit:
+            other, screw_first = geom1[i], 1
+        else:
+            continue
+        k = screw_of_geom[other]
+        if k >= 0:
+            idx[n, 0], idx[n, 1], idx[n, 2] = i, k, screw_first
+            n += 1
+    return n
+
+
+@_jit
+def add_contact_wrench(
+    f6: np.ndarray,
+    frame: np.ndarray,
+    pos: np.ndarray,
+    head: np.ndarray,
+    screw_first: bool,
+    wrench: np.ndarray,
+) -> None:
+    """wrench (6,) += the contact's force on the screw, rotated to world (frame rows: normal,
+    tangents; f6 the force geom1 exerts on geom2 in that frame, negated when the screw is
+    geom1), and its moment about the head site: (pos − head) × f [N, N·m]."""
+    s = -1.0 if screw_first else 1.0
+    f0 = s * (frame[0] * f6[0] + frame[3] * f6[1] + frame[6] * f6[2])
+    f1 = s * (frame[1] * f6[0] + frame[4] * f6[1] + frame[7] * f6[2])
+    f2 = s * (frame[2] * f6[0] + frame[5] * f6[1] + frame[8] * f6[2])
+    r0, r1, r2 = pos[0] - head[0], pos[1] - head[1], pos[2] - head[2]
+    wrench[0] += f0
+    wrench[1] += f1
+    wrench[2] += f2
+    wrench[3] += r1 * f2 - r2 * f1
+    wrench[4] += r2 * f0 - r0 * f2
+    wrench[5] += r0 * f1 - r1 * f0

@@ -17,7 +17,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sim.control.state import cross3
+from sim.kernels.cell import add_contact_wrench, bit_screw_contacts, screw_constraint_rows
 from sim.screw.state import ScrewSlot
 
 _EQ = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
@@ -59,6 +59,13 @@ class BitScrewWrench:
             float(model.jnt_range[dj, 1].min()) - margin,
         )
         self._touched: list[int] = []  # screws whose wrench is non-zero (the last measure)
+        ns = len(screws)
+        self._placed = np.zeros(ns, dtype=np.bool_)
+        self._engaged = np.zeros(ns, dtype=np.bool_)
+        self._depth_q = np.array([s.depth_q for s in screws] or [0], dtype=np.int64)[:ns]
+        self._torque = np.zeros(ns)
+        self._clamp = np.zeros(ns)
+        self._contact_idx = np.zeros((64, 3), dtype=np.int64)  # bit-screw contacts of a step
         self._f6 = np.zeros(6)
         self._work_nv: np.ndarray | None = None
         self.housing_torque = np.zeros(3)  # the hex locks' reaction put back (sim.screw.drive)
@@ -71,34 +78,28 @@ class BitScrewWrench:
         self.housing_torque[:] = 0.0
         if not any_placed:
             return  # no screw: no row to read (the common case between screws)
-        for s in self.screws:
-            if s.placed:
-                s.torque, s.clamp = 0.0, 0.0
-        n = data.nefc
-        types, ids, force = data.efc_type[:n], data.efc_id[:n], data.efc_force[:n]
         screws = self.screws
-        if any(s.engaged for s in screws):
-            axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
-            rows = np.flatnonzero(types == _EQ)
-            for r, k in zip(rows.tolist(), self._screw_of_eq[ids[rows]].tolist(), strict=True):
-                if k < 0 or not screws[k].engaged:
-                    continue  # a thread equality, or an idle lock
-                s = screws[k]
-                f = float(force[r])  # on the tendon rotor + spindle - turn
-                s.torque = -f  # the turn dof receives -f
-                # the spindle receives +f about its axis; the hinges put -f on the housing,
-                # which the housing must not feel (the screw, not the housing, resists the bit)
-                self.housing_torque += f * axis
-                self.peak_torque = max(self.peak_torque, abs(f))
-        # MuJoCo makes a joint-limit row only within jnt_margin of the range (or past it):
-        # none can belong to a placed screw whose depth is 1 µm further inside
+        placed, engaged = self._placed, self._engaged
+        for k, sl in enumerate(screws):
+            placed[k], engaged[k] = sl.placed, sl.engaged
+        n = data.nefc
         lo, hi = self._depth_inside
-        if not any(s.placed and not lo < data.qpos[s.depth_q] < hi for s in screws):
-            return
-        rows = np.flatnonzero(types == _LIM)
-        for r, k in zip(rows.tolist(), self._screw_of_jnt[ids[rows]].tolist(), strict=True):
-            if k >= 0 and screws[k].placed:
-                screws[k].clamp = abs(float(force[r]))
+        # MuJoCo makes a joint-limit row only within jnt_margin of the range (or past it): the
+        # scan looks for one only when a placed screw's depth is not 1 µm further inside
+        fsum, peak = screw_constraint_rows(
+            data.efc_type[:n], data.efc_id[:n], data.efc_force[:n], _EQ, _LIM,
+            self._screw_of_eq, self._screw_of_jnt, engaged, placed, self._depth_q, data.qpos,
+            lo, hi, self._torque, self._clamp,
+        )  # fmt: skip
+        for k, sl in enumerate(screws):
+            if sl.placed:
+                sl.torque, sl.clamp = float(self._torque[k]), float(self._clamp[k])
+        if fsum != 0.0:
+            # the spindle receives +f about its axis; the hinges put −f on the housing, which
+            # the housing must not feel (the screw, not the housing, resists the bit)
+            axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
+            self.housing_torque += fsum * axis
+        self.peak_torque = max(self.peak_torque, peak)
 
     def contact_wrenches(self, data: mujoco.MjData) -> dict[int, float]:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
@@ -116,7 +117,6 @@ class BitScrewWrench:
         """
         out: dict[int, float] = {}
         f6 = self._f6
-        bit = self.bit_geom
         screws = self.screws
         for k in self._touched:
             screws[k].wrench[:] = 0.0
@@ -126,29 +126,28 @@ class BitScrewWrench:
         if n:
             con = data.contact
             g1, g2 = con.geom1[:n], con.geom2[:n]
-            other = np.where(g1 == bit, g2, np.where(g2 == bit, g1, -1))
-            k_of = np.where(other >= 0, self._screw_of_geom[np.maximum(other, 0)], -1)
-            for i in np.flatnonzero(k_of >= 0).tolist():
-                k = int(k_of[i])
-                mujoco.mj_contactForce(self.m, data, i, f6)
-                frame = con.frame[i].reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
-                f_world = frame.T @ f6[:3]
-                if int(other[i]) == int(g1[i]):  # the screw is geom1: it receives the opposite
-                    f_world = -f_world
-                s = screws[k]
-                lever = con.pos[i] - data.site_xpos[s.head_site]
-                s.wrench[:3] += f_world
-                s.wrench[3:] += cross3(lever, f_world)
-                if k not in touched:
-                    touched.append(k)
-                if f6[0] > 0.0:
-                    s.in_contact = True
+            idx = self._contact_idx
+            found = bit_screw_contacts(g1, g2, self.bit_geom, self._screw_of_geom, idx)
+            while found == len(idx):  # full: there may be more (never seen; grow and rescan)
+                self._contact_idx = idx = np.zeros((2 * len(idx), 3), dtype=np.int64)
+                found = bit_screw_contacts(g1, g2, self.bit_geom, self._screw_of_geom, idx)
+            if found:
+                frames, pos, xpos = con.frame, con.pos, data.site_xpos
+                for i, k, screw_first in idx[:found].tolist():
+                    mujoco.mj_contactForce(self.m, data, i, f6)
+                    sl = screws[k]
+                    add_contact_wrench(f6, frames[i], pos[i], xpos[sl.head_site],
+                                       bool(screw_first), sl.wrench)  # fmt: skip
+                    if k not in touched:
+                        touched.append(k)
+                    if f6[0] > 0.0:
+                        sl.in_contact = True
         self._touched = touched
-        for k, s in enumerate(screws):
-            if s.placed:
+        for k, sl in enumerate(screws):
+            if sl.placed:
                 if k in touched:
-                    z_in = -data.site_xmat[s.head_site].reshape(3, 3)[:, 2]
-                    out[k] = float(s.wrench[:3] @ z_in)
+                    z_in = -data.site_xmat[sl.head_site].reshape(3, 3)[:, 2]
+                    out[k] = float(sl.wrench[:3] @ z_in)
                 else:
                     out[k] = 0.0
         return out
