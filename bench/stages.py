@@ -34,6 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+import sim.control.controller
 import sim.twin_core
 from sim.config import apply_overrides, load_config
 from sim.planner import CartesianTrajectory
@@ -120,12 +121,14 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
     wrap(w, "cell_contact", "reflexes")
     for name in ("apply", "measure"):
         wrap(w.drive, name, "screw")
-    for name in ("_obs_step", "_wmap", "_tool_two", "_ft_lpf"):
-        wrap(c, name, "estimator")
-    wrap(tool, "com_acceleration", "estimator")
+    wrap(c, "_wmap_current", "estimator")
+    for name in ("inertial_gravity", "gravity_terms", "bind_points"):
+        wrap(tool, name, "estimator")
+    wrap(sim.control.controller, "estimate", "estimator")
     for name in ("update", "_law_update", "_torque"):
         wrap(c, name, "controller")
     wrap(c.law, "hold_human", "controller")
+    wrap(sim.control.controller, "command_pose", "controller")
     for name in ("_check_seated", "_fsm"):
         wrap(tw, name, "fsm")
     wrap(tw.operator, "update", "operator")

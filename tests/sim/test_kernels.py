@@ -1,0 +1,194 @@
+"""The compiled kernels (sim.kernels) against independent references: MuJoCo's own rotation
+functions, scipy's rotations, plain numpy formulas written here, and the edge cases a tick can
+meet (NaN, a reading at the sensor's range, a full contact buffer)."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from sim.kernels.cell import (
+    add_contact_wrench,
+    bit_screw_contacts,
+    clip_torque,
+    ft_sample,
+    heads_along,
+    point_speeds,
+)
+from sim.kernels.control import impedance_torque, lowpass, observer_step
+from sim.kernels.rotation import mat2quat, quat2rotvec, rotvec2mat
+from sim.kernels.safety import guide_scale, joint_limit_torque
+
+
+def _rotations(n: int, seed: int = 3) -> list[np.ndarray]:
+    """Random rotations plus the ones that take each branch of Shepperd's method: near-π turns
+    about x, y and z (trace < 0, a diagonal element largest) and the identity."""
+    rs = list(Rotation.random(n, random_state=seed).as_matrix())
+    for axis in np.eye(3):
+        rs.append(Rotation.from_rotvec(axis * (math.pi - 1e-3)).as_matrix())
+        rs.append(Rotation.from_rotvec(axis * math.pi).as_matrix())
+    rs.append(np.eye(3))
+    return [np.ascontiguousarray(R) for R in rs]
+
+
+def test_mat2quat_is_mujocos() -> None:
+    for R in _rotations(200):
+        q_ref = np.empty(4)
+        mujoco.mju_mat2Quat(q_ref, R.ravel())
+        q = np.empty(4)
+        mat2quat(R, q)
+        np.testing.assert_allclose(q, q_ref, atol=1e-14)
+
+
+def test_quat2rotvec_is_mujocos_short_way_round() -> None:
+    rng = np.random.default_rng(5)
+    quats = list(rng.normal(size=(200, 4)))
+    quats += [np.array([1.0, 0.0, 0.0, 0.0]), np.array([-0.1, 0.0, 0.0, 0.995])]
+    for q in quats:
+        q = q / np.linalg.norm(q)
+        ref = np.empty(3)
+        mujoco.mju_quat2Vel(ref, q, 1.0)
+        out = np.empty(3)
+        quat2rotvec(q, out)
+        np.testing.assert_allclose(out, ref, atol=1e-14)
+        assert np.linalg.norm(out) <= math.pi + 1e-12
+
+
+def test_rotvec2mat_is_the_exponential_map() -> None:
+    rng = np.random.default_rng(7)
+    for phi in [*rng.normal(size=(100, 3)), np.zeros(3), np.array([0.0, 0.0, 1e-9])]:
+        R, q = np.empty((3, 3)), np.empty(4)
+        rotvec2mat(phi[0], phi[1], phi[2], q, R)
+        np.testing.assert_allclose(R, Rotation.from_rotvec(phi).as_matrix(), atol=1e-13)
+
+
+def test_observer_step_is_the_recursion() -> None:
+    """y_k = M_{k−1}(q̇_k − q̇_{k−1}) + (1 − K_O dt) y_{k−1} − dt (τ_J − bias), then the
+    previous M and q̇ are the current ones."""
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(7, 7))
+    M_prev, M = A @ A.T + np.eye(7), A.T @ A + np.eye(7)
+    dq_prev, dq, tau, bias, y = (rng.normal(size=7) for _ in range(5))
+    c, dt = np.full(7, 1.0 - 100.0 * 1e-3), 1e-3
+    ref = M_prev @ (dq - dq_prev) + c * y - dt * (tau - bias)
+    observer_step(y, M_prev, dq_prev, tau, M, dq, bias, c, dt)
+    np.testing.assert_allclose(y, ref, rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(M_prev, M)
+    np.testing.assert_array_equal(dq_prev, dq)
+
+
+def test_lowpass_steps_towards_the_input() -> None:
+    y = np.array([0.0, 1.0, 10.0])
+    lowpass(y, np.array([1.0, 1.0, 0.0]), np.array([0.5, 0.1, 1.0]))
+    np.testing.assert_allclose(y, [0.5, 1.0, 0.0])
+
+
+def _impedance_args(tau_in_bias: float) -> dict[str, np.ndarray | float]:
+    n = 7
+    return {
+        "R": np.eye(3), "p": np.zeros(3), "v": np.zeros(6), "R_c": np.eye(3),
+        "p_c": np.array([0.01, 0.0, 0.0]), "v_c": np.zeros(6),
+        "KDn": np.hstack((-np.diag([1000.0] * 3 + [30.0] * 3), -np.eye(6))),
+        "eev": np.zeros(12), "RRc": np.zeros((3, 3)), "qerr": np.zeros(4), "lag": np.zeros(6),
+        "F": np.zeros(6), "q_ns": np.zeros(n), "q": np.zeros(n), "dq": np.zeros(n),
+        "J": np.vstack(np.eye(6, n)), "B": np.zeros((6 + 2 * n, n)),
+        "bias": np.full(n, tau_in_bias), "g": np.zeros(n), "u_last": np.zeros(n),
+        "dtau": 1.0, "tau_max": np.full(n, 87.0), "tau": np.zeros(n),
+    }  # fmt: skip
+
+
+def test_impedance_torque_rate_limits_and_keeps_nan() -> None:
+    a = _impedance_args(0.0)
+    impedance_torque(*a.values())
+    # F = −K e = +10 N along x (command 1 cm ahead): τ = J_Cᵀ F, rate limited to 1 N·m a tick
+    assert a["tau"][0] == pytest.approx(1.0)  # type: ignore[index]
+    np.testing.assert_allclose(a["lag"], [0.01, 0, 0, 0, 0, 0])
+    a = _impedance_args(math.nan)
+    impedance_torque(*a.values())
+    assert np.isnan(a["tau"]).all()  # type: ignore[call-overload]
+
+
+def test_clip_torque_keeps_nan_and_clips() -> None:
+    out = np.empty(3)
+    clip_torque(np.array([100.0, -100.0, math.nan]), np.array([87.0, 12.0, 12.0]), out)
+    assert out[0] == 87.0 and out[1] == -12.0 and math.isnan(out[2])
+
+
+def test_ft_sample_flags_a_reading_at_its_range() -> None:
+    r = np.array([290.0, 290.0, 580.0, 10.0, 10.0, 10.0])
+    y = np.empty(6)
+    w = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert not ft_sample(w, np.zeros(6), np.zeros(6), r, y)
+    np.testing.assert_array_equal(y, w)
+    w[2] = 579.0
+    assert ft_sample(w, np.zeros(6), np.array([0, 0, 1.0, 0, 0, 0]), r, y)  # exactly at range
+    assert y[2] == 580.0
+    w[2] = 1e4
+    assert ft_sample(w, np.zeros(6), np.zeros(6), r, y) and y[2] == 580.0
+
+
+def test_heads_along_is_the_height_over_each_head() -> None:
+    rng = np.random.default_rng(2)
+    xpos = rng.normal(size=(5, 3))
+    xmat = np.stack([Rotation.random(random_state=i).as_matrix().ravel() for i in range(5)])
+    tip = rng.normal(size=3)
+    heads = np.array([4, 1], dtype=np.int64)
+    along = np.empty(2)
+    heads_along(tip, xpos, xmat, heads, along)
+    for j, h in enumerate(heads):
+        z = xmat[h].reshape(3, 3)[:, 2]
+        assert along[j] == pytest.approx(float((tip - xpos[h]) @ z), abs=1e-14)
+
+
+def test_bit_screw_contacts_finds_both_orders_and_stops_when_full() -> None:
+    bit = 7
+    screw_of_geom = np.full(20, -1, dtype=np.int64)
+    screw_of_geom[[11, 12]] = [0, 1]
+    g1 = np.array([bit, 3, 12, bit, 5], dtype=np.int32)
+    g2 = np.array([11, bit, bit, 4, 6], dtype=np.int32)
+    idx = np.zeros((8, 3), dtype=np.int64)
+    n = bit_screw_contacts(g1, g2, bit, screw_of_geom, idx)
+    assert n == 2
+    assert idx[:n].tolist() == [[0, 0, 0], [2, 1, 1]]  # contact 2: the screw is geom1
+    small = np.zeros((1, 3), dtype=np.int64)
+    assert bit_screw_contacts(g1, g2, bit, screw_of_geom, small) == 1  # full: the caller grows
+
+
+def test_add_contact_wrench_rotates_signs_and_takes_the_moment() -> None:
+    frame = Rotation.from_euler("z", 30, degrees=True).as_matrix()  # rows: normal, tangents
+    f6 = np.array([2.0, 0.5, -1.0, 0, 0, 0])
+    pos, head = np.array([0.1, 0.2, 0.3]), np.array([0.1, 0.2, 0.25])
+    w = np.zeros(6)
+    add_contact_wrench(f6, frame.ravel(), pos, head, False, w)
+    f = frame.T @ f6[:3]
+    np.testing.assert_allclose(w, np.r_[f, np.cross(pos - head, f)], atol=1e-15)
+    add_contact_wrench(f6, frame.ravel(), pos, head, True, w)  # the screw is geom1: opposite
+    np.testing.assert_allclose(w, 0.0, atol=1e-15)
+
+
+def test_point_speeds() -> None:
+    J = np.zeros((6, 7))
+    J[0, 0], J[1, 1] = 1.0, 2.0
+    vc, ve = point_speeds(J, np.array([3.0, 2.0, 0, 0, 0, 0, 0]), np.array([0, 0, 0.5, 9, 9, 9]))
+    assert vc == pytest.approx(0.5) and ve == pytest.approx(5.0)
+
+
+def test_guide_scale_and_soft_limits() -> None:
+    dq_max = np.full(7, 2.0)
+    assert guide_scale(np.full(7, 0.9), dq_max, 0.5, 0.9) == 1.0
+    assert guide_scale(np.r_[1.4, np.zeros(6)], dq_max, 0.5, 0.9) == pytest.approx(0.5)
+    assert guide_scale(np.r_[-2.0, np.zeros(6)], dq_max, 0.5, 0.9) == 0.0
+    q_min, q_max = np.full(7, -1.0), np.full(7, 1.0)
+    tau = np.full(7, 99.0)
+    assert not joint_limit_torque(np.zeros(7), np.zeros(7), q_min, q_max, 0.1, 40.0, 4.0, tau)
+    assert (tau == 99.0).all()  # untouched when no joint is inside a zone
+    q = np.r_[0.95, -0.98, np.zeros(5)]
+    dq = np.r_[0.5, 0.5, np.zeros(5)]  # joint 1 moving into its upper zone, joint 2 out of its
+    assert joint_limit_torque(q, dq, q_min, q_max, 0.1, 40.0, 4.0, tau)
+    assert tau[0] == pytest.approx(-40.0 * 0.05 - 4.0 * 0.5)
+    assert tau[1] == pytest.approx(40.0 * 0.08)  # moving away: spring only
+    assert (tau[2:] == 0.0).all()
