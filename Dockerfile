@@ -38,6 +38,10 @@ RUN mkdir -p sim server && touch sim/__init__.py server/__init__.py README.md \
     && pip install . && pip uninstall -y cotwin && rm -rf sim server build *.egg-info
 COPY . .
 RUN pip install --no-deps -e . && rm -rf build
+# The compiled per-tick kernels (numba, sim/kernels), compiled once here into a cache the
+# cotwin user owns, so that a container's first tick does not wait for the compiler.
+ENV NUMBA_CACHE_DIR=/app/.numba-cache
+RUN python -m sim.kernels.warm && chown -R cotwin:cotwin /app/.numba-cache
 COPY --from=frontend /app/frontend/node_modules /app/frontend/node_modules
 
 USER cotwin

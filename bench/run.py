@@ -52,7 +52,7 @@ STAGES = {
     "world_measure": ("sim/world.py", "robot_state"),
     "controller": ("sim/control/controller.py", "update"),
     "reflexes": ("sim/safety.py", "check"),
-    "operator_vision_fsm": ("sim/twin.py", "_sense_and_decide"),
+    "operator_vision_fsm": ("sim/twin_core.py", "_sense_and_decide"),
     "world_step": ("sim/world.py", "step"),
 }
 

@@ -279,7 +279,8 @@ class Operator:
         self.world.data.mocap_pos[self.world.hand_mocap] = self.wrist
 
     def hand_at_target(self) -> bool:
-        return bool(np.linalg.norm(self.hand_target - self.hand) < 1e-4)
+        d = self.hand_target - self.hand
+        return math.sqrt(float(d @ d)) < 1e-4
 
     # ------------------------------------------------------------------ actions
     def _place(self, a: PlaceScrew, t: float) -> bool:

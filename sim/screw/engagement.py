@@ -86,7 +86,8 @@ class HexEngagement:
         z_out = R[:, 2]
         rel = tip - data.site_xpos[s.head_site]
         along = float(rel @ z_out)
-        s.lateral = float(np.linalg.norm(rel - along * z_out))
+        lat = rel - along * z_out
+        s.lateral = math.sqrt(float(lat @ lat))
         tilt_cos = float(-bit_axis @ z_out)
         tilted = tilt_cos < self.cos_tol
         aligned = s.lateral <= dc.lateral_tol_m and not tilted

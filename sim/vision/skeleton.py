@@ -22,6 +22,7 @@ at :data:`PINCH_IN_HAND` — :func:`pinch_point` / :func:`wrist_for_pinch` conve
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,6 +31,8 @@ from typing import Literal, Protocol, cast
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
+
+from sim.control.state import cross3
 
 Vec = NDArray[np.float64]
 
@@ -107,18 +110,23 @@ TruthProvider = Callable[[float], OperatorTruth | None]
 """Returns the operator's ground truth at simulation time t (None: nobody in view)."""
 
 
+def _norm(v: Vec) -> float:
+    """‖v‖ of a 3-vector: numpy.linalg.norm's arithmetic (sqrt of v·v), without its overhead."""
+    return math.sqrt(float(v @ v))
+
+
 def hand_frame(hand: HandTruth, facing: Vec | None = None) -> Vec:
     """Rotation (3, 3) of the hand frame in X_B: columns x (fingers), y = z × x, z (palm normal)."""
     z = np.asarray(hand.palm_normal, dtype=np.float64)
-    z = z / np.linalg.norm(z)
+    z = z / _norm(z)
     for ref in (hand.fingers, facing, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
         if ref is None:
             continue
         x = np.asarray(ref, dtype=np.float64) - (np.asarray(ref) @ z) * z
-        if np.linalg.norm(x) > 1e-6:
+        if _norm(x) > 1e-6:
             break
-    x = x / np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+    x = x / _norm(x)
+    return np.column_stack([x, cross3(z, x), z])
 
 
 def _mirror(side: Side) -> Vec:
@@ -148,8 +156,8 @@ def body_keypoints(op: OperatorTruth) -> Vec:
     """True BODY_25 keypoints (25, 3) in X_B; arms reach the hands given (2-link IK)."""
     up = np.array([0.0, 0.0, 1.0])
     f = np.asarray(op.facing, dtype=np.float64) - (np.asarray(op.facing) @ up) * up
-    f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.array([1.0, 0.0, 0.0])
-    left = np.cross(up, f)
+    f = f / _norm(f) if _norm(f) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    left = cross3(up, f)
     kp = np.asarray(op.root, dtype=np.float64) + _BODY_REST @ np.stack([f, left, up])
     for hand, (s, e, w), out in (
         (op.right, (2, 3, 4), -left),
@@ -164,12 +172,12 @@ def body_keypoints(op: OperatorTruth) -> Vec:
 
 def _elbow(S: Vec, W: Vec, hint: Vec) -> Vec:
     """Elbow of a 2-link arm (upper arm, forearm) from shoulder S to wrist W, bent toward hint."""
-    D = float(np.linalg.norm(W - S))
+    D = float(_norm(W - S))
     u = (W - S) / max(D, 1e-9)
     Dc = float(np.clip(D, abs(_UPPER_ARM - _FOREARM) + 1e-3, _UPPER_ARM + _FOREARM - 1e-6))
     cos_a = (_UPPER_ARM**2 + Dc**2 - _FOREARM**2) / (2.0 * _UPPER_ARM * Dc)
     v = hint - (hint @ u) * u
-    v = v / np.linalg.norm(v) if np.linalg.norm(v) > 1e-9 else np.zeros(3)
+    v = v / _norm(v) if _norm(v) > 1e-9 else np.zeros(3)
     return cast(
         "NDArray[np.float64]", S + _UPPER_ARM * (cos_a * u + np.sqrt(max(0.0, 1.0 - cos_a**2)) * v)
     )

@@ -139,8 +139,15 @@ def test_hard_drag_shows_the_fault_banner_and_recover_clears_it(
     assert any(p["ok"] for p in pushes)
     assert all(np.linalg.norm(p["args"]["force"]) <= DRAG_SPRING_MAX_N + 1e-6 for p in pushes)
 
+    # The 3D view has done its part: hide it (the page's own toggle unloads the iframe), so
+    # that software WebGL does not hold up the page's telemetry on a loaded machine (there the
+    # banner took more than 10 s to show behind a rendering view).
+    page.locator("[data-testid=viewer-toggle]").click()
+    _until(lambda: page.locator("[data-testid=viewer]").get_attribute("src") is None, 60,
+           "the 3D view to unload")  # fmt: skip
+
     # The red banner with the cause, FAULT in the state, the refused controls disabled.
-    _until(banner.is_visible, 10, "the fault banner")
+    _until(banner.is_visible, 30, "the fault banner")
     assert _text(page, "fault-cause").lower() == cause.replace("_", " ")
     assert fault["message"] and fault["message"] in _text(page, "fault-banner")
     color = page.evaluate(
@@ -148,7 +155,7 @@ def test_hard_drag_shows_the_fault_banner_and_recover_clears_it(
     )
     r, g, b = (int(v) for v in color[color.index("(") + 1 : color.index(")")].split(",")[:3])
     assert r > 180 and g < 110 and b < 110, color  # red
-    _until(lambda: _text(page, "fsm-state") == "FAULT", 10, "the state FAULT")
+    _until(lambda: _text(page, "fsm-state") == "FAULT", 30, "the state FAULT")
     assert page.locator("[data-testid=btn-go]").is_disabled()
     assert page.locator("[data-testid=btn-rest]").is_disabled()
     assert page.locator("[data-testid=btn-couple]").is_disabled()
@@ -156,11 +163,6 @@ def test_hard_drag_shows_the_fault_banner_and_recover_clears_it(
     h = srv.api.get("/api/health").json()
     assert h["status"] == "fault" and h["fault"]["cause"] == cause
     page.screenshot(path=str(artifacts / "e2e_fault_banner.png"))
-    # The 3D view has done its part: hide it (the page's own toggle unloads the iframe), so
-    # that software WebGL does not hold up every action below on a loaded machine.
-    page.locator("[data-testid=viewer-toggle]").click()
-    _until(lambda: page.locator("[data-testid=viewer]").get_attribute("src") is None, 30,
-           "the 3D view to unload")  # fmt: skip
 
     # Recover: the banner goes, the controls come back.
     page.locator("[data-testid=btn-recover]").click()

@@ -134,6 +134,7 @@ SWEEP = SweepSpec(
 )
 
 
+@pytest.mark.slow  # a sweep (16 runs on two executors and a Ray cluster): make test-slow
 @pytest.mark.timeout(900)
 def test_the_same_sweep_on_the_pool_and_on_ray_gives_the_same_summaries(tmp_path: Path) -> None:
     pool = LocalExecutor(workers=2)
