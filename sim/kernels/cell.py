@@ -30,16 +30,19 @@ def heads_along(
     site_xmat: np.ndarray,
     head_sites: np.ndarray,
     along: np.ndarray,
-) -> None:
+) -> float:
     """along[k] ← (p_tip − p_head,k) · z_k, the bit tip's height above each screw head along
     its outward axis z_k (column 2 of the head site's rotation) [m]; site_xpos (nsite, 3),
-    site_xmat (nsite, 9) as MjData holds them."""
+    site_xmat (nsite, 9) as MjData holds them. Returns the smallest (inf with no screw)."""
+    low = math.inf
     for k in range(head_sites.shape[0]):
         h = head_sites[k]
         acc = 0.0
         for i in range(3):
             acc += (tip[i] - site_xpos[h, i]) * site_xmat[h, 3 * i + 2]
         along[k] = acc
+        low = min(low, acc)
+    return low
 
 
 @_jit

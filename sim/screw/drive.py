@@ -94,6 +94,7 @@ class ScrewDrive:
         self.impact = ImpactSubsteps(model, self.screws, bit_geom, self.tcp)
         self._head_sites = np.array([s.head_site for s in self.screws], dtype=np.int64)
         self._along = np.zeros(n_screws)  # the bit tip above each head [m] (apply)
+        self._along_min = 0.0  # and the lowest of them
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
         # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
         # real 6e-8 kg m^2) would then make the thread as soft as a rubber band. Its true share
@@ -213,7 +214,8 @@ class ScrewDrive:
         # The bit far above a screw's head can engage nothing there: one vectorised pass over
         # the screws finds them (along = (tip − head)·z_out), and only the others are treated
         # one by one. The 1 mm margin dwarfs any rounding difference between the two passes.
-        heads_along(tip, data.site_xpos, data.site_xmat, self._head_sites, self._along)
+        self._along_min = heads_along(tip, data.site_xpos, data.site_xmat, self._head_sites,
+                                      self._along)  # fmt: skip
         far = (self._along > dc.insert_engage_m + 1e-3).tolist()
         fl = self.m.dof_frictionloss
         any_engaged = False
@@ -243,7 +245,7 @@ class ScrewDrive:
         imp = self.impact
         if imp.stiff:
             return imp.plan(data, np.flatnonzero(self._along <= 0.02))
-        if not self.any_placed or float(self._along.min()) > 0.02:
+        if not self.any_placed or self._along_min > 0.02:
             imp.changed = False
             return 1
         return imp.plan(data, np.flatnonzero(self._along <= 0.02))

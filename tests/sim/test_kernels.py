@@ -138,7 +138,9 @@ def test_heads_along_is_the_height_over_each_head() -> None:
     tip = rng.normal(size=3)
     heads = np.array([4, 1], dtype=np.int64)
     along = np.empty(2)
-    heads_along(tip, xpos, xmat, heads, along)
+    low = heads_along(tip, xpos, xmat, heads, along)
+    assert low == along.min()
+    assert heads_along(tip, xpos, xmat, np.zeros(0, dtype=np.int64), along) == math.inf
     for j, h in enumerate(heads):
         z = xmat[h].reshape(3, 3)[:, 2]
         assert along[j] == pytest.approx(float((tip - xpos[h]) @ z), abs=1e-14)
