@@ -17,6 +17,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 from sim.safety import Reflex
+from sim.screw_results import EMPTY as NO_RESULTS
+from sim.screw_results import ScrewResultsRecord
 
 #: p (3) [m] + quaternion w x y z (4), in X_B
 Pose7 = tuple[float, ...]
@@ -138,6 +140,9 @@ class Snapshot:
     fault: Reflex | None  #: the latched reflex: cause, message, t, values
     controller_mode: Literal["adaptive", "impedance"]
     planned_path: tuple[Point3, ...]  #: 21 points of the active plan in X_B [m]
+    #: per-screw results, accumulated every tick (``sim.screw_results``; not in ``to_dict``:
+    #: the server serves them at GET /api/screws/results)
+    screw_results: ScrewResultsRecord = NO_RESULTS
 
     def to_dict(self) -> dict[str, Any]:
         """The published JSON object (flat keys: the page's; see the module docstring)."""

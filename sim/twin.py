@@ -303,6 +303,7 @@ class Twin(TwinCore):
         fo = self.fsm.outputs
         zeros = (0.0,) * 6
         dr = w.drill_state()
+        states = w.screw_states()
         screws = tuple(
             ScrewRecord(
                 hole=s.index,
@@ -315,8 +316,11 @@ class Twin(TwinCore):
                 torque_nm=s.torque_nm,
                 axial_force_n=s.axial_force_n,
             )
-            for s in w.screw_states()
+            for s in states
             if s.placed
+        )
+        results = self.screw_results.record(
+            ((s.index, s.depth_m) for s in states if s.placed), self.controller.tool_filter_hz
         )
         path: tuple[tuple[float, ...], ...] = ()
         if self.plan is not None:
@@ -360,6 +364,7 @@ class Twin(TwinCore):
             fault=self.fault,
             controller_mode=self.controller.mode,
             planned_path=path,
+            screw_results=results,
         )
         self._snapshot = snap
         return snap

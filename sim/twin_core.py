@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -60,15 +60,13 @@ from sim.perception import Perception
 from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
 from sim.safety import Reflex, ReflexMonitor, guide_scale, joint_limit_torque
 from sim.screw import SeatDetector
+from sim.screw_results import ScrewResults
 from sim.snapshot import (
     Snapshot,
     TwinEvent,
 )
 from sim.so3 import quat_from_matrix
 from sim.world import TAU_MAX, World
-
-if TYPE_CHECKING:
-    pass
 
 
 class TwinCore:
@@ -121,6 +119,7 @@ class TwinCore:
         self._pending: list[Event] = []
         self.seat_detector = SeatDetector(self.dt)
         self.drive_monitor = DriveMonitor(cfg.drive, self.dt)
+        self.screw_results = ScrewResults()  # per-screw results, per tick (sim.screw_results)
         self._drive_screw: str | None = None
         self._hole_of: dict[str, int] = {}
         self._last_good_qpos = self.world.data.qpos.copy()
@@ -298,18 +297,25 @@ class TwinCore:
         if out.state is not FsmState.S2 or out.phase is not Phase.DRIVING or out.screw_id is None:
             self.seat_detector.reset()
             self._drive_screw = None
+            if self.screw_results.driving is not None:  # left driving without a verdict
+                self.screw_results.interrupt(self.world.t)
             return
         hole = self._hole_of.get(out.screw_id)
         if hole is None:
             return
         drive = self.world.drive
         sc = drive.screws[hole]
+        results = self.screw_results
         if self._drive_screw != out.screw_id:  # a new S2 attempt
             self._drive_screw = out.screw_id
             self.drive_monitor.start(drive.cam_out_count)
+            results.start(out.screw_id, hole, self.world.t, drive.cam_out_count)
         # From the drill and screw state: clutch slipping, or the screw stalled under the drill;
         # seated only at depth, else the attempt ends with its cause (sim.outcome).
         depth = float(self.world.data.qpos[sc.depth_q])
+        if self.last_output is not None:  # this tick's F_ext^T, raw and the law's low-pass
+            lpf = self.controller.ft_filtered_tool
+            results.tick(self.last_output.F_ext_T, lpf, drive.cam_out_count)
         fired = self.seat_detector.update(depth, drive.on, sc.engaged, drive.clutch_slipping)
         verdict = self.drive_monitor.update(
             depth,
@@ -324,6 +330,7 @@ class TwinCore:
             return
         self.seat_detector.reset()
         self._drive_screw = None
+        results.end(self.world.t, verdict.seated, verdict.cause)
         if verdict.seated:
             self._pending.append(ScrewSeated(out.screw_id))
         else:

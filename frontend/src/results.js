@@ -1,6 +1,7 @@
-// Per-screw results and the run summary, as the server computes them from the twin's frames
-// (GET /api/screws/results, server.screw_results): peak force raw and filtered [N], time to
-// seat [s, sim time], final depth [mm], cam-outs, outcome. Polled once a second.
+// Per-screw results and the run summary, as the twin measures them at every 1 kHz tick of a
+// drive (GET /api/screws/results, sim.screw_results): peak ‖F_ext^T‖ raw and filtered (the
+// controller's low-pass at `filter_hz`) [N], time to seat [s, sim time], final depth [mm],
+// cam-outs, outcome. Polled once a second.
 
 import { api } from "./access.js";
 import { fmt } from "./panels.js";
@@ -10,7 +11,8 @@ const POLL_MS = 1000;
 export function resultText(r) {
   if (!r || r.outcome === "placed") return "";
   const parts = [
-    `peak ${fmt(r.peak_force_raw_n, 1)} N raw / ${fmt(r.peak_force_filtered_n, 1)} N filtered`,
+    `peak ${fmt(r.peak_force_raw_n, 1)} N raw / ${fmt(r.peak_force_filtered_n, 1)} N filtered` +
+      (r.filter_hz ? ` (${fmt(r.filter_hz, 0)} Hz)` : ""),
     `depth ${fmt(r.depth_mm, 1)} mm`,
   ];
   if (r.time_to_seat_s !== null) parts.push(`seated in ${fmt(r.time_to_seat_s, 2)} s`);
@@ -40,7 +42,9 @@ export class Results {
     if (!r?.ok) return;
     const body = await r.json().catch(() => null);
     if (!body) return;
-    this.panels.results = Object.fromEntries(body.screws.map((s) => [s.id, s]));
+    this.panels.results = Object.fromEntries(
+      body.screws.map((s) => [s.id, { ...s, filter_hz: body.filter_hz }]),
+    );
     window.__cotwinResults = body;
     const s = body.summary;
     this.summaryEl.hidden = !s.done;

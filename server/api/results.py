@@ -1,5 +1,5 @@
 """``GET /api/screws/results``: the live twin's per-screw results and the run summary
-(:mod:`server.screw_results`: computed from the published frames since the last reset)."""
+(:mod:`server.screw_results`: the twin's own, accumulated at every 1 kHz tick)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, Request
 from server.api.responses import responses
 from server.auth import authorise
 from server.errors import ApiError
-from server.screw_results import ScrewResults, ScrewResultsResponse
+from server.screw_results import ScrewResultsResponse, results_of
 
 router = APIRouter(prefix="/api/screws", tags=["cell"], responses=responses(500))
 
@@ -22,9 +22,12 @@ router = APIRouter(prefix="/api/screws", tags=["cell"], responses=responses(500)
     responses=responses(503),
 )
 def screw_results(request: Request) -> dict[str, Any]:
-    """Per placed screw: peak force raw and filtered [N], time to seat [s], final depth [mm],
-    cam-outs and outcome; ``summary.done`` once every placed screw is seated or failed."""
-    results: ScrewResults | None = getattr(request.app.state, "screw_results", None)
-    if results is None:
+    """Per placed screw, measured in the sim at every 1 kHz tick of its drive: peak ‖F_ext^T‖
+    raw and filtered (the controller's first-order low-pass at ``filter_hz``, 5 Hz by default)
+    [N], time to seat [s], final depth [mm], cam-outs and outcome; ``summary.done`` once every
+    placed screw is seated or failed."""
+    runner = getattr(request.app.state, "runner", None)
+    frame = runner.latest if runner is not None else None
+    if frame is None:
         raise ApiError(503, [{"loc": [], "msg": "the twin is not running", "type": "unavailable"}])
-    return results.results()
+    return results_of(frame)

@@ -176,6 +176,18 @@ class ContactAdaptiveController:
         self._ready = True
 
     @property
+    def ft_filtered_tool(self) -> Vec:
+        """LPF(F_ext^T) about X_C in X_B (6,) [N, N·m]: the first-order low-pass at
+        ``tool_filter_hz`` that the adaptive law's tool term uses (Eq. 8), as of the last
+        :meth:`update`. A live view of the filter's state: read it, never write it."""
+        return self._lpf_C
+
+    @property
+    def tool_filter_hz(self) -> float:
+        """The bandwidth of :attr:`ft_filtered_tool` [Hz]."""
+        return self.config.tool_filter_hz
+
+    @property
     def tau_ext(self) -> Vec:
         """The observer's current τ_ext (7,) [N·m]."""
         return self.observer.tau_ext
