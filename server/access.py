@@ -35,7 +35,7 @@ def install(app: FastAPI, settings: ServerSettings) -> None:
             CORSMiddleware,
             allow_origins=list(settings.cors_origins),
             allow_methods=["GET", "POST", "PATCH"],
-            allow_headers=["Authorization", "Content-Type", "X-Cotwin-Client"],
+            allow_headers=["Authorization", "Content-Type", "X-Cotwin-Client", "X-Cotwin-Cmd-Id"],
         )
     app.add_middleware(HostOriginGuard, **middleware_options(settings))
 

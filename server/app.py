@@ -121,6 +121,8 @@ def create_app(
         rate, burst = settings.command_rate_per_s, settings.command_burst
         limiter = RateLimiter(rate, burst) if rate > 0 else None
         app.state.bus = CommandBus(runner, store, app.state.access, app.state.control, limiter)
+        if store is not None:  # what the previous server did with each cmd_id (server.outcomes)
+            app.state.bus.outcomes.seed(await asyncio.to_thread(store.recent_commands))
         access.attach(app, runner, store, hub)
         app.state.run_service = None
         app.state.live_recording = None

@@ -1,4 +1,9 @@
-"""The command bus: validate → authorise → run in the sim thread → record, for REST and WS alike."""
+"""The command bus: validate → authorise → run in the sim thread → record, for REST and WS alike.
+
+A command sent with a ``cmd_id`` (the client's idempotency key) is run once: its outcome is kept
+in :class:`server.outcomes.OutcomeTable` (and in its run-store record), a repeat is answered
+from there; a GO/REST waits (briefly) for the FSM's decision, linked to it by the ``cmd_id``
+that the twin's ``fsm``/``ignored`` event carries."""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ from pydantic import BaseModel
 
 from server import auth, commands, errors
 from server.control import ControlLock
+from server.outcomes import OutcomeTable, args_key
 from server.ratelimit import RateLimiter, client_key, retry_after
 from server.runner import SimRunner
 from server.schemas import CommandResult
@@ -17,6 +23,8 @@ from server.store import RunStore
 
 #: the longest a command's reply waits for its record to be committed [s]
 ACK_WAIT_S = 2.0
+#: the longest a GO/REST's reply waits for the FSM's decision (at the next tick) [s]
+DECISION_WAIT_S = 1.0
 
 
 class CommandBus:
@@ -38,6 +46,8 @@ class CommandBus:
         self.access = access
         self.control = control if control is not None else ControlLock()
         self.limiter = limiter
+        self.outcomes = OutcomeTable()
+        self._unsubscribe = runner.subscribe(self.outcomes.on_frame)
 
     def admit(self, client: str) -> None:
         """Count a command against ``client`` (``server.ratelimit.client_key``); 429 with
@@ -57,14 +67,41 @@ class CommandBus:
         args: BaseModel,
         source: str,
         prefix: tuple[str | int, ...] = ("body",),
+        cmd_id: str | None = None,
     ) -> CommandResult:
-        """Run an already-validated command; raise :class:`errors.ApiError` on failure."""
+        """Run an already-validated command; raise :class:`errors.ApiError` on failure. With a
+        ``cmd_id`` seen before: nothing runs, the recorded outcome comes back."""
+        if cmd_id is None:
+            try:
+                result = await commands.execute(self.runner, name, args, prefix)
+            except errors.ApiError as exc:
+                await self._record(name, args, source, ok=False, error=exc.detail)
+                raise
+            await self._record(name, args, source, ok=True, result=result.result)
+            return result
+        table = self.outcomes
+        fsm = commands.COMMANDS[name].fsm_decides
+        entry, new = table.begin(cmd_id, name, args_key(args), fsm)
+        if not new:  # a repeat: the first send's outcome (once it has one)
+            await table.settled(entry, commands.StepTimeout)
+            refusal = table.repeat_error(entry)
+            if refusal is not None:
+                raise refusal
+            return table.stamp(entry, entry.result or CommandResult(command=name), repeated=True)
         try:
-            result = await commands.execute(self.runner, name, args, prefix)
+            result = await commands.execute(self.runner, name, args, prefix, cmd_id=cmd_id)
         except errors.ApiError as exc:
-            await self._record(name, args, source, ok=False, error=exc.detail)
+            table.refused(entry, exc)
+            await self._record(name, args, source, ok=False, error=exc.detail, cmd_id=cmd_id,
+                               outcome=table.record(entry))  # fmt: skip
             raise
-        await self._record(name, args, source, ok=True, result=result.result)
+        frame = self.runner.latest
+        table.ran(entry, result, frame.generation if frame is not None else None)
+        if fsm and not self.runner.status()["paused"]:
+            await table.decision(entry, DECISION_WAIT_S)
+        result = table.stamp(entry, result)
+        await self._record(name, args, source, ok=True, result=result.result, cmd_id=cmd_id,
+                           outcome=table.record(entry))  # fmt: skip
         return result
 
     async def run_raw(
@@ -75,6 +112,7 @@ class CommandBus:
         token: str | None = None,
         prefix: tuple[str | int, ...] = ("args",),
         client: str = auth.DEFAULT_CLIENT,
+        cmd_id: str | None = None,
     ) -> CommandResult:
         """A command by name with unvalidated arguments (WebSocket, 3D view): authorise (the
         token's role: 401/403; an operator command claims the control for ``client``: 409),
@@ -92,7 +130,7 @@ class CommandBus:
             if spec.role == "operator":
                 self.control.claim(client)
         args = commands.parse_args(name, raw_args, prefix=prefix)
-        return await self.run(name, args, source=source, prefix=prefix)
+        return await self.run(name, args, source=source, prefix=prefix, cmd_id=cmd_id)
 
     async def run_ws(
         self,
@@ -101,6 +139,7 @@ class CommandBus:
         token: str | None,
         client: str = auth.DEFAULT_CLIENT,
         peer: str | None = None,
+        cmd_id: str | None = None,
     ) -> tuple[bool, Any]:
         """A WebSocket command: ``(True, result)`` or ``(False, {status, detail})``; rate
         limited per client like REST (reads such as ``get_gains`` are not counted)."""
@@ -108,7 +147,7 @@ class CommandBus:
             spec = commands.COMMANDS.get(name) if isinstance(name, str) else None
             if spec is None or spec.role != "viewer":
                 self.admit(client_key(token, peer))
-            result = await self.run_raw(name, raw_args, "ws", token, ("args",), client)
+            result = await self.run_raw(name, raw_args, "ws", token, ("args",), client, cmd_id)
         except errors.ApiError as exc:
             out: dict[str, Any] = {"status": exc.status, "detail": exc.detail}
             if "Retry-After" in exc.headers:  # 429: when to try again [s]

@@ -8,6 +8,7 @@ what a button press or a push *does* is decided by the Twin.
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
@@ -34,6 +35,10 @@ from server.schemas import (
 from sim.errors import CommandError, ConflictError
 
 T = TypeVar("T")
+
+#: the ``cmd_id`` of the command being executed (``execute`` sets it for its task): a GO/REST
+#: hands it to ``Twin.press``, so that the FSM's decision event carries it
+CURRENT_CMD_ID: contextvars.ContextVar[str | None] = contextvars.ContextVar("cmd_id", default=None)
 
 CommandTimeout = 10.0
 #: a step waits longer: its chunks share the sim thread with every other command and step
@@ -73,6 +78,8 @@ class CommandSpec:
     rest: tuple[str, str]
     role: Role = "operator"
     doc: str = ""
+    #: the twin queues it for the FSM, which decides at the next tick (GO, REST)
+    fsm_decides: bool = False
 
 
 async def _fresh_frame(runner: SimRunner, after_seq: int, timeout: float = 0.1) -> None:
@@ -134,7 +141,8 @@ def _jsonable(value: Any) -> Any:
 
 
 async def _press(runner: SimRunner, button: str, args: ButtonRequest) -> CommandResult:
-    await _twin_call(runner, lambda twin: twin.press(button, source=args.source))
+    cmd_id = CURRENT_CMD_ID.get()
+    await _twin_call(runner, lambda twin: twin.press(button, source=args.source, cmd_id=cmd_id))
     return _result(button.lower(), runner, None, confirmed=f"BUTTON_{button}")
 
 
@@ -239,8 +247,17 @@ async def _reset(runner: SimRunner, args: ResetRequest) -> CommandResult:
 COMMANDS: dict[str, CommandSpec] = {
     c.name: c
     for c in (
-        CommandSpec("go", ButtonRequest, _go, ("POST", "/api/buttons/go"), doc="press GO"),
-        CommandSpec("rest", ButtonRequest, _rest, ("POST", "/api/buttons/rest"), doc="press REST"),
+        CommandSpec(
+            "go", ButtonRequest, _go, ("POST", "/api/buttons/go"), doc="press GO", fsm_decides=True
+        ),
+        CommandSpec(
+            "rest",
+            ButtonRequest,
+            _rest,
+            ("POST", "/api/buttons/rest"),
+            doc="press REST",
+            fsm_decides=True,
+        ),  # fmt: skip
         CommandSpec(
             "place_screw",
             PlaceScrewRequest,
@@ -327,13 +344,20 @@ def parse_args(name: str, raw: Any, prefix: tuple[str | int, ...] = ("body",)) -
 
 
 async def execute(
-    runner: SimRunner, name: str, args: BaseModel, prefix: tuple[str | int, ...] = ("body",)
+    runner: SimRunner,
+    name: str,
+    args: BaseModel,
+    prefix: tuple[str | int, ...] = ("body",),
+    cmd_id: str | None = None,
 ) -> CommandResult:
     """Run a validated command; every failure comes back as :class:`errors.ApiError`."""
     spec = COMMANDS[name]
+    token = CURRENT_CMD_ID.set(cmd_id)
     try:
         return await spec.run(runner, args)
     except errors.ApiError:
         raise
     except Exception as exc:
         raise errors.from_exception(exc, prefix, where=f"command {name!r}") from exc
+    finally:
+        CURRENT_CMD_ID.reset(token)

@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, create_model
 
 from server.commands import COMMANDS
-from server.schemas import CommandResult, ErrorItem, FaultInfo
+from server.schemas import CmdId, CommandResult, ErrorItem, FaultInfo
 
 Pose7 = Annotated[list[float | None], Field(min_length=7, max_length=7)]
 Vec6 = Annotated[list[float | None], Field(min_length=6, max_length=6)]
@@ -43,6 +43,15 @@ class PingMessage(_Msg):
     t: float | None = Field(None, description="the client's clock, echoed [any unit]")
 
 
+CMD_ID_DOC = (
+    "the command's idempotency key (server.outcomes): a repeat is not run again but answered with"
+    " the recorded outcome; the twin's decision event on a GO/REST carries it; a bad one: an ack"
+    " with status 422 on cmd_id"
+)
+#: validates a command message's ``cmd_id`` (the WebSocket handler reads messages field by field)
+CMD_ID_ADAPTER: TypeAdapter[str | None] = TypeAdapter(CmdId | None)
+
+
 def _command_model(name: str) -> type[BaseModel]:
     spec = COMMANDS[name]
     command: Any = Literal["command"]
@@ -53,6 +62,7 @@ def _command_model(name: str) -> type[BaseModel]:
         __doc__=f"Command ``{name}``: {spec.doc} (role {spec.role}).",
         type=(command, ...),
         id=(str | int | None, Field(None, description="echoed in the ack")),
+        cmd_id=(CmdId | None, Field(None, description=CMD_ID_DOC)),
         name=(named, ...),
         args=(spec.args, Field(default_factory=dict, description="the REST body")),
     )
@@ -200,6 +210,7 @@ class AckMessage(_Msg):
 
     type: Literal["ack"]
     id: str | int | None
+    cmd_id: str | None = Field(None, description="the command's cmd_id, echoed")
     ok: bool
     name: Any = Field(description="the command's name as sent")
     result: CommandResult | None = None

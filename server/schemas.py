@@ -44,6 +44,20 @@ HOLE_DOC = "threaded hole index, 0 .. n_holes-1 (GET /api/info)"
 HoleIndex = Annotated[int, Field(ge=0, le=MAX_HOLE), BeforeValidator(_json_int)]
 MIN_SPEED = 0.1
 MAX_SPEED = 100.0
+#: a command's idempotency key (``server.outcomes``): 1-64 of letters, digits and ``._:-``
+CMD_ID_MAX = 64
+CMD_ID_PATTERN = r"^[A-Za-z0-9._:-]+$"
+CmdId = Annotated[
+    str,
+    Field(
+        min_length=1,
+        max_length=CMD_ID_MAX,
+        pattern=CMD_ID_PATTERN,
+        description="the client's id of this command (idempotency key): a repeat with the same"
+        " id is not run again but answered with the recorded outcome (GET /api/commands/{id})",
+        examples=["tab-3f2a-17"],
+    ),
+]
 
 
 class _Strict(BaseModel):
@@ -184,8 +198,15 @@ class WsCommand(BaseModel):
 # ---------------------------------------------------------------------------- responses
 
 
+OutcomeStatus = Literal["pending", "queued", "accepted", "refused", "ignored", "error"]
+
+
 class CommandResult(BaseModel):
-    """What a command did. ``confirmed`` echoes the paper GUI's "BUTTON_GO"/"BUTTON_REST"."""
+    """What a command did. ``confirmed`` echoes the paper GUI's "BUTTON_GO"/"BUTTON_REST".
+
+    With a ``cmd_id``: ``outcome`` ``accepted``, ``ignored`` (GO/REST the FSM ignored, with its
+    ``reason`` and the ``event_seq`` of its ``ignored`` event) or ``queued`` (paused: the FSM
+    decides at the next tick); ``repeated``: the id was seen before, nothing ran again."""
 
     ok: bool = True
     command: str
@@ -193,6 +214,11 @@ class CommandResult(BaseModel):
     confirmed: str | None = None
     fsm_state: str | None = None
     sim_time_s: float | None = None
+    cmd_id: str | None = None
+    outcome: OutcomeStatus | None = None
+    reason: str | None = Field(None, description="why the FSM ignored it (outcome ignored)")
+    event_seq: int | None = Field(None, description="seq of the twin event that decided it")
+    repeated: bool = False
 
 
 class RunnerStatus(BaseModel):

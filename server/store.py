@@ -296,6 +296,16 @@ class RunStore:
         with self._connect() as con:
             return con.execute("SELECT 1 FROM runs WHERE id = ?", (run_id,)).fetchone() is not None
 
+    def recent_commands(self, limit: int = 256, scan: int = 5000) -> list[dict[str, Any]]:
+        """The last ``limit`` command records sent with a ``cmd_id`` (of the last ``scan``
+        command events), oldest first: what ``server.outcomes`` seeds its table with."""
+        with self._connect() as con:
+            rows = con.execute(
+                "SELECT data FROM events WHERE kind = 'command' ORDER BY id DESC LIMIT ?", (scan,)
+            ).fetchall()
+        out = [d for d in (json.loads(r[0] or "{}") for r in rows) if "cmd_id" in d]
+        return out[:limit][::-1]
+
     def events(self, run_id: int, after_id: int = 0, limit: int = 1000) -> list[dict[str, Any]]:
         with self._connect() as con:
             rows = con.execute(

@@ -23,7 +23,8 @@ unknown token: accepted only to be closed at once with 1008 and the reason); eac
 checked against its role (a viewer's command → an ack with ``status`` 403) and the control
 owner (409); ``?client=`` names the caller for the control owner.
 
-Client → server: ``{type: "command", id, name, args}`` with the REST commands' names and
+Client → server: ``{type: "command", id, cmd_id, name, args}`` (``cmd_id``: the idempotency key
+of :mod:`server.outcomes`, optional, echoed in the ack) with the REST commands' names and
 bodies (``go``, ``rest``, ``place_screw``, ``push``, ``couple``, ``estop``, ``recover``,
 ``set_gains``, ``pause``, ``resume``, ``step``, ``speed``, ``reset``, ...), and ``ping``.
 
@@ -44,9 +45,11 @@ import time
 from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from pydantic import ValidationError
 
-from server import auth
+from server import auth, errors
 from server.errors import ApiError
+from server.protocol import CMD_ID_ADAPTER
 from server.runner import Frame, SimRunner
 
 router = APIRouter()
@@ -235,11 +238,17 @@ async def _handle_message(
     if kind != "command":
         client.offer(dumps({"type": "error", "error": f"unknown message type {kind!r}"}))
         return
-    cmd_id = msg.get("id")
+    ack: dict[str, Any] = {"type": "ack", "id": msg.get("id"), "ok": False, "name": msg.get("name")}
+    try:
+        cmd_id = CMD_ID_ADAPTER.validate_python(msg.get("cmd_id"))
+    except ValidationError as exc:  # never run: a 422 on cmd_id
+        ack["error"] = {"status": 422, "detail": errors.from_validation(exc, ("cmd_id",)).detail}
+        client.offer(dumps(ack))
+        return
     bus = client.ws.app.state.bus
     peer = client.ws.client.host if client.ws.client is not None else None
-    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token, who, peer)
-    ack: dict[str, Any] = {"type": "ack", "id": cmd_id, "ok": ok, "name": msg.get("name")}
+    ok, payload = await bus.run_ws(msg.get("name"), msg.get("args"), token, who, peer, cmd_id)
+    ack.update(ok=ok, cmd_id=cmd_id)
     ack["result" if ok else "error"] = payload
     client.offer(dumps(ack))
 

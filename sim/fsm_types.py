@@ -42,10 +42,12 @@ SOURCES = ("vision", "gui", "api")
 
 @dataclass(frozen=True, slots=True)
 class ButtonPressed:
-    """BUTTON_GO / BUTTON_REST from the vision virtual buttons, the GUI or the API (all alike)."""
+    """BUTTON_GO / BUTTON_REST from the vision virtual buttons, the GUI or the API (all alike);
+    ``cmd_id``: the host's id of the command that pressed it (its decision event carries it)."""
 
     button: Button
     source: str = "api"
+    cmd_id: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "button", Button(self.button))

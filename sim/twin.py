@@ -84,7 +84,9 @@ class Twin(TwinCore):
             return  # already stopped: the first cause stays
         self._trip(Reflex("estop", f"emergency stop ({source})", self.world.t))
 
-    def press(self, button: str, source: str = "api") -> None:
+    def press(self, button: str, source: str = "api", cmd_id: str | None = None) -> None:
+        """Queue a GO/REST press for the FSM (decided at the next tick: an ``fsm`` event if it
+        acts, an ``ignored`` one with its cause if not; both carry ``cmd_id`` when given)."""
         b = button.upper()
         if b not in ("GO", "REST"):
             raise CommandError(f"button must be GO or REST, got {button!r}", "button")
@@ -93,7 +95,7 @@ class Twin(TwinCore):
         self._refuse_if_latched()
         if b == "REST" and self.fsm.at_rest and not self._near_rest():
             self._pending.append(LeftRest())  # hand-guided away: REST must plan home
-        self._pending.append(ButtonPressed(Button(b), source))
+        self._pending.append(ButtonPressed(Button(b), source, cmd_id))
 
     def _near_rest(self) -> bool:
         X = self.world.pose(self.world.site_C)

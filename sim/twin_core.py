@@ -43,6 +43,7 @@ from sim.control.state import Pose
 from sim.control.tool import ToolParams
 from sim.errors import CommandError, ConflictError
 from sim.fsm import (
+    ButtonPressed,
     DriveFailed,
     Event,
     Fault,
@@ -181,14 +182,17 @@ class TwinCore:
 
     def _fsm(self, ev: Event) -> None:
         rec = self.fsm.handle(ev, self.world.t)
+        cmd_id = ev.cmd_id if isinstance(ev, ButtonPressed) else None  # the host's command
+        link = {"cmd_id": cmd_id} if cmd_id is not None else {}
         if rec.changed:
             self._event(
                 "fsm",
                 f"{rec.from_state}/{rec.from_phase} → {rec.to_state}/{rec.to_phase}: {rec.cause}",
-                {"state": str(rec.to_state), "screw": rec.screw_id},
+                {"state": str(rec.to_state), "screw": rec.screw_id, **link},
             )
         elif not rec.accepted:
-            self._event("ignored", f"{type(ev).__name__} ignored: {rec.cause}")
+            data = {**link, "cause": rec.cause} if link else None
+            self._event("ignored", f"{type(ev).__name__} ignored: {rec.cause}", data)
         if rec.request is not None:
             self._start_plan(rec.request)
         out = self.fsm_out = self.fsm.outputs  # cached: the FSM changes only on events

@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Body, Depends
 
-from server.api.deps import command_rate_limit, get_bus
+from server.api.deps import Commands, command_rate_limit, get_bus, get_commands
 from server.api.responses import COMMAND, READ
 from server.auth import authorise
 from server.bus import CommandBus
@@ -35,7 +35,7 @@ async def patch_gains(
         min_length=1,
         examples=[{"K_f": {"z": 0.003}}, {"impedance": {"K_trans": 800}}, {"kf_z": 0.002}],
     ),
-    bus: CommandBus = Depends(get_bus),
+    bus: Commands = Depends(get_commands),
 ) -> CommandResult:
     """Change some gains; the body holds only the fields to change. ``result`` is the twin's
     answer (the gains now in force)."""

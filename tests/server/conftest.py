@@ -225,7 +225,7 @@ class FakeTwin:
             {"seq": len(self.events), "t": self.ticks * self.dt, "kind": kind, **data}
         )
 
-    def press(self, button: str, source: str = "api") -> str:
+    def press(self, button: str, source: str = "api", cmd_id: str | None = None) -> str:
         if button not in {"GO", "REST"}:
             raise CommandError(f"unknown button {button!r}")
         self.fsm_state = "S1" if button == "GO" else "S3"

@@ -25,10 +25,10 @@ from tests.server.conftest import OP_HEADERS, FakeTwin, LiveServer, make_setting
 class BuggyTwin(FakeTwin):
     """Raises what a bug raises (TypeError, KeyError) and the twin's two refusals."""
 
-    def press(self, button: str, source: str = "api") -> str:
+    def press(self, button: str, source: str = "api", cmd_id: str | None = None) -> str:
         if button == "REST":
             raise TypeError("unsupported operand type(s) for +: 'NoneType' and 'int'")
-        return super().press(button, source)
+        return super().press(button, source, cmd_id)
 
     def place_screw(self, hole: int | None = None, xy: Any = None) -> int:
         if hole == 3:

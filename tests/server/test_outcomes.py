@@ -1,0 +1,138 @@
+"""Command outcomes by ``cmd_id`` (server.outcomes), over real HTTP and WebSocket on the real
+Twin: a repeat is not run twice, the outcome can be asked, a GO the FSM ignores is linked to its
+``ignored`` event by the ``cmd_id``, a bad ``cmd_id`` is a 422, and a restarted server still
+knows what the previous one did (from the run store)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from tests.server.conftest import OP_HEADERS, OPERATOR_TOKEN, make_settings, real_twin_factory
+
+CLIENT = "outcomes"
+HEADERS = {**OP_HEADERS, "X-Cotwin-Client": CLIENT}
+WS = f"/ws?token={OPERATOR_TOKEN}&client={CLIENT}"
+
+
+def _rest(client: TestClient, path: str, body: Any, cmd_id: str | None) -> Any:
+    headers = {**HEADERS, **({"X-Cotwin-Cmd-Id": cmd_id} if cmd_id is not None else {})}
+    return client.post(path, headers=headers, json=body)
+
+
+def _ws(ws: Any, name: str, args: dict[str, Any], cmd_id: Any, n: int) -> dict[str, Any]:
+    """Send one command; return its ack (the events seen meanwhile in ``ws.seen``)."""
+    ws.send_text(json.dumps({"type": "command", "id": n, "cmd_id": cmd_id, "name": name,
+                             "args": args}))  # fmt: skip
+    while True:
+        msg = json.loads(ws.receive_text())
+        if msg["type"] == "event":
+            ws.seen.append(msg["event"])
+        if msg["type"] == "ack" and msg["id"] == n:
+            out: dict[str, Any] = msg
+            return out
+
+
+def _placements(client: TestClient) -> int:
+    app: Any = client.app
+    return int(app.state.runner.call_sync(lambda tw: len(tw.operator.queue)))
+
+
+def test_a_repeated_cmd_id_is_not_run_twice(client: TestClient) -> None:
+    first = _rest(client, "/api/screws", {"hole": 1}, "place-1-a")
+    assert first.status_code == 200, first.text
+    assert first.json()["cmd_id"] == "place-1-a" and first.json()["outcome"] == "accepted"
+    assert not first.json()["repeated"]
+    queued = _placements(client)
+    # the same id again, over REST then over the socket: the recorded answer, nothing re-run
+    # (run again, a second screw in hole 1 would be a 409)
+    again = _rest(client, "/api/screws", {"hole": 1}, "place-1-a")
+    assert again.status_code == 200 and again.json()["repeated"]
+    assert again.json()["result"] == first.json()["result"]
+    with client.websocket_connect(WS) as ws:
+        ws.seen = []
+        ack = _ws(ws, "place_screw", {"hole": 1}, "place-1-a", 1)
+    assert ack["ok"] and ack["cmd_id"] == "place-1-a" and ack["result"]["repeated"]
+    assert _placements(client) == queued
+    # without a cmd_id it runs, and the twin refuses the second screw
+    assert _rest(client, "/api/screws", {"hole": 1}, None).status_code == 409
+    # the same id for another command: refused, nothing run
+    other = _rest(client, "/api/screws", {"hole": 2}, "place-1-a")
+    assert other.status_code == 409 and other.json()["detail"][0]["loc"] == ["cmd_id"]
+    assert _placements(client) == queued
+
+
+def test_the_outcome_can_be_asked(client: TestClient) -> None:
+    assert _rest(client, "/api/screws", {"hole": 5}, "ask-5").status_code == 200
+    r = client.get("/api/commands/ask-5", headers=HEADERS)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["command"] == "place_screw" and body["status"] == "accepted"
+    assert body["result"]["result"] == 5 and not body["previous_server"]
+    # a refusal is an outcome too, and its repeat is the same refusal
+    refused = _rest(client, "/api/recover", None, "recover-none")
+    assert refused.status_code == 409
+    assert _rest(client, "/api/recover", None, "recover-none").json() == refused.json()
+    out = client.get("/api/commands/recover-none", headers=HEADERS).json()
+    assert out["status"] == "refused" and out["http_status"] == 409
+    assert out["detail"] == refused.json()["detail"]
+    missing = client.get("/api/commands/never-sent", headers=HEADERS)
+    assert missing.status_code == 404 and missing.json()["detail"][0]["loc"] == ["cmd_id"]
+    assert client.get("/api/commands/ask-5", headers={"Authorization": ""}).status_code == 401
+
+
+def test_an_ignored_go_is_linked_by_its_cmd_id(client: TestClient) -> None:
+    assert client.post("/api/sim/reset", headers=HEADERS, json={}).status_code == 200
+    with client.websocket_connect(WS) as ws:
+        ws.seen = []
+        ack = _ws(ws, "go", {"source": "gui"}, "go-nothing-1", 2)
+        res = ack["result"]
+        assert ack["ok"] and res["outcome"] == "ignored", ack
+        assert "no screw detected" in res["reason"]
+        # the twin's own `ignored` event names the command it is about
+        for _ in range(500):
+            if any(e.get("cmd_id") == "go-nothing-1" for e in ws.seen):
+                break
+            ws.seen.append(json.loads(ws.receive_text()).get("event") or {})
+    [ev] = [e for e in ws.seen if e.get("cmd_id") == "go-nothing-1"]
+    assert ev["kind"] == "ignored" and ev["seq"] == res["event_seq"]
+    assert "no screw detected" in ev["cause"]
+    out = client.get("/api/commands/go-nothing-1", headers=HEADERS).json()
+    assert out["status"] == "ignored" and out["event_seq"] == ev["seq"]
+    # another GO's ignored event is not this one's
+    other = _rest(client, "/api/buttons/go", {"source": "api"}, "go-nothing-2").json()
+    assert other["outcome"] == "ignored" and other["event_seq"] != res["event_seq"]
+
+
+def test_a_bad_cmd_id_is_a_422_and_runs_nothing(client: TestClient) -> None:
+    for bad in ("has space", "x" * 65, "", "a/b"):
+        r = _rest(client, "/api/estop", {"source": "api"}, bad)
+        assert r.status_code == 422, (bad, r.text)
+        assert r.json()["detail"][0]["loc"] == ["header", "X-Cotwin-Cmd-Id"]
+    with client.websocket_connect(WS) as ws:
+        ws.seen = []
+        for n, bad in enumerate((12, "x" * 65, "a/b", ["x"]), start=10):
+            ack = _ws(ws, "estop", {}, bad, n)
+            assert not ack["ok"] and ack["error"]["status"] == 422, ack
+            assert ack["error"]["detail"][0]["loc"][0] == "cmd_id"
+    assert client.get("/api/commands/a%20b", headers=HEADERS).status_code == 422
+    assert client.get("/api/health").json()["fault"] is None  # no estop ran
+
+
+def test_a_restarted_server_knows_the_previous_ones_outcomes(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path)
+    with TestClient(create_app(settings, twin_factory=real_twin_factory())) as c:
+        r = _rest(c, "/api/estop", {"source": "api"}, "stop-before-restart")
+        assert r.status_code == 200 and r.json()["outcome"] == "accepted"
+    settings = make_settings(tmp_path)  # the same run store, new ports
+    with TestClient(create_app(settings, twin_factory=real_twin_factory())) as c:
+        out = c.get("/api/commands/stop-before-restart", headers=HEADERS).json()
+        assert out["status"] == "accepted" and out["command"] == "estop"
+        assert out["previous_server"]
+        again = _rest(c, "/api/estop", {"source": "api"}, "stop-before-restart")
+        assert again.status_code == 200 and again.json()["repeated"]
+        assert c.get("/api/health").json()["fault"] is None  # the new twin was not stopped
