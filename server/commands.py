@@ -257,7 +257,7 @@ COMMANDS: dict[str, CommandSpec] = {
             ("POST", "/api/buttons/rest"),
             doc="press REST",
             fsm_decides=True,
-        ),  # fmt: skip
+        ),
         CommandSpec(
             "place_screw",
             PlaceScrewRequest,
