@@ -44,6 +44,12 @@ export function api(path, options = {}) {
   return fetch(path, { ...options, headers: { ...authHeaders(), ...(options.headers || {}) } });
 }
 
+// What became of the command sent with `cmdId` (server.outcomes): 200 with its outcome, 404
+// when the server has no record of it (it never arrived).
+export function askOutcome(cmdId) {
+  return api(`/api/commands/${encodeURIComponent(cmdId)}`);
+}
+
 // The 3D view's page and its WebSocket (viser drops the query) carry the token as a cookie.
 export function setViewerCookies(path = "/viewer") {
   const opts = `; path=${path}; SameSite=Strict`;

@@ -3,14 +3,19 @@
 //
 // Messages in: {type: "hello" | "telemetry" | "event" | "ack" | "pong" | "error" | "run", ...}
 // (the types in ./protocol.js SERVER_MESSAGES).
-// Commands out: {type: "command", id, name, args} -> the server answers {type: "ack", id, ok,
-// result | error}; command() returns a Promise of that ack.
+// Commands out: {type: "command", id, cmd_id, name, args} -> the server answers {type: "ack",
+// id, cmd_id, ok, result | error}; command() returns a Promise of that ack. Every command has a
+// cmd_id (this tab's id + a counter; REST: the X-Cotwin-Cmd-Id header), the server's
+// idempotency key (server.outcomes): a command in flight when the socket drops is not given up:
+// once the socket is open again the page asks GET /api/commands/{cmd_id}; known, its recorded
+// outcome is the answer (`recovered`); unknown (it never arrived), it is sent once more with the
+// same cmd_id (the server runs it at most once); unknown again: "not sent".
 //
 // Access: the socket carries ?token= and ?client= (./access.js); a refusal (close code 1008,
 // no or a wrong token) stops the reconnecting and calls onAuthFailed(reason), as does a 401
 // on the REST fallback.
 
-import { authHeaders, clientId, token } from "./access.js";
+import { askOutcome, authHeaders, clientId, token } from "./access.js";
 import { COMMANDS } from "./protocol.js";
 
 // The REST route of each command, from the generated protocol table (./protocol.js, built from
@@ -18,6 +23,24 @@ import { COMMANDS } from "./protocol.js";
 const REST_ROUTES = Object.fromEntries(
   Object.entries(COMMANDS).map(([name, c]) => [name, [c.method, c.path]]),
 );
+const ANSWER_MS = 10000; // an open socket that does not answer a command in this long
+const ORPHAN_MS = 180000; // a command in flight when the socket dropped waits this long for it
+
+// The ack of a command, rebuilt from its recorded outcome (GET /api/commands/{cmd_id}).
+export function ackFromOutcome(out) {
+  const common = { type: "ack", cmd_id: out.cmd_id, name: out.command, recovered: true };
+  if (out.status === "refused" || out.status === "error") {
+    return { ...common, ok: false, error: { status: out.http_status, detail: out.detail ?? [] } };
+  }
+  const result = {
+    ...(out.result ?? { command: out.command }),
+    cmd_id: out.cmd_id,
+    outcome: out.status,
+    reason: out.reason,
+    event_seq: out.event_seq,
+  };
+  return { ...common, ok: true, result, previousServer: Boolean(out.previous_server) };
+}
 
 export class Connection {
   constructor({ onTelemetry, onEvent, onStatus, onHello, onAuthFailed }) {
@@ -28,7 +51,9 @@ export class Connection {
     this.onHello = onHello;
     this.ws = null;
     this.nextId = 1;
-    this.pending = new Map();
+    this.pending = new Map(); // ws message id -> the command awaiting its ack
+    this.orphans = []; // commands in flight when the socket dropped
+    this.cmdPrefix = `${clientId()}-${Date.now().toString(36)}`.slice(0, 48);
     this.backoffMs = 250;
     this.status = "connecting";
     this.lastMessageAt = 0;
@@ -44,8 +69,9 @@ export class Connection {
       const busy = now - this.lastCheck > 1500;
       this.lastCheck = now;
       // No telemetry for 4 s on an "open" socket: treat it as dead and reconnect.
-      if (!busy && this.status === "open" && now - this.lastMessageAt > 4000) {
-        this.ws?.close();
+      if (!busy && this.status === "open" && now - this.lastMessageAt > 4000 && this.ws) {
+        // (a frozen server never completes the close handshake: drop the socket now)
+        this.drop(this.ws, 1006);
       }
     }, 1000);
   }
@@ -80,22 +106,29 @@ export class Connection {
       this.backoffMs = 250;
       this.lastMessageAt = performance.now();
       this.setStatus("open");
+      this.settleOrphans();
     };
     ws.onmessage = (ev) => this.handle(ev.data);
-    ws.onclose = (ev) => {
-      if (this.ws !== ws) return;
-      this.ws = null;
-      for (const [, p] of this.pending) p.reject(new Error("connection lost"));
-      this.pending.clear();
-      if (ev.code === 1008) {
-        this.setStatus("unauthorised");
-        this.onAuthFailed?.(ev.reason || "the server refused the token");
-        return;
-      }
-      this.setStatus("reconnecting");
-      this.scheduleReconnect();
-    };
+    ws.onclose = (ev) => this.drop(ws, ev.code, ev.reason);
     ws.onerror = () => ws.close();
+  }
+
+  // The socket `ws` is gone (closed, or silent for too long): its commands in flight wait for
+  // the next open to learn their outcome; reconnect (unless the token was refused).
+  drop(ws, code, reason) {
+    if (this.ws !== ws) return;
+    this.ws = null;
+    ws.onmessage = null;
+    if (ws.readyState === WebSocket.OPEN || ws.readyState === WebSocket.CONNECTING) ws.close();
+    for (const [, p] of this.pending) this.orphan(p);
+    this.pending.clear();
+    if (code === 1008) {
+      this.setStatus("unauthorised");
+      this.onAuthFailed?.(reason || "the server refused the token");
+      return;
+    }
+    this.setStatus("reconnecting");
+    this.scheduleReconnect();
   }
 
   scheduleReconnect() {
@@ -127,6 +160,7 @@ export class Connection {
         const p = this.pending.get(msg.id);
         if (p) {
           this.pending.delete(msg.id);
+          clearTimeout(p.timer);
           p.resolve(msg);
         }
         break;
@@ -136,28 +170,78 @@ export class Connection {
     }
   }
 
-  // Send a command; resolves with {ok, result | error}. Falls back to REST when offline.
-  command(name, args = {}) {
-    if (this.ws && this.ws.readyState === WebSocket.OPEN) {
-      const id = this.nextId++;
-      return new Promise((resolve, reject) => {
-        this.pending.set(id, { resolve, reject });
-        this.ws.send(JSON.stringify({ type: "command", id, name, args }));
-        setTimeout(() => {
-          if (this.pending.delete(id)) reject(new Error("no answer"));
-        }, 10000);
-      });
-    }
-    return this.rest(name, args);
+  newCmdId() {
+    return `${this.cmdPrefix}-${this.nextId++}`;
   }
 
-  async rest(name, args) {
+  // Send a command; resolves with {ok, result | error}. Falls back to REST when offline.
+  // `onSent(cmd_id)` is called at once; `onLost()` if the socket drops before the answer (the
+  // outcome is asked later).
+  command(name, args = {}, { onLost, onSent } = {}) {
+    const cmdId = this.newCmdId();
+    onSent?.(cmdId);
+    if (this.ws && this.ws.readyState === WebSocket.OPEN) {
+      return new Promise((resolve, reject) => {
+        this.send({ name, args, cmdId, resolve, reject, onLost, retried: false });
+      });
+    }
+    return this.rest(name, args, cmdId);
+  }
+
+  send(cmd) {
+    const id = this.nextId++;
+    this.pending.set(id, cmd);
+    cmd.timer = setTimeout(() => {
+      if (this.pending.delete(id)) cmd.reject(new Error("no answer"));
+    }, ANSWER_MS);
+    this.ws.send(JSON.stringify({ type: "command", id, cmd_id: cmd.cmdId, name: cmd.name, args: cmd.args }));
+  }
+
+  orphan(cmd) {
+    clearTimeout(cmd.timer);
+    cmd.timer = setTimeout(() => {
+      this.orphans = this.orphans.filter((c) => c !== cmd);
+      cmd.reject(new Error("outcome unknown"));
+    }, ORPHAN_MS);
+    this.orphans.push(cmd);
+    cmd.onLost?.();
+  }
+
+  // The socket is open again: what became of each command that was in flight?
+  async settleOrphans() {
+    const orphans = this.orphans;
+    this.orphans = [];
+    for (const cmd of orphans) {
+      clearTimeout(cmd.timer);
+      const res = await askOutcome(cmd.cmdId).catch(() => null);
+      if (res?.ok) {
+        const out = await res.json().catch(() => null);
+        if (out) {
+          cmd.resolve(ackFromOutcome(out));
+          continue;
+        }
+      }
+      const open = this.ws && this.ws.readyState === WebSocket.OPEN;
+      if (res?.status === 404 && !cmd.retried && open) {
+        cmd.retried = true; // it never arrived: once more, with the same cmd_id
+        const inner = cmd.resolve;
+        cmd.resolve = (ack) => inner({ ...ack, retried: true });
+        this.send(cmd);
+      } else if (res?.status === 404) {
+        cmd.reject(new Error("not sent"));
+      } else {
+        this.orphan(cmd); // the server is not answering yet: ask again at the next open
+      }
+    }
+  }
+
+  async rest(name, args, cmdId = this.newCmdId()) {
     const route = REST_ROUTES[name];
     if (!route) return { ok: false, error: { detail: [{ msg: `unknown command ${name}` }] } };
     const [method, path] = route;
     const res = await fetch(path, {
       method,
-      headers: { "Content-Type": "application/json", ...authHeaders() },
+      headers: { "Content-Type": "application/json", "X-Cotwin-Cmd-Id": cmdId, ...authHeaders() },
       body: method === "GET" ? undefined : JSON.stringify(args),
     });
     const body = await res.json().catch(() => ({}));

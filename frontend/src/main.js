@@ -106,7 +106,6 @@ function onTelemetry(msg) {
   window.__cotwin = { last: msg, count: (window.__cotwin?.count ?? 0) + 1 };
   onGeneration(msg.generation);
   link.telemetry(msg);
-  feedback.noteTelemetry(msg.sim_time_s);
   if (msg.control !== undefined) showControl(msg.control);
   panels.render(msg);
   renderRobotState(msg);
@@ -184,6 +183,7 @@ const feedback = new Feedback(conn);
 const link = new LinkStatus($("[data-testid=connection]"), $("[data-testid=link-stats]"), conn);
 conn.connect();
 window.__cotwinConn = conn;
+window.__cotwinCharts = charts; // the e2e tests read the zoom (uPlot scales)
 
 function press(name, btn, args = { source: "gui" }) {
   btn.classList.add("flash");

@@ -1,5 +1,6 @@
 """The operator page in a real browser against a real server: live state, GO → S1, REST → S3,
-the force chart, the hand-guiding pad and the embedded 3D view (screenshots in artifacts/).
+the force chart (and its freeze and drag-to-zoom), the event log's severity filter, the
+hand-guiding pad and the embedded 3D view (screenshots in artifacts/).
 
 No test asserts how fast anything happened (a loaded machine with software WebGL stretches
 everything): each condition is polled with a generous deadline (``WAIT_S``), and the telemetry
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from playwright.sync_api import expect
 
 pytestmark = [pytest.mark.e2e]
 
@@ -72,6 +74,63 @@ def test_force_chart_updates(page: Any) -> None:
     _until(lambda: page.evaluate("window.__cotwin.chartPoints") > n0 + 45, WAIT_S, "chart points")
     _until(lambda: page.evaluate("window.__cotwin.chartRedraws") > r0, WAIT_S, "a chart redraw")
     assert page.locator("[data-testid=chart-force] canvas").count() >= 1
+
+
+_X_RANGE = (
+    "(() => { const s = window.__cotwinCharts.plots[0].plot.scales.x; return [s.min, s.max]; })()"
+)
+
+
+def test_chart_freeze_then_drag_zooms_and_double_click_unzooms(page: Any) -> None:
+    freeze = page.locator("[data-testid=chart-freeze]")
+    freeze.check()
+    try:
+        r0 = page.evaluate("window.__cotwin.chartRedraws")
+        n0 = page.evaluate("window.__cotwin.chartPoints")
+        _until(lambda: page.evaluate("window.__cotwin.chartPoints") > n0 + 30, WAIT_S, "data")
+        assert page.evaluate("window.__cotwin.chartRedraws") == r0  # frozen: data, no redraw
+        lo, hi = page.evaluate(_X_RANGE)
+        assert hi > lo
+        box = page.locator("[data-testid=chart-force] .u-over").bounding_box()
+        y = box["y"] + box["height"] / 2
+        page.mouse.move(box["x"] + 0.3 * box["width"], y)
+        page.mouse.down()
+        page.mouse.move(box["x"] + 0.6 * box["width"], y, steps=5)
+        page.mouse.up()
+        zlo, zhi = page.evaluate(_X_RANGE)
+        assert lo < zlo < zhi < hi and zhi - zlo < 0.5 * (hi - lo), ((lo, hi), (zlo, zhi))
+        page.mouse.dblclick(box["x"] + 0.5 * box["width"], y)
+        _until(lambda: page.evaluate(_X_RANGE)[1] - page.evaluate(_X_RANGE)[0] > 0.9 * (hi - lo),
+               WAIT_S, "the zoom undone")  # fmt: skip
+    finally:
+        freeze.uncheck()
+    _until(lambda: page.evaluate("window.__cotwin.chartRedraws") > r0, WAIT_S, "redraws again")
+
+
+def test_event_log_severity_filter(page: Any, cotwin_server: Any) -> None:
+    log = page.locator("[data-testid=event-log]")
+    cmd = {"X-Cotwin-Cmd-Id": f"e2e-log-filter-{time.time_ns()}"}
+    r = cotwin_server.api.post("/api/buttons/go", json={"source": "api"}, headers=cmd)  # warn
+    assert r.status_code == 200 and r.json()["outcome"] == "ignored", r.text
+    warn = log.locator("li[data-severity=warn]").first
+    info = log.locator("li[data-severity=info]").first
+    expect(warn).to_be_visible(timeout=WAIT_S * 1e3)
+    expect(info).to_be_visible()
+    sel = page.locator("[data-testid=event-filter]")
+    try:
+        sel.select_option("warn")
+        expect(info).to_be_hidden()
+        expect(warn).to_be_visible()
+        sel.select_option("error")
+        expect(warn).to_be_hidden()
+        assert (
+            log.locator("li[data-severity=info]:visible, li[data-severity=warn]:visible").count()
+            == 0
+        )
+    finally:
+        sel.select_option("info")
+    expect(info).to_be_visible()
+    expect(warn).to_be_visible()
 
 
 def test_reconnects_by_itself(page: Any) -> None:

@@ -2,13 +2,17 @@
 comes) and the page says "stale"; then it is stopped and started again on the same port.
 While it is down the page says so (the pill leaves "live": disconnected, and the robot's
 state is not taken as current), a GO pressed meanwhile is reported as not sent (the REST
-fallback cannot reach the server either; the protocol has no idempotency key, so nothing is
-retried); once the server is back the page is live again by itself. Screenshots:
-artifacts/e2e_reconnect_down.png, artifacts/e2e_reconnect_back.png."""
+fallback cannot reach the server either); once the server is back the page is live again by
+itself. A GO sent to a frozen server that is then stopped shows, once the server is back, its
+real outcome, linked by its cmd_id (server.outcomes): recorded by the old server (from the run
+store), or, if it never arrived, its one retry's. Screenshots: artifacts/e2e_reconnect_down.png,
+artifacts/e2e_reconnect_back.png, artifacts/e2e_reconnect_outcome.png (never arrived: sent once
+more) and artifacts/e2e_reconnect_recorded_outcome.png (ran, its answer lost: asked back)."""
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -124,5 +128,96 @@ def test_server_restart_shows_down_then_recovers(
         state = httpx.get(f"{server.url}/api/state", headers=OP_HEADERS, timeout=10).json()
         assert state["fsm_state"] == "IDLE"  # the GO pressed while down never ran
         page.screenshot(path=str(artifacts / "e2e_reconnect_back.png"))
+    finally:
+        page.close()
+
+
+def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    page = browser_context.new_page()
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        pill = _tid(page, "connection")
+        expect(pill).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        fb = _tid(page, "button-confirm")
+        assert server.proc is not None
+        server.proc.send_signal(signal.SIGSTOP)  # the GO reaches a server that cannot answer
+        try:
+            _tid(page, "btn-go").click()
+            expect(fb).to_have_attribute("data-outcome", "pending", timeout=MS)
+            # the silent socket is dropped: the GO is in flight, its outcome not known yet
+            expect(fb).to_contain_text("connection lost", timeout=MS)
+        finally:
+            server.proc.send_signal(signal.SIGCONT)
+        server.stop()
+        cmd_id = fb.get_attribute("data-cmd-id")
+        assert cmd_id
+        server.start()
+        expect(pill).to_have_text("live", timeout=MS)
+        # no screw was ever detected: the FSM ignored that GO, wherever it ran (at most once)
+        expect(fb).to_have_attribute("data-outcome", "refused", timeout=MS)
+        expect(fb).to_contain_text("no screw detected")
+        expect(fb).to_contain_text("after reconnecting")
+        retried = "sent again" in fb.inner_text()
+        page.screenshot(path=str(artifacts / "e2e_reconnect_outcome.png"))
+        r = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+        assert r.status_code == 200, r.text
+        out = r.json()
+        assert out["command"] == "go" and out["status"] == "ignored"
+        assert "no screw detected" in out["reason"]
+        # the page said which: the old server's record (asked back), or its one retry
+        assert out["previous_server"] is not retried
+    finally:
+        page.close()
+
+
+def test_a_command_run_before_a_stop_whose_answer_was_lost(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    """The other path: the GO reached the server and ran, its ack was lost (dropped on the
+    way, Playwright's WebSocket route), then the server stopped: once it is back, the page
+    asks, and shows what the old server recorded (from the run store), without running it
+    again."""
+    page = browser_context.new_page()
+    lose_acks = {"on": False}
+
+    def route(ws: Any) -> None:
+        upstream = ws.connect_to_server()
+        ws.on_message(lambda m: upstream.send(m))
+        upstream.on_message(
+            lambda m: None if lose_acks["on"] and '"type":"ack"' in str(m) else ws.send(m)
+        )
+
+    page.route_web_socket(re.compile(r"/ws\?"), route)
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        fb = _tid(page, "button-confirm")
+        lose_acks["on"] = True
+        _tid(page, "btn-go").click()
+        expect(fb).to_have_attribute("data-cmd-id", re.compile(r".+"), timeout=MS)
+        cmd_id = fb.get_attribute("data-cmd-id")
+        end = time.monotonic() + MS / 1e3
+        while time.monotonic() < end:  # the server ran it (and recorded it)
+            r = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+            if r.status_code == 200 and r.json()["status"] == "ignored":
+                break
+            page.wait_for_timeout(200)  # (a sync Playwright call: the routed socket flows)
+        expect(fb).to_have_attribute("data-outcome", "pending")  # the page does not know yet
+        server.stop()
+        lose_acks["on"] = False
+        expect(fb).to_contain_text("connection lost", timeout=MS)
+        server.start()
+        expect(fb).to_have_attribute("data-outcome", "refused", timeout=MS)
+        expect(fb).to_contain_text("no screw detected")
+        expect(fb).to_contain_text("(after reconnecting)")
+        assert "sent again" not in fb.inner_text()
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        page.screenshot(path=str(artifacts / "e2e_reconnect_recorded_outcome.png"))
+        out = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+        assert out.json()["previous_server"] and out.json()["status"] == "ignored"
     finally:
         page.close()
