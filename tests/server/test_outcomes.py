@@ -6,6 +6,7 @@ knows what the previous one did (from the run store)."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -136,3 +137,21 @@ def test_a_restarted_server_knows_the_previous_ones_outcomes(tmp_path: Path) -> 
         again = _rest(c, "/api/estop", {"source": "api"}, "stop-before-restart")
         assert again.status_code == 200 and again.json()["repeated"]
         assert c.get("/api/health").json()["fault"] is None  # the new twin was not stopped
+
+
+def test_a_go_sent_while_paused_is_queued_then_decided(client: TestClient) -> None:
+    assert client.post("/api/sim/reset", headers=HEADERS, json={}).status_code == 200
+    assert client.post("/api/sim/pause", headers=HEADERS).status_code == 200
+    try:
+        r = _rest(client, "/api/buttons/go", {"source": "api"}, "go-paused-1")
+        assert r.status_code == 200 and r.json()["outcome"] == "queued", r.text
+        assert client.get("/api/commands/go-paused-1", headers=HEADERS).json()["status"] == "queued"
+    finally:
+        assert client.post("/api/sim/resume", headers=HEADERS).status_code == 200
+    for _ in range(200):  # the next tick decides; its event reaches the table with a frame
+        out = client.get("/api/commands/go-paused-1", headers=HEADERS).json()
+        if out["status"] != "queued":
+            break
+        time.sleep(0.02)
+    assert out["status"] == "ignored" and "no screw detected" in out["reason"]
+    assert isinstance(out["event_seq"], int)
