@@ -39,7 +39,6 @@ from server.errors import ApiError
 from server.openapi import install_openapi
 from server.ratelimit import RateLimiter
 from server.runner import Frame, SimRunner, TwinLike
-from server.screw_results import ScrewResults
 from server.serving import uvicorn_config
 from server.settings import ServerSettings
 from server.store import RunStore
@@ -113,8 +112,6 @@ def create_app(
         store = RunStore(settings.db_path) if settings.db_path is not None else None
         if store is not None:
             runner.subscribe(_StoreRecorder(store, settings))
-        app.state.screw_results = ScrewResults()  # per-screw results (GET /api/screws/results)
-        runner.subscribe(app.state.screw_results)
         await asyncio.to_thread(runner.start)
         hub = ws.TelemetryHub(runner, settings.telemetry_hz)
         hub.attach(asyncio.get_running_loop())
@@ -124,6 +121,8 @@ def create_app(
         rate, burst = settings.command_rate_per_s, settings.command_burst
         limiter = RateLimiter(rate, burst) if rate > 0 else None
         app.state.bus = CommandBus(runner, store, app.state.access, app.state.control, limiter)
+        if store is not None:  # what the previous server did with each cmd_id (server.outcomes)
+            app.state.bus.outcomes.seed(await asyncio.to_thread(store.recent_commands))
         access.attach(app, runner, store, hub)
         app.state.run_service = None
         app.state.live_recording = None

@@ -84,7 +84,9 @@ class Twin(TwinCore):
             return  # already stopped: the first cause stays
         self._trip(Reflex("estop", f"emergency stop ({source})", self.world.t))
 
-    def press(self, button: str, source: str = "api") -> None:
+    def press(self, button: str, source: str = "api", cmd_id: str | None = None) -> None:
+        """Queue a GO/REST press for the FSM (decided at the next tick: an ``fsm`` event if it
+        acts, an ``ignored`` one with its cause if not; both carry ``cmd_id`` when given)."""
         b = button.upper()
         if b not in ("GO", "REST"):
             raise CommandError(f"button must be GO or REST, got {button!r}", "button")
@@ -93,7 +95,7 @@ class Twin(TwinCore):
         self._refuse_if_latched()
         if b == "REST" and self.fsm.at_rest and not self._near_rest():
             self._pending.append(LeftRest())  # hand-guided away: REST must plan home
-        self._pending.append(ButtonPressed(Button(b), source))
+        self._pending.append(ButtonPressed(Button(b), source, cmd_id))
 
     def _near_rest(self) -> bool:
         X = self.world.pose(self.world.site_C)
@@ -303,6 +305,7 @@ class Twin(TwinCore):
         fo = self.fsm.outputs
         zeros = (0.0,) * 6
         dr = w.drill_state()
+        states = w.screw_states()
         screws = tuple(
             ScrewRecord(
                 hole=s.index,
@@ -315,8 +318,11 @@ class Twin(TwinCore):
                 torque_nm=s.torque_nm,
                 axial_force_n=s.axial_force_n,
             )
-            for s in w.screw_states()
+            for s in states
             if s.placed
+        )
+        results = self.screw_results.record(
+            ((s.index, s.depth_m) for s in states if s.placed), self.controller.tool_filter_hz
         )
         path: tuple[tuple[float, ...], ...] = ()
         if self.plan is not None:
@@ -360,6 +366,7 @@ class Twin(TwinCore):
             fault=self.fault,
             controller_mode=self.controller.mode,
             planned_path=path,
+            screw_results=results,
         )
         self._snapshot = snap
         return snap
