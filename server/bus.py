@@ -27,6 +27,12 @@ ACK_WAIT_S = 2.0
 DECISION_WAIT_S = 1.0
 
 
+def _retrieve(task: asyncio.Task[Any]) -> None:
+    """Done callback of a shielded command: read its exception (the caller may be gone)."""
+    if not task.cancelled():
+        task.exception()
+
+
 class CommandBus:
     """Runs commands on the live twin and records each one (and its outcome) in the store."""
 
@@ -70,7 +76,23 @@ class CommandBus:
         cmd_id: str | None = None,
     ) -> CommandResult:
         """Run an already-validated command; raise :class:`errors.ApiError` on failure. With a
-        ``cmd_id`` seen before: nothing runs, the recorded outcome comes back."""
+        ``cmd_id`` seen before: nothing runs, the recorded outcome comes back.
+
+        The run and its bookkeeping (outcome table, run store) are shielded from the caller's
+        cancellation: a WebSocket that closes mid-command cancels its handler, but a command
+        that reached the sim thread may still run there, and its outcome must be recorded."""
+        task = asyncio.ensure_future(self._run(name, args, source, prefix, cmd_id))
+        task.add_done_callback(_retrieve)
+        return await asyncio.shield(task)
+
+    async def _run(
+        self,
+        name: str,
+        args: BaseModel,
+        source: str,
+        prefix: tuple[str | int, ...],
+        cmd_id: str | None,
+    ) -> CommandResult:
         if cmd_id is None:
             try:
                 result = await commands.execute(self.runner, name, args, prefix)

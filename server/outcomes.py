@@ -116,9 +116,19 @@ class OutcomeTable:
             entry = _Entry(cmd_id, command, key, fsm, loop=loop)
             entry.done, entry.decision = asyncio.Event(), asyncio.Event()
             self._entries[cmd_id] = entry
-            while len(self._entries) > self.max_entries:
-                self._entries.popitem(last=False)
+            self._evict()
         return entry, True
+
+    def _evict(self) -> None:
+        """Down to ``max_entries``: the oldest finished entries first (one still pending or
+        queued goes only when every other is too). Under the lock."""
+        while len(self._entries) > self.max_entries:
+            done = next((k for k, e in self._entries.items()
+                         if e.status not in ("pending", "queued")), None)  # fmt: skip
+            if done is None:
+                self._entries.popitem(last=False)
+            else:
+                del self._entries[done]
 
     def ran(self, entry: _Entry, result: CommandResult, generation: int | None) -> None:
         """The command ran; a GO/REST stays ``queued`` until the FSM's decision arrives."""
@@ -236,6 +246,8 @@ class OutcomeTable:
                 cid, out = rec.get("cmd_id"), rec.get("outcome")
                 if not isinstance(cid, str) or not isinstance(out, dict):
                     continue
+                if out.get("http_status") == 503:  # nothing ran (forgotten then too: retry)
+                    continue
                 name = str(rec.get("name", ""))
                 args = rec.get("args") if isinstance(rec.get("args"), dict) else {}
                 key = json.dumps(args, sort_keys=True, separators=(",", ":"))
@@ -251,8 +263,7 @@ class OutcomeTable:
                     e.result = CommandResult(command=name, result=rec.get("result"))
                 self._entries[cid] = e
                 n += 1
-            while len(self._entries) > self.max_entries:
-                self._entries.popitem(last=False)
+            self._evict()
         return n
 
     def repeat_error(self, entry: _Entry) -> errors.ApiError | None:

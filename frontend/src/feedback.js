@@ -30,6 +30,7 @@ export class Feedback {
     const q = ev?.cmd_id && this.queued.get(ev.cmd_id);
     if (!q) return;
     this.queued.delete(ev.cmd_id);
+    if (q.el?.dataset.cmdId !== ev.cmd_id) return; // a newer command owns the control's line
     if (ev.kind === "ignored") this.show(q.el, `${q.label} refused: ${ev.cause ?? ev.message}`, "refused");
     else if (ev.kind === "fsm") this.show(q.el, `${q.label} ✓ done`, "done");
   }
@@ -40,12 +41,8 @@ export class Feedback {
     el.dataset.outcome = outcome;
     el.className = `feedback ${outcome}`;
     clearTimeout(this.shown.get(el));
-    if (outcome !== "pending") {
-      this.shown.set(
-        el,
-        setTimeout(() => this.clear(el), HOLD_MS),
-      );
-    }
+    // pending lines stay until their outcome (no timer), but a reset clears them too
+    this.shown.set(el, outcome === "pending" ? undefined : setTimeout(() => this.clear(el), HOLD_MS));
   }
 
   clear(el) {

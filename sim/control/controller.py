@@ -46,7 +46,8 @@ from sim.control.estimator import FirstOrderFilter, MomentumObserver, WrenchMap
 from sim.control.impedance import CartesianImpedance, ImpedanceConfig
 from sim.control.state import Pose, RobotState
 from sim.control.tool import Reading, ToolCompensator, ToolParams
-from sim.kernels.control import command_pose, estimate
+from sim.kernels.control import command_pose
+from sim.kernels.estimator import estimate
 
 Vec = NDArray[np.float64]
 Mode = Literal["adaptive", "impedance"]

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.control.state import Pose
-from sim.kernels.control import lowpass, observer_step
+from sim.kernels.estimator import lowpass, observer_step
 
 Vec = NDArray[np.float64]
 

@@ -4,9 +4,10 @@ Each function here is the body of a per-tick method elsewhere in :mod:`sim` (the
 the state and the configuration, call these with their buffers, and own the docstrings that
 give the equations in full):
 
-* :mod:`sim.kernels.rotation`: rotation matrix ↔ quaternion ↔ rotation vector;
-* :mod:`sim.kernels.control`: the observer, the tool compensation, the contact-adaptive law,
-  the Cartesian impedance (``sim.control``);
+* :mod:`sim.kernels.estimator`: the momentum observer, the wrench map, the tool compensation
+  and its low-pass, F_H (``sim.control.estimator``, ``sim.control.tool``);
+* :mod:`sim.kernels.control`: rotations, the Cartesian impedance, the contact-adaptive law and
+  the command (``sim.control``);
 * :mod:`sim.kernels.safety`: the reflex checks, the soft joint limits (``sim.safety``);
 * :mod:`sim.kernels.cell`: the world's per-tick reads (``sim.world``, ``sim.screw``).
 
@@ -20,13 +21,17 @@ J (6, 7); R (3, 3) with columns = axes; quaternions MuJoCo's [w, x, y, z].
 
 Compiled once per machine and cached in ``__pycache__`` next to these files (numba's
 ``cache=True``; where that folder is not writable, each process compiles at its first call
-instead, a few seconds in all).
+instead, a few seconds in all). numba's cache checks each kernel's own source file only, so a
+kernel calls no kernel of another module (the cached one would keep the old callee).
+
+Not ``nogil``: a kernel of a few µs that released the GIL would have to take it back from
+whatever thread took it meanwhile (the server's event loop), for up to a switch interval.
 """
 
 from __future__ import annotations
 
 import numba
 
-#: the decorator of every kernel: compiled, cached on disk, no GIL needed, NumPy's float
-#: semantics (a division by zero gives inf or NaN, never an exception)
-jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+#: the decorator of every kernel: compiled, cached on disk, NumPy's float semantics (a division
+#: by zero gives inf or NaN, never an exception)
+jit = numba.njit(cache=True, fastmath=False, error_model="numpy")

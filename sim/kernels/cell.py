@@ -41,7 +41,10 @@ def heads_along(
         for i in range(3):
             acc += (tip[i] - site_xpos[h, i]) * site_xmat[h, 3 * i + 2]
         along[k] = acc
-        low = min(low, acc)
+        if math.isnan(acc) or math.isnan(low):  # a NaN height is the lowest (the impact
+            low = math.nan  # check looks at it)
+        else:
+            low = min(low, acc)
     return low
 
 

@@ -128,7 +128,10 @@ def guide_scale(dq: np.ndarray, dq_max: np.ndarray, start: float, stop: float) -
     stop."""
     r = 0.0
     for i in range(dq.shape[0]):
-        r = max(r, abs(dq[i]) / dq_max[i])
+        x = abs(dq[i]) / dq_max[i]
+        if math.isnan(x):  # a NaN speed is the fastest: no guiding
+            return 0.0
+        r = max(r, x)
     if r <= start:
         return 1.0
     return max(0.0, (stop - r) / (stop - start))
@@ -151,8 +154,8 @@ def joint_limit_torque(
     if margin <= 0.0:
         return False
     inside = False
-    for i in range(q.shape[0]):
-        if max(q_min[i] + margin - q[i], q[i] - (q_max[i] - margin)) > 0.0:
+    for i in range(q.shape[0]):  # a NaN joint counts as inside: its torque comes out NaN
+        if not (q_min[i] + margin - q[i] <= 0.0 and q[i] - (q_max[i] - margin) <= 0.0):
             inside = True
     if not inside:
         return False

@@ -155,3 +155,28 @@ def test_a_go_sent_while_paused_is_queued_then_decided(client: TestClient) -> No
         time.sleep(0.02)
     assert out["status"] == "ignored" and "no screw detected" in out["reason"]
     assert isinstance(out["event_seq"], int)
+
+
+def test_a_command_cut_off_by_its_socket_closing_still_gets_its_outcome(
+    client: TestClient,
+) -> None:
+    """The socket closes while its command runs (a long step): the handler is cancelled, the
+    command is not; its outcome is recorded, never left pending."""
+    app: Any = client.app
+    t0 = float(app.state.runner.call_sync(lambda tw: tw.world.t))
+    with client.websocket_connect(WS) as ws:
+        ws.send_text(json.dumps({"type": "command", "id": 1, "cmd_id": "cut-off-step",
+                                 "name": "step", "args": {"n": 3000}}))  # fmt: skip
+        deadline = time.monotonic() + 30
+        while client.get("/api/commands/cut-off-step", headers=HEADERS).status_code == 404:
+            assert time.monotonic() < deadline, "the step never reached the table"
+            time.sleep(0.01)
+    # closed while the step runs: its outcome comes once it has run
+    deadline = time.monotonic() + 120
+    while (out := client.get("/api/commands/cut-off-step", headers=HEADERS).json())[
+        "status"
+    ] == "pending":
+        assert time.monotonic() < deadline, "the cut-off command stayed pending"
+        time.sleep(0.05)
+    assert out["status"] == "accepted", out
+    assert float(app.state.runner.call_sync(lambda tw: tw.world.t)) >= t0 + 2.9  # it ran

@@ -19,8 +19,8 @@ from sim.kernels.cell import (
     heads_along,
     point_speeds,
 )
-from sim.kernels.control import impedance_torque, lowpass, observer_step
-from sim.kernels.rotation import mat2quat, quat2rotvec, rotvec2mat
+from sim.kernels.control import impedance_torque, mat2quat, quat2rotvec, rotvec2mat
+from sim.kernels.estimator import lowpass, observer_step
 from sim.kernels.safety import guide_scale, joint_limit_torque
 
 
@@ -194,3 +194,20 @@ def test_guide_scale_and_soft_limits() -> None:
     assert tau[0] == pytest.approx(-40.0 * 0.05 - 4.0 * 0.5)
     assert tau[1] == pytest.approx(40.0 * 0.08)  # moving away: spring only
     assert (tau[2:] == 0.0).all()
+
+
+def test_a_nan_is_never_read_as_a_safe_value() -> None:
+    """NaN propagates (or reads as the worst case): guiding stops, the soft-limit torque is
+    NaN (the reflexes report it), a NaN height counts as the lowest head."""
+    dq = np.r_[math.nan, np.zeros(6)]
+    assert guide_scale(dq, np.full(7, 2.0), 0.5, 0.9) == 0.0
+    tau = np.zeros(7)
+    q = np.r_[math.nan, np.zeros(6)]
+    lim = np.full(7, 1.0)
+    assert joint_limit_torque(q, np.zeros(7), -lim, lim, 0.1, 40.0, 4.0, tau)
+    assert math.isnan(tau[0])
+    xpos = np.zeros((2, 3))
+    xmat = np.tile(np.eye(3).ravel(), (2, 1))
+    along = np.empty(2)
+    tip = np.array([0.0, 0.0, math.nan])
+    assert math.isnan(heads_along(tip, xpos, xmat, np.array([0, 1], dtype=np.int64), along))

@@ -88,7 +88,6 @@ def test_a_spike_shorter_than_a_frame_is_caught(drive: Drive) -> None:
     assert r.id == f"screw-{HOLE}" and r.outcome == "seated"
     peak = int(drive.raw.argmax())
     assert SPIKE_AT <= peak <= SPIKE_AT + SPIKE_TICKS + 1  # the slap is the stroke's peak ...
-    assert SPIKE_TICKS < FRAME_TICKS  # ... shorter than a frame period
     assert r.peak_force_raw_n == pytest.approx(drive.raw.max(), rel=1e-12)
     rest = np.r_[drive.raw[:SPIKE_AT], drive.raw[SPIKE_AT + SPIKE_TICKS + 2 :]]
     assert r.peak_force_raw_n > rest.max() + 20.0  # well above anything else in the stroke

@@ -174,9 +174,7 @@ def test_observer_vector_gain_matches_scalar() -> None:
     rng = np.random.default_rng(3)
     A = rng.standard_normal((7, 7))
     M = A @ A.T + np.eye(7)
-    a, b = MomentumObserver(80.0), MomentumObserver(np.full(7, 80.0))
-    a._scalar = True
-    b._scalar = False
+    a, b = MomentumObserver(80.0), MomentumObserver(np.r_[np.full(6, 80.0), 80.0 + 1e-12])
     for obs in (a, b):
         obs.reset(M, np.zeros(7))
     for _ in range(20):
