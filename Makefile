@@ -44,9 +44,10 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# The default suite: everything but the tests marked slow (one run of each scenario is in it).
+# The default suite: everything but the tests marked slow (one run of each scenario is in it),
+# on two workers (pytest-xdist; a file's tests stay on one worker, with its module fixtures).
 test: install system-deps lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow"
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" -n 2 --dist loadfile --durations=15
 
 # The long scenario sweeps (@pytest.mark.slow); CI runs them after `make test`.
 test-slow: install

@@ -238,7 +238,9 @@ async def _telemetry(svc: RunService, run_id: int) -> tuple[Any, Any, dict[str, 
     return cols, meta, row
 
 
-_FILES = {**STORE, 200: {"description": "the file"}}
+def _file(media: str) -> dict[int | str, dict[str, Any]]:
+    """The responses of an export route: the file, of this media type, or the store's errors."""
+    return {**STORE, 200: {"description": "the file", "content": {media: {}}}}
 
 
 @router.get("/api/scenarios", dependencies=_VIEWER, responses=STORE)
@@ -301,19 +303,22 @@ async def _export(svc: RunService, run_id: int, fmt: str, suffix: str) -> Respon
     return Response(data, media_type=MEDIA[fmt], headers={"Content-Disposition": name})
 
 
-@router.get("/api/runs/{run_id}/export.csv", dependencies=_VIEWER, responses=_FILES)
+@router.get("/api/runs/{run_id}/export.csv", dependencies=_VIEWER, response_class=Response,
+            responses=_file("text/csv"))  # fmt: skip
 async def export_csv(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
     """One row per sample, a header ``name [unit]`` (frames and units: ``sim.runs.record``)."""
     return await _export(svc, run_id, "csv", ".csv")
 
 
-@router.get("/api/runs/{run_id}/export.mcap", dependencies=_VIEWER, responses=_FILES)
+@router.get("/api/runs/{run_id}/export.mcap", dependencies=_VIEWER, response_class=Response,
+            responses=_file("application/octet-stream"))  # fmt: skip
 async def export_mcap(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
     """MCAP with JSON-schema channels (Foxglove opens and plots it)."""
     return await _export(svc, run_id, "mcap", ".mcap")
 
 
-@router.get("/api/runs/{run_id}/summary.png", dependencies=_VIEWER, responses=_FILES)
+@router.get("/api/runs/{run_id}/summary.png", dependencies=_VIEWER, response_class=Response,
+            responses=_file("image/png"))  # fmt: skip
 async def summary_png(run_id: int = RunId, svc: RunService = Depends(get_service)) -> Response:
     """Forces, E and screw depth over time, like the paper's figures."""
     return await _export(svc, run_id, "png", ".png")

@@ -162,12 +162,16 @@ _BROWSER = _Browser()
 
 
 @pytest.fixture(scope="session")
-def browser_context(chromium_path: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    """One Chromium for all e2e modules (each test opens its own tab)."""
-    try:
-        yield _BROWSER.open(chromium_path, tmp_path_factory.mktemp("chromium-profile"))
-    finally:
-        _BROWSER.close()
+def chromium_profile(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("chromium-profile")
+
+
+@pytest.fixture(scope="module")
+def browser_context(chromium_path: str, chromium_profile: Path) -> Any:
+    """The one Chromium, shared by the e2e modules (each test opens its own tab): opened by
+    the first module that needs it, and again by the next one after the teardown hook below
+    closed it (with pytest-xdist a worker runs other files between two e2e files)."""
+    return _BROWSER.open(chromium_path, chromium_profile)
 
 
 @pytest.hookimpl(trylast=True)  # after the module fixtures (their pages) are torn down

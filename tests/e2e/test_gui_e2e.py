@@ -195,7 +195,8 @@ def test_a_screw_driven_from_the_gui(page: Any, cotwin_server: Any) -> None:
     _until(
         lambda: cotwin_server.state()["fsm_phase"] == "coupling", WAIT_S, "S1: at the screw", 0.2
     )
-    assert "Couple" in _text(page, "instruction")
+    # the page shows it once the frame that says so has arrived
+    _until(lambda: "Couple" in _text(page, "instruction"), WAIT_S, "the coupling instruction")
     hole = int(cotwin_server.state()["current_screw"].split("-")[1])
     page.locator("[data-testid=btn-couple]").click()
 

@@ -20,9 +20,9 @@ from schemathesis.config import SchemathesisConfig
 
 from tests.server.conftest import OP_HEADERS, LiveServer, make_settings, real_twin_factory
 
-#: examples per operation and generation mode: the default suite's run (about a minute on two
+#: examples per operation and generation mode: the default suite's run (about 15 s on two
 #: cores) and the long one (``-m slow``)
-EXAMPLES = 25
+EXAMPLES = 10
 EXAMPLES_SLOW = 150
 
 #: Rules JSON Schema cannot state, which the twin checks: for these operations a schema-valid
