@@ -44,10 +44,10 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# The default suite: everything but the tests marked slow (one run of each scenario is in it),
-# on two workers (pytest-xdist; a file's tests stay on one worker, with its module fixtures).
+# The default suite: everything but the tests marked slow (one run of each scenario is in it);
+# the 15 longest tests are listed at the end.
 test: install system-deps lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" -n 2 --dist loadfile --durations=15
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" --durations=15
 
 # The long scenario sweeps (@pytest.mark.slow); CI runs them after `make test`.
 test-slow: install
