@@ -25,6 +25,7 @@ const REST_ROUTES = Object.fromEntries(
 );
 const ANSWER_MS = 10000; // an open socket that does not answer a command in this long
 const ORPHAN_MS = 180000; // a command in flight when the socket dropped waits this long for it
+const ASK_AGAIN_MS = 2000; // an open socket: ask a command's outcome again this often
 
 // The ack of a command, rebuilt from its recorded outcome (GET /api/commands/{cmd_id}).
 export function ackFromOutcome(out) {
@@ -192,37 +193,62 @@ export class Connection {
     const id = this.nextId++;
     this.pending.set(id, cmd);
     cmd.timer = setTimeout(() => {
-      if (this.pending.delete(id)) cmd.reject(new Error("no answer"));
+      if (!this.pending.delete(id)) return;
+      if (!cmd.cmdId) {
+        cmd.reject(new Error("no answer"));
+        return;
+      }
+      // a slow server (a loaded machine): its outcome is known by its cmd_id, ask for it
+      this.orphan(cmd, false);
+      this.askAgain();
     }, ANSWER_MS);
     this.ws.send(JSON.stringify({ type: "command", id, cmd_id: cmd.cmdId, name: cmd.name, args: cmd.args }));
   }
 
-  orphan(cmd) {
+  // A command whose answer did not come (`lost`: the socket dropped; else late): kept, and
+  // its outcome asked by its cmd_id, until ORPHAN_MS after it was first orphaned.
+  orphan(cmd, lost = true) {
     clearTimeout(cmd.timer);
+    cmd.deadline ??= Date.now() + ORPHAN_MS;
     cmd.timer = setTimeout(() => {
       this.orphans = this.orphans.filter((c) => c !== cmd);
       cmd.reject(new Error("outcome unknown"));
-    }, ORPHAN_MS);
+    }, Math.max(0, cmd.deadline - Date.now()));
     this.orphans.push(cmd);
-    cmd.onLost?.();
+    if (lost) cmd.onLost?.();
   }
 
-  // The socket is open again: what became of each command that was in flight?
+  askAgain() {
+    clearTimeout(this.askTimer);
+    this.askTimer = setTimeout(() => {
+      if (this.orphans.length && this.ws?.readyState === WebSocket.OPEN) this.settleOrphans();
+    }, ASK_AGAIN_MS);
+  }
+
+  // The socket is open again (or a command's answer is late): what became of each command
+  // that was in flight?
   async settleOrphans() {
     const orphans = this.orphans;
     this.orphans = [];
     for (const cmd of orphans) {
       clearTimeout(cmd.timer);
       const res = await askOutcome(cmd.cmdId).catch(() => null);
+      const open = this.ws && this.ws.readyState === WebSocket.OPEN;
       if (res?.ok) {
         const out = await res.json().catch(() => null);
-        if (out) {
+        if (out && out.status !== "pending") {
           cmd.resolve(ackFromOutcome(out));
           continue;
         }
+        if (out) {
+          this.orphan(cmd, false); // still running there: ask again
+          if (open) this.askAgain();
+          continue;
+        }
       }
-      const open = this.ws && this.ws.readyState === WebSocket.OPEN;
-      if (res?.status === 404 && !cmd.retried && open) {
+      if (res?.status === 404 && !open) {
+        this.orphan(cmd); // the socket dropped again meanwhile: ask at the next open
+      } else if (res?.status === 404 && !cmd.retried) {
         cmd.retried = true; // it never arrived: once more, with the same cmd_id
         const inner = cmd.resolve;
         cmd.resolve = (ack) => inner({ ...ack, retried: true });

@@ -48,13 +48,16 @@ export class Feedback {
   clear(el) {
     clearTimeout(this.shown.get(el));
     this.shown.delete(el);
+    delete el.dataset.keep;
     el.textContent = "";
     el.dataset.outcome = "";
     el.className = "feedback";
   }
 
+  // A reset (a new generation): old lines go, but not the outcome of a command asked back
+  // after a reconnect (the new server's first frame may come after that answer).
   clearAll() {
-    for (const el of [...this.shown.keys()]) this.clear(el);
+    for (const el of [...this.shown.keys()]) if (!el.dataset.keep) this.clear(el);
     this.queued.clear();
   }
 
@@ -85,6 +88,7 @@ export class Feedback {
       return { ok: false, error: { message: why } };
     }
     const note = ack.recovered ? " (after reconnecting)" : ack.retried ? " (sent again after reconnecting)" : "";
+    if (note && el) el.dataset.keep = "1"; // until its own timer, not the next reset
     if (!ack.ok) {
       this.show(el, `${label} refused: ${errorText(ack)}${note}`, "refused");
       return ack;

@@ -85,6 +85,13 @@ def test_chart_freeze_then_drag_zooms_and_double_click_unzooms(page: Any) -> Non
     freeze = page.locator("[data-testid=chart-freeze]")
     freeze.check()
     try:
+        # a redraw already scheduled when the box was ticked may still land: wait until none
+        def settled() -> bool:
+            a = page.evaluate("window.__cotwin.chartRedraws")
+            page.wait_for_timeout(500)
+            return bool(page.evaluate("window.__cotwin.chartRedraws") == a)
+
+        _until(settled, WAIT_S, "the charts to stop redrawing")
         r0 = page.evaluate("window.__cotwin.chartRedraws")
         n0 = page.evaluate("window.__cotwin.chartPoints")
         _until(lambda: page.evaluate("window.__cotwin.chartPoints") > n0 + 30, WAIT_S, "data")
