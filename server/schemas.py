@@ -47,12 +47,16 @@ MAX_SPEED = 100.0
 #: a command's idempotency key (``server.outcomes``): 1-64 of letters, digits and ``._:-``
 CMD_ID_MAX = 64
 CMD_ID_PATTERN = r"^[A-Za-z0-9._:-]+$"
+#: the constraints of a ``cmd_id`` wherever it comes (body field, header, path)
+CMD_ID_RULES: dict[str, Any] = {
+    "min_length": 1,
+    "max_length": CMD_ID_MAX,
+    "pattern": CMD_ID_PATTERN,
+}
 CmdId = Annotated[
     str,
     Field(
-        min_length=1,
-        max_length=CMD_ID_MAX,
-        pattern=CMD_ID_PATTERN,
+        **CMD_ID_RULES,
         description="the client's id of this command (idempotency key): a repeat with the same"
         " id is not run again but answered with the recorded outcome (GET /api/commands/{id})",
         examples=["tab-3f2a-17"],

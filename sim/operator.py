@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from sim.control.state import norm3
 from sim.errors import CommandError
 from sim.vision.buttons import palm_centre
 from sim.vision.skeleton import HandTruth, hand_keypoints, wrist_for_pinch
@@ -279,8 +280,7 @@ class Operator:
         self.world.data.mocap_pos[self.world.hand_mocap] = self.wrist
 
     def hand_at_target(self) -> bool:
-        d = self.hand_target - self.hand
-        return math.sqrt(float(d @ d)) < 1e-4
+        return norm3(self.hand_target - self.hand) < 1e-4
 
     # ------------------------------------------------------------------ actions
     def _place(self, a: PlaceScrew, t: float) -> bool:

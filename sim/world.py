@@ -131,7 +131,6 @@ class World:
         self._M = np.zeros((m.nv, m.nv))
         self._tau_cmd = np.zeros(N_ARM)
         self._tau_J = np.zeros(N_ARM)
-        self._ft = np.zeros(6)
         self._grav = np.zeros(m.nv)
         self._qvel_buf = np.zeros(m.nv)
         self._A_diag = np.diag(self.armature)

@@ -10,7 +10,7 @@ from pydantic import BaseModel
 from server.bus import CommandBus
 from server.ratelimit import bearer, client_key
 from server.runner import SimRunner
-from server.schemas import CMD_ID_MAX, CMD_ID_PATTERN, CommandResult
+from server.schemas import CMD_ID_RULES, CommandResult
 from server.store import RunStore
 
 
@@ -56,9 +56,7 @@ def get_commands(
         str | None,
         Header(
             alias=CMD_ID_HEADER,
-            min_length=1,
-            max_length=CMD_ID_MAX,
-            pattern=CMD_ID_PATTERN,
+            **CMD_ID_RULES,
             description="the command's idempotency key: a repeat is not run again, it gets the"
             " recorded outcome (GET /api/commands/{cmd_id})",
         ),

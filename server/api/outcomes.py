@@ -13,7 +13,7 @@ from server.api.responses import responses
 from server.auth import authorise
 from server.bus import CommandBus
 from server.outcomes import CommandOutcome
-from server.schemas import CMD_ID_MAX, CMD_ID_PATTERN
+from server.schemas import CMD_ID_RULES
 
 router = APIRouter(prefix="/api/commands", tags=["cell"], responses=responses(401, 403, 500))
 
@@ -27,8 +27,7 @@ router = APIRouter(prefix="/api/commands", tags=["cell"], responses=responses(40
 def command_outcome(
     cmd_id: Annotated[
         str,
-        Path(min_length=1, max_length=CMD_ID_MAX, pattern=CMD_ID_PATTERN,
-             description="the id the command was sent with"),
+        Path(**CMD_ID_RULES, description="the id the command was sent with"),
     ],
     bus: CommandBus = Depends(get_bus),
 ) -> CommandOutcome:  # fmt: skip

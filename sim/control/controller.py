@@ -210,8 +210,8 @@ class ContactAdaptiveController:
         if self._tick % self._bind_every == 0:
             tool.bind_points(state.X_T, X_E.p, X_C.p)
         self._tick += 1
-        if self._inertial:  # W_T with m (g − a_com): G = Ad A, gv = R_TBᵀ (g − a_com)
-            G, gv = tool._AdA, tool.inertial_gravity(state.X_T, X_C, state.v_C)
+        if self._inertial:  # W_T with m (g − a_com)
+            G, gv = tool.inertial_gravity(state.X_T, X_C, state.v_C)
         else:
             G, gv = tool.gravity_terms(state.X_T.R, None)
         # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)

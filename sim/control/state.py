@@ -10,6 +10,7 @@ Frames (see ../shared/PAPER_NOTES.md): X_B base (= MuJoCo world), X_E flange, X_
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,12 @@ def cross3(a: Vec, b: Vec) -> Vec:
     a0, a1, a2 = a.tolist()
     b0, b1, b2 = b.tolist()
     return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
+def norm3(v: Vec) -> float:
+    """‖v‖ of a 3-vector: numpy.linalg.norm's arithmetic (the square root of v·v), without its
+    per-call overhead."""
+    return math.sqrt(float(v @ v))
 
 
 @dataclass(frozen=True, slots=True)

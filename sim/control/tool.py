@@ -203,15 +203,15 @@ class ToolCompensator:
         self.inertial_gravity(X_T, X_C, v_C)
         return self._acc.y.copy() if self._started else np.zeros(3)
 
-    def inertial_gravity(self, X_T: Pose, X_C: Pose, v_C: Vec) -> Vec:
-        """One tick of :meth:`com_acceleration`; returns gv = R_TBᵀ (g − a_com) (3,), the
-        inertial gravity term of :meth:`gravity_terms` (an internal buffer; G = Ad A)."""
+    def inertial_gravity(self, X_T: Pose, X_C: Pose, v_C: Vec) -> tuple[Vec, Vec]:
+        """One tick of :meth:`com_acceleration`; returns (G, gv) = (Ad A, R_TBᵀ (g − a_com)),
+        the inertial form of :meth:`gravity_terms` (gv an internal buffer)."""
         tool_gravity_inertial(
             v_C, X_T.p, X_T.R, self._com, X_C.p, self._v_prev, self._started, self.dt,
             self._acc.y, self._acc.alpha, self.gravity, self._gv,
         )  # fmt: skip
         self._started = True
-        return self._gv
+        return self._AdA, self._gv
 
     def reset(self) -> None:
         self._started = False

@@ -28,6 +28,7 @@ from collections import deque
 import mujoco
 import numpy as np
 
+from sim.control.state import norm3
 from sim.screw.config import DrillConfig
 from sim.screw.state import CamOut, ScrewSlot
 
@@ -86,8 +87,7 @@ class HexEngagement:
         z_out = R[:, 2]
         rel = tip - data.site_xpos[s.head_site]
         along = float(rel @ z_out)
-        lat = rel - along * z_out
-        s.lateral = math.sqrt(float(lat @ lat))
+        s.lateral = norm3(rel - along * z_out)
         tilt_cos = float(-bit_axis @ z_out)
         tilted = tilt_cos < self.cos_tol
         aligned = s.lateral <= dc.lateral_tol_m and not tilted

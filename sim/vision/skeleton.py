@@ -22,7 +22,6 @@ at :data:`PINCH_IN_HAND` — :func:`pinch_point` / :func:`wrist_for_pinch` conve
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim.control.state import cross3
+from sim.control.state import cross3, norm3
 
 Vec = NDArray[np.float64]
 
@@ -110,22 +109,17 @@ TruthProvider = Callable[[float], OperatorTruth | None]
 """Returns the operator's ground truth at simulation time t (None: nobody in view)."""
 
 
-def _norm(v: Vec) -> float:
-    """‖v‖ of a 3-vector: numpy.linalg.norm's arithmetic (sqrt of v·v), without its overhead."""
-    return math.sqrt(float(v @ v))
-
-
 def hand_frame(hand: HandTruth, facing: Vec | None = None) -> Vec:
     """Rotation (3, 3) of the hand frame in X_B: columns x (fingers), y = z × x, z (palm normal)."""
     z = np.asarray(hand.palm_normal, dtype=np.float64)
-    z = z / _norm(z)
+    z = z / norm3(z)
     for ref in (hand.fingers, facing, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
         if ref is None:
             continue
         x = np.asarray(ref, dtype=np.float64) - (np.asarray(ref) @ z) * z
-        if _norm(x) > 1e-6:
+        if norm3(x) > 1e-6:
             break
-    x = x / _norm(x)
+    x = x / norm3(x)
     return np.column_stack([x, cross3(z, x), z])
 
 
@@ -156,7 +150,7 @@ def body_keypoints(op: OperatorTruth) -> Vec:
     """True BODY_25 keypoints (25, 3) in X_B; arms reach the hands given (2-link IK)."""
     up = np.array([0.0, 0.0, 1.0])
     f = np.asarray(op.facing, dtype=np.float64) - (np.asarray(op.facing) @ up) * up
-    f = f / _norm(f) if _norm(f) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    f = f / norm3(f) if norm3(f) > 1e-9 else np.array([1.0, 0.0, 0.0])
     left = cross3(up, f)
     kp = np.asarray(op.root, dtype=np.float64) + _BODY_REST @ np.stack([f, left, up])
     for hand, (s, e, w), out in (
@@ -172,12 +166,12 @@ def body_keypoints(op: OperatorTruth) -> Vec:
 
 def _elbow(S: Vec, W: Vec, hint: Vec) -> Vec:
     """Elbow of a 2-link arm (upper arm, forearm) from shoulder S to wrist W, bent toward hint."""
-    D = float(_norm(W - S))
+    D = float(norm3(W - S))
     u = (W - S) / max(D, 1e-9)
     Dc = float(np.clip(D, abs(_UPPER_ARM - _FOREARM) + 1e-3, _UPPER_ARM + _FOREARM - 1e-6))
     cos_a = (_UPPER_ARM**2 + Dc**2 - _FOREARM**2) / (2.0 * _UPPER_ARM * Dc)
     v = hint - (hint @ u) * u
-    v = v / _norm(v) if _norm(v) > 1e-9 else np.zeros(3)
+    v = v / norm3(v) if norm3(v) > 1e-9 else np.zeros(3)
     return cast(
         "NDArray[np.float64]", S + _UPPER_ARM * (cos_a * u + np.sqrt(max(0.0, 1.0 - cos_a**2)) * v)
     )
