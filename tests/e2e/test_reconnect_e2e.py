@@ -89,6 +89,19 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Restartable]:
         srv.stop()
 
 
+def _run_id(server: Restartable) -> int:
+    health = httpx.get(f"{server.url}/api/health", headers=OP_HEADERS, timeout=10).json()
+    return int(health["run_id"])
+
+
+def _events(server: Restartable, run: int) -> list[dict[str, Any]]:
+    r = httpx.get(f"{server.url}/api/runs/{run}/events", headers=OP_HEADERS,
+                  params={"limit": 10000}, timeout=10)  # fmt: skip
+    assert r.status_code == 200, r.text
+    out: list[dict[str, Any]] = r.json()
+    return out
+
+
 def _tid(page: Any, testid: str) -> Any:
     return page.locator(f"[data-testid='{testid}']")
 
@@ -142,6 +155,7 @@ def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
         expect(pill).to_have_text("live", timeout=MS)
         expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
         fb = _tid(page, "button-confirm")
+        runs = [_run_id(server)]  # the old server's run, then the new one's
         assert server.proc is not None
         server.proc.send_signal(signal.SIGSTOP)  # the GO reaches a server that cannot answer
         try:
@@ -167,8 +181,16 @@ def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
         out = r.json()
         assert out["command"] == "go" and out["status"] == "ignored"
         assert "no screw detected" in out["reason"]
-        # the page said which: the old server's record (asked back), or its one retry
-        assert out["previous_server"] is not retried
+        # asked back without a retry: the answer is the old server's record (a retry may have
+        # gone to the old server too, before it stopped, and be answered from its record)
+        assert retried or out["previous_server"]
+        # wherever it went, the FSM decided that GO exactly once (one ignored event, both runs)
+        runs.append(_run_id(server))
+        decided = [
+            e for run in runs for e in _events(server, run)
+            if e["kind"] == "ignored" and (e.get("data") or {}).get("cmd_id") == cmd_id
+        ]  # fmt: skip
+        assert len(decided) == 1, decided
     finally:
         page.close()
 
