@@ -11,6 +11,7 @@ import { setupPad } from "./pad.js";
 import { Readouts } from "./readouts.js";
 import { Results } from "./results.js";
 import { blockedReason, nextAction, robotState } from "./robotstate.js";
+import { viewerSrc } from "./viewdpr.js";
 import { throttleView } from "./viewthrottle.js";
 
 const $ = (sel) => document.querySelector(sel);
@@ -147,7 +148,7 @@ function showViewer() {
 
 // viser runs on 127.0.0.1 only; the app proxies it (with the same access control) at /viewer/.
 function setViewer(port) {
-  viewerUrl = port ? "/viewer/" : null;
+  viewerUrl = port ? viewerSrc("/viewer/") : null; // its resolution: viewdpr.js
   if (viewerUrl) $("[data-testid=viewer-link]").href = viewerUrl;
   showViewer();
 }

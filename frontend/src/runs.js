@@ -7,6 +7,7 @@
 
 import uPlot from "/vendor/uplot/uPlot.esm.js";
 import { api, askToken, readFragmentToken, setViewerCookies, token } from "/src/access.js";
+import { viewerSrc } from "/src/viewdpr.js";
 
 const $ = (sel) => document.querySelector(`[data-testid=${sel}]`);
 const COLORS = ["#4fc3f7", "#ffb74d", "#81c784", "#e57373", "#ba68c8", "#fff176"];
@@ -198,7 +199,7 @@ async function replay() {
     setViewerCookies("/replay"); // viser's socket drops the query: the proxy reads cookies
     panel.hidden = false;
     $("replay-state").textContent = `run ${st.run_id}: ${st.samples} samples, ${st.duration_s.toFixed(2)} s of sim time; the slider, Play and speed are in the view's panel`;
-    $("replay-frame").src = `/replay/?run=${st.run_id}`; // a new run: the frame reloads
+    $("replay-frame").src = viewerSrc("/replay/", { run: st.run_id }); // a new run: reload
   } catch (err) {
     panel.hidden = false;
     $("replay-state").textContent = `no replay: ${err.message}`;

@@ -10,6 +10,7 @@
 //   embedded view; the page's header says what the connection and the robot do.
 // window.__cotwinView reports {frames, skipped, busy} for the benchmark and the tests;
 // "?throttle=off" in the page's URL leaves the view's frames alone (the benchmark's baseline).
+// The view's resolution: viewdpr.js.
 
 const IDLE_FPS = 12;
 const BUSY_MS = 1500;

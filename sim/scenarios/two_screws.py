@@ -89,7 +89,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     n_max = int(TIME_LIMIT_S / dt)
     for _ in range(n_max):
         tw.advance()
-        fo = tw.fsm.outputs
+        fo = tw.fsm_out  # the twin's FSM outputs, rebuilt only when an event changes them
         for det in tw.perception.detections:
             detected.setdefault(det["hole"], det)
         cur = hole_of.get(fo.screw_id or "")

@@ -89,7 +89,7 @@ def _drag_hard(page: Any, srv: Any) -> dict[str, Any]:
     """Press the gizmo's plane handle and pull it ~200 px down; hold until a reflex trips.
     A drag that missed the handle (a frame drawn while the robot moved) is tried again."""
     frame_el = page.locator("[data-testid=viewer]")
-    want = "/viewer/"  # viser proxied by the app, behind its access control
+    want = "/viewer/?fixedDpr=0.5"  # viser proxied by the app; half resolution (SwiftShader)
     _until(lambda: frame_el.get_attribute("src") == want, 20, "the iframe to point at viser")
     page.frame_locator("[data-testid=viewer]").locator("canvas").first.wait_for(timeout=60_000)
     for _attempt in range(4):

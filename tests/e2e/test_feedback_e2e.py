@@ -66,6 +66,15 @@ def test_a_refused_go_shows_its_reason_beside_go(page: Any, artifacts: Path) -> 
     expect(warn).to_contain_text("no screw detected")
 
 
+def _set_speed(page: Any, srv: Any, speed: str) -> None:
+    _tid(page, "sim-speed").select_option(speed)
+    _until(
+        lambda: srv.api.get("/api/health").json()["runner"]["speed"] == float(speed),
+        WAIT_S,
+        f"the twin to run at ×{speed}",
+    )
+
+
 def test_pause_shows_paused_and_disables_go(page: Any, cotwin_server: Any, artifacts: Path) -> None:
     _tid(page, "sim-pause").click()
     try:
@@ -89,44 +98,52 @@ def test_two_screws_with_coupling_feedback_and_results(
     page: Any, cotwin_server: Any, artifacts: Path
 ) -> None:
     srv = cotwin_server
-    for hole in (1, 3):
-        _tid(page, f"place-hole-{hole}").click()
-        expect(_tid(page, "feedback-holes")).to_contain_text("done", timeout=MS)
-    _until(lambda: len(srv.state()["queue"]) == 2, 2 * WAIT_S, "both screws detected")
-    for k in range(2):
-        expect(_tid(page, "next-action")).to_contain_text("Press GO", timeout=MS)
-        _tid(page, "btn-go").click()
-        expect(_tid(page, "button-confirm")).to_contain_text("BUTTON_GO", timeout=MS)
-        next_action = _tid(page, "next-action")
-        expect(next_action).to_contain_text("couple the bit by touch", timeout=2 * MS)
-        expect(_tid(page, "btn-couple")).to_have_class("couple wanted")
-        _tid(page, "btn-couple").click()
-        expect(_tid(page, "feedback-couple")).to_have_attribute("data-outcome", "done", timeout=MS)
-        expect(next_action).to_contain_text("Bit coupled", timeout=MS)
-        if k == 0:
-            page.screenshot(path=str(artifacts / "e2e_coupled.png"))
-        time.sleep(1.0)  # the hand holds still, then lets go
-        _tid(page, "btn-go").click()
-        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "driving", timeout=MS)
-        n_seated = k + 1
-        _until(
-            lambda n=n_seated: sum(s["seated"] for s in srv.state()["screws"]) >= n,
-            3 * WAIT_S,
-            f"{n_seated} screw(s) seated",
-        )
-    results = page.locator("[data-testid=screw-result]")
-    expect(results).to_have_count(2, timeout=MS)
-    for i in range(2):
-        expect(results.nth(i)).to_contain_text("seated in", timeout=MS)
-        expect(results.nth(i)).to_contain_text("N raw")
-    summary = _tid(page, "run-summary")
-    expect(summary).to_contain_text("2/2 seated", timeout=2 * MS)
-    body = srv.api.get("/api/screws/results").json()
-    assert [s["outcome"] for s in body["screws"]] == ["seated", "seated"]
-    for s in body["screws"]:
-        assert s["peak_force_raw_n"] > 0 and s["time_to_seat_s"] > 0 and s["depth_mm"] > 0
-    summary.scroll_into_view_if_needed()
-    page.screenshot(path=str(artifacts / "e2e_two_screws_results.png"), full_page=True)
+    # The journey at twice real time, set from the header's speed select: the same steps and
+    # checks, half the waiting (the twin runs slower than asked if the machine cannot keep up).
+    _set_speed(page, srv, "2")
+    try:
+        for hole in (1, 3):
+            _tid(page, f"place-hole-{hole}").click()
+            expect(_tid(page, "feedback-holes")).to_contain_text("done", timeout=MS)
+        _until(lambda: len(srv.state()["queue"]) == 2, 2 * WAIT_S, "both screws detected")
+        for k in range(2):
+            expect(_tid(page, "next-action")).to_contain_text("Press GO", timeout=MS)
+            _tid(page, "btn-go").click()
+            expect(_tid(page, "button-confirm")).to_contain_text("BUTTON_GO", timeout=MS)
+            next_action = _tid(page, "next-action")
+            expect(next_action).to_contain_text("couple the bit by touch", timeout=2 * MS)
+            expect(_tid(page, "btn-couple")).to_have_class("couple wanted")
+            _tid(page, "btn-couple").click()
+            expect(_tid(page, "feedback-couple")).to_have_attribute(
+                "data-outcome", "done", timeout=MS
+            )
+            expect(next_action).to_contain_text("Bit coupled", timeout=MS)
+            if k == 0:
+                page.screenshot(path=str(artifacts / "e2e_coupled.png"))
+            time.sleep(1.0)  # the hand holds still, then lets go
+            _tid(page, "btn-go").click()
+            expect(_tid(page, "robot-state")).to_have_attribute("data-state", "driving", timeout=MS)
+            n_seated = k + 1
+            _until(
+                lambda n=n_seated: sum(s["seated"] for s in srv.state()["screws"]) >= n,
+                3 * WAIT_S,
+                f"{n_seated} screw(s) seated",
+            )
+        results = page.locator("[data-testid=screw-result]")
+        expect(results).to_have_count(2, timeout=MS)
+        for i in range(2):
+            expect(results.nth(i)).to_contain_text("seated in", timeout=MS)
+            expect(results.nth(i)).to_contain_text("N raw")
+        summary = _tid(page, "run-summary")
+        expect(summary).to_contain_text("2/2 seated", timeout=2 * MS)
+        body = srv.api.get("/api/screws/results").json()
+        assert [s["outcome"] for s in body["screws"]] == ["seated", "seated"]
+        for s in body["screws"]:
+            assert s["peak_force_raw_n"] > 0 and s["time_to_seat_s"] > 0 and s["depth_mm"] > 0
+        summary.scroll_into_view_if_needed()
+        page.screenshot(path=str(artifacts / "e2e_two_screws_results.png"), full_page=True)
+    finally:
+        _set_speed(page, srv, "1")
 
 
 def test_reset_asks_first_and_separates_the_runs(page: Any, cotwin_server: Any) -> None:

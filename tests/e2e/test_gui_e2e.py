@@ -254,16 +254,20 @@ def _canvas_is_drawn(png: bytes) -> bool:
 @pytest.mark.timeout(900)  # above the deadlines below; software WebGL on a loaded machine is slow
 def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts: Path) -> None:
     """The page embeds viser's view, which draws the cell; the toggle unloads and reloads it.
+    This Chromium renders WebGL in software (SwiftShader), so the page loads the view at half
+    resolution (viser's ``fixedDpr``, frontend/src/viewthrottle.js).
 
     Software WebGL shares the renderer's main thread with the page, and on a loaded machine a
     frame can take seconds: the test polls for a drawn frame with a long deadline and grabs it
     with CDP's ``Page.captureScreenshot`` (one compositor frame, no waiting for the canvas to
-    be "stable" between two animation frames as an element screenshot does)."""
+    be "stable" between two animation frames as an element screenshot does; a full-page
+    screenshot resizes the viewport, and the view draws again at the new size)."""
     page = browser_context.new_page()
     try:
         page.goto(cotwin_server.gui("/"), timeout=3 * WAIT_S * 1e3)
         frame_el = page.locator("[data-testid=viewer]")
-        want = "/viewer/"  # viser proxied by the app, behind its access control
+        # viser proxied by the app, behind its access control, at half resolution
+        want = "/viewer/?fixedDpr=0.5"
         _until(
             lambda: frame_el.get_attribute("src") == want, WAIT_S, "the iframe to point at viser"
         )
@@ -283,12 +287,9 @@ def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts
 
         _until(drawn, 5 * WAIT_S, "the embedded 3D view to draw the cell", 1.0)
         (artifacts / "e2e_viser.png").write_bytes(shot)
-        page.screenshot(
-            path=str(artifacts / "e2e_gui.png"),
-            full_page=True,
-            caret="initial",
-            timeout=2 * WAIT_S * 1e3,
-        )
+        assert "swiftshader" in page.evaluate("window.__cotwinViewDpr.renderer").lower()
+        whole = cdp.send("Page.captureScreenshot", {"format": "png"})  # the page as shown
+        (artifacts / "e2e_gui.png").write_bytes(base64.b64decode(whole["data"]))
         # Hidden on demand (the iframe is unloaded), shown again.
         toggle = page.locator("[data-testid=viewer-toggle]")
         toggle.click(timeout=2 * WAIT_S * 1e3)
@@ -298,6 +299,29 @@ def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts
         assert cotwin_server.api.get("/api/health").json()["viewer"] is True
     finally:
         page.close()
+
+
+def test_the_3d_view_resolution_follows_the_renderer_or_the_url(
+    cotwin_server: Any, browser_context: Any
+) -> None:
+    """Which URL the page loads the view from (read from the "open" link, without loading a
+    WebGL view: ``?view=off``): half resolution on this software renderer, the resolution
+    ``?view_dpr=`` asks for, and a ``view_dpr`` out of 0.25-2 ignored (the renderer decides)."""
+    pg = browser_context.new_page()
+    try:
+        for query, want in (
+            ("", "/viewer/?fixedDpr=0.5"),
+            ("&view_dpr=1.5", "/viewer/?fixedDpr=1.5"),
+            ("&view_dpr=9", "/viewer/?fixedDpr=0.5"),
+            ("&view_dpr=abc", "/viewer/?fixedDpr=0.5"),
+        ):
+            pg.goto(cotwin_server.gui(f"/?view=off{query}"))
+            link = pg.locator("[data-testid=viewer-link]")
+            _until(lambda link=link: link.get_attribute("href"), WAIT_S, "the 3D view's link")
+            assert link.get_attribute("href") == want, query
+            assert pg.locator("[data-testid=viewer]").get_attribute("src") is None  # not loaded
+    finally:
+        pg.close()
 
 
 @pytest.mark.parametrize("size", [(820, 1180), (390, 844)], ids=["tablet", "phone"])

@@ -62,6 +62,8 @@ def test_a_sweep_from_the_runs_page_then_open_and_compare(
         # replay one in 3D: viser's page through the proxy, its time slider moves the replay
         tid("btn-replay").click()
         expect(tid("replay-state")).to_contain_text("samples")
+        # this Chromium renders WebGL in software: the view at half resolution (viewdpr.js)
+        assert tid("replay-frame").get_attribute("src") == f"/replay/?run={ids[0]}&fixedDpr=0.5"
         frame = page.frame_locator("[data-testid=replay-frame]")
         expect(frame.get_by_text(f"Replay of run {ids[0]}")).to_be_visible(timeout=120_000)
         slider = frame.get_by_role("slider").first
