@@ -44,10 +44,13 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# The default suite: everything but the tests marked slow (one run of each scenario is in it);
-# the 15 longest tests are listed at the end.
+# The default suite: everything but the tests marked slow (one run of each scenario is in it),
+# on two pytest-xdist workers (the browser tests all on one: tests/e2e/conftest.py); the 15
+# longest tests are listed at the end. TEST_WORKERS=0 runs it in this one process.
+TEST_WORKERS ?= 2
 test: install system-deps lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" --durations=15
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" --durations=15 \
+	  -n $(TEST_WORKERS) --dist loadgroup
 
 # The long scenario sweeps (@pytest.mark.slow); CI runs them after `make test`.
 test-slow: install
