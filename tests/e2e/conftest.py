@@ -174,16 +174,6 @@ def browser_context(chromium_path: str, chromium_profile: Path) -> Any:
     return _BROWSER.open(chromium_path, chromium_profile)
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Every browser test in one pytest-xdist group (``make test`` runs two workers with
-    ``--dist loadgroup``): one worker runs them one after the other, with its one Chromium,
-    while the other worker runs the rest of the suite."""
-    e2e = Path(__file__).parent
-    for item in items:
-        if e2e in Path(item.path).parents:
-            item.add_marker(pytest.mark.xdist_group("browser"))
-
-
 @pytest.hookimpl(trylast=True)  # after the module fixtures (their pages) are torn down
 def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
     """After the last e2e test: close the browser (the rest of the suite does not need it)."""
