@@ -208,7 +208,14 @@ async function replay() {
 
 async function compare() {
   const ids = [...selected];
-  const got = await Promise.all(ids.map((id) => columns(id, ["t", "F_ext_T.z"])));
+  let got;
+  try {
+    got = await Promise.all(ids.map((id) => columns(id, ["t", "F_ext_T.z"])));
+  } catch (err) {
+    $("compare-panel").hidden = false;
+    $("compare-plot").textContent = `compare failed: ${err.message}`;
+    return;
+  }
   // one x axis: each run's samples resampled onto the longest run's time base (same rate)
   const base = got.reduce((a, b) => (b.columns.t.length > a.columns.t.length ? b : a)).columns.t;
   const series = got.map((g, i) => ({

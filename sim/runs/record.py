@@ -20,7 +20,8 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-from collections.abc import Callable, Iterator
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -197,11 +198,24 @@ class Recording:
         return buf.getvalue()
 
 
+#: ``np.load`` parses each array's header with ``ast.literal_eval``; CPython 3.11 before 3.11.8
+#: can fail there with "SystemError: AST constructor recursion depth mismatch" when two threads
+#: parse at once (CPython gh-106905): seen on the server, which reads two runs' recordings on
+#: two threads for one Compare. Every read of a recording holds this lock.
+_NPZ_LOCK = threading.Lock()
+
+
+def read_npz(blob: bytes, names: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` blob (of ``names``, those it has; None: all), under the lock."""
+    with _NPZ_LOCK, np.load(io.BytesIO(blob), allow_pickle=False) as z:
+        keys = z.files if names is None else [n for n in names if n in z.files]
+        return {k: z[k] for k in keys}
+
+
 def load(blob: bytes) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """``(columns, meta)`` from a blob of :meth:`Recording.to_npz`."""
-    with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-        meta = json.loads(str(z["meta"]))
-        cols = {name: z[name] for name in NAMES if name in z.files}
+    """``(columns, meta)`` from a blob of :meth:`Recording.to_npz` (KeyError: no meta)."""
+    cols = read_npz(blob, ("meta", *NAMES))
+    meta = json.loads(str(cols.pop("meta")))
     return cols, meta
 
 

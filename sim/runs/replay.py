@@ -12,14 +12,13 @@ longer has the recorded number of coordinates, is refused with :class:`ReplayErr
 
 from __future__ import annotations
 
-import io
 from typing import Any
 
 import mujoco
 import numpy as np
 from pydantic import ValidationError
 
-from sim.runs.record import load
+from sim.runs.record import load, read_npz
 
 
 class ReplayError(ValueError):
@@ -47,11 +46,11 @@ class Replay:
         from sim.world_model import WorldConfig, build_model
 
         cols, meta = load(blob)
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            if "qpos" not in z.files or not meta.get("world"):
-                raise ReplayError("this recording has no 3D state (recorded before replay existed)")
-            self.qpos = np.asarray(z["qpos"], dtype=float)
-            self.mocap = np.asarray(z["mocap"], dtype=float)
+        z = read_npz(blob, ("qpos", "mocap"))
+        if "qpos" not in z or not meta.get("world"):
+            raise ReplayError("this recording has no 3D state (recorded before replay existed)")
+        self.qpos = np.asarray(z["qpos"], dtype=float)
+        self.mocap = np.asarray(z["mocap"], dtype=float)
         missing = [c for c in _READOUT if c not in cols]
         if missing:
             raise ReplayError(f"this recording lacks the columns {', '.join(missing)}")

@@ -188,3 +188,42 @@ def test_a_recording_of_another_cell_version_is_refused_with_the_reason(
         Replay(variant(qpos=arrays["qpos"][:, 0]))
     with pytest.raises(ReplayError, match="operator poses"):
         Replay(variant(mocap=arrays["mocap"][:-1]))
+
+
+def test_recordings_are_read_one_thread_at_a_time(
+    runs: dict[str, RunResult], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """np.load's header parsing (ast) is not thread-safe in CPython 3.11 before 3.11.8: the
+    server once answered a Compare's two parallel reads with "SystemError: AST constructor
+    recursion depth mismatch". Four threads reading a recording never parse at once."""
+    import threading
+    import time
+
+    import sim.runs.record as record
+
+    blob = runs["recorded"].telemetry
+    assert blob is not None
+    active, most = [0], [0]
+    guard = threading.Lock()
+    real_load = np.load
+
+    def slow_load(*args: Any, **kwargs: Any) -> Any:
+        with guard:
+            active[0] += 1
+            most[0] = max(most[0], active[0])
+        time.sleep(0.02)  # long enough for the other threads to come in if they can
+        with guard:
+            active[0] -= 1
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(record.np, "load", slow_load)
+    got: list[int] = []
+    threads = [
+        threading.Thread(target=lambda: got.append(len(load(blob)[0]["t"]))) for _ in range(4)
+    ]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert most[0] == 1
+    assert len(got) == 4 and len(set(got)) == 1 and got[0] > 0
