@@ -7,8 +7,10 @@ browser got the input) to the ``requestAnimationFrame`` callback after the feedb
 (``button-confirm``) changed: "pending" (the click is seen: ``gui_click_to_visible_ms``) and
 the outcome ("refused: no screw detected": GO with no screw, which changes nothing and can be
 repeated: ``gui_click_to_outcome_ms``). Three pages in one run, one after the other: the 3D
-view shown with the page's render throttle (``frontend/src/viewthrottle.js``), shown without
-it (``?throttle=off``: the page as it was before), and hidden (``?view=off``).
+view shown with the page's render throttle (``frontend/src/viewthrottle.js``) and its
+resolution choice (``frontend/src/viewdpr.js``: half resolution on this software renderer),
+shown without either (``?throttle=off&view_dpr=auto``: the page as it was before them), and
+hidden (``?view=off``).
 
 Skipped (``gui_skipped``) when /usr/bin/chromium or Playwright is missing."""
 
@@ -124,7 +126,7 @@ def run_gui_bench(clicks: int = 12) -> dict[str, Any]:
                     ctx = browser.new_context(viewport={"width": 1440, "height": 900})
                     for key, query, view in (
                         ("", "", True),
-                        ("_no_throttle", "?throttle=off", True),
+                        ("_no_throttle", "?throttle=off&view_dpr=auto", True),
                         ("_view_hidden", "?view=off", False),
                     ):
                         pending, outcome = _clicks(ctx, base + query + frag, clicks, view)

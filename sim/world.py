@@ -28,7 +28,14 @@ from sim.collisions import robot_on_cell
 from sim.control.impedance import PANDA_TAU_MAX
 from sim.control.state import Pose, RobotState, cross3
 from sim.ft_sensor import FtReading, FtSensor
-from sim.kernels.cell import all_finite, clip_torque, joint_drive, joint_torque_sensors
+from sim.kernels.cell import (
+    STATE_SIZE,
+    all_finite,
+    clip_torque,
+    gather_state,
+    joint_drive,
+    joint_torque_sensors,
+)
 from sim.safety import CellContact
 from sim.screw import (
     DrillState,
@@ -133,7 +140,6 @@ class World:
         self._tau_J = np.zeros(N_ARM)
         self._grav = np.zeros(m.nv)
         self._qvel_buf = np.zeros(m.nv)
-        self._A_diag = np.diag(self.armature)
         self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True
         self._bind_views()
@@ -157,12 +163,17 @@ class World:
         self._v_qacc = d.qacc[self.vs]
         self._v_qfrc = d.qfrc_applied
         self._v_xfrc = d.xfrc_applied
-        xmat = d.site_xmat.reshape(m.nsite, 3, 3)
         arm_sites = (self.site_E, self.site_T, self.site_C)
-        self._v_site = {i: (d.site_xpos[i], xmat[i]) for i in arm_sites}
         #: (6, nv): rows 0-2 linear, 3-5 angular; mj_jacSite writes both halves in place
         self._J6 = np.zeros((6, m.nv))
         self._J6_arm = self._J6[:, self.vs]
+        # robot_state's: the Jacobians of X_E and X_C (with their halves), the MjData site
+        # arrays, the sites whose poses it reads, and a zero noise row
+        self._J6_E, self._J6_C = np.zeros((6, m.nv)), np.zeros((6, m.nv))
+        self._J6_halves = (self._J6_E[:3], self._J6_E[3:], self._J6_C[:3], self._J6_C[3:])
+        self._site_xpos, self._site_xmat = d.site_xpos, d.site_xmat
+        self._state_sites = np.array(arm_sites, dtype=np.int64)
+        self._no_noise = np.zeros(N_ARM)
         self._ft_adjacent = self.ft_t.start == self.ft_f.stop
         self._v_ft = d.sensordata[self.ft_f.start : self.ft_t.stop]
         self._noise_block = np.zeros((0, N_ARM))
@@ -215,10 +226,6 @@ class World:
         np.copyto(out, self._J6_arm)
         return out
 
-    def _site_pose(self, site_id: int) -> Pose:
-        p, R = self._v_site[site_id]
-        return Pose(p.copy(), R.copy())
-
     def ft_reading(self) -> FtReading:
         """One F/T sample now, as the sensor reports it (tool on sensor, X_T; sim.ft_sensor)."""
         d = self.data
@@ -250,40 +257,46 @@ class World:
     def robot_state(self) -> RobotState:
         """What the controller measures this tick (valid after mj_step1, i.e. between steps).
 
-        Every array of the returned state is new (the state is an immutable sample); the MuJoCo
-        side is read through views bound once (:meth:`_bind_views`)."""
+        Every array of the returned state is new (the state is an immutable sample): views of
+        one array that :func:`sim.kernels.cell.gather_state` fills from MuJoCo's (read through
+        views bound once, :meth:`_bind_views`) in one pass."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
-        M = np.subtract(self._v_M, self._A_diag)  # link side: rotor inertia removed
         # g(q): bias at zero velocity (mj_rne with the velocities zeroed for one call).
         qvel, buf = self._v_qvel, self._qvel_buf
         np.copyto(buf, qvel)
         qvel.fill(0.0)
         mujoco.mj_rne(m, d, 0, self._grav)
         np.copyto(qvel, buf)
-        JE = self.jacobian(self.site_E, np.empty((6, N_ARM)))
-        JC = self.jacobian(self.site_C, np.empty((6, N_ARM)))
-        dq = self._v_dq.copy()
+        jEp, jEr, jCp, jCr = self._J6_halves
+        mujoco.mj_jacSite(m, d, jEp, jEr, self.site_E)
+        mujoco.mj_jacSite(m, d, jCp, jCr, self.site_C)
         reading = self.ft_reading()  # range, saturation, bias, noise (sim.ft_sensor)
         self.ft_saturated = reading.saturated
-        if self.config.torque_sensor_noise_nm > 0:
-            tau_J = np.add(self._tau_J, self._tau_noise())
-        else:
-            tau_J = self._tau_J.copy()
+        noisy = self.config.torque_sensor_noise_nm > 0
+        s = np.empty(STATE_SIZE)
+        gather_state(
+            self._v_q, self._v_dq, self._tau_J, self._tau_noise() if noisy else self._no_noise,
+            noisy, self._tau_cmd, self._v_M, self.armature, self._v_bias, self._v_grav,
+            self._site_xpos, self._site_xmat, self._state_sites, self._J6_E, self._J6_C,
+            self.vs.start, s,
+        )  # fmt: skip
+        dq, J_C, v_C = s[7:14], s[169:211].reshape(6, 7), s[211:217]
+        np.dot(J_C, dq, out=v_C)
         return RobotState(
-            self._v_q.copy(),
+            s[0:7],
             dq,
-            tau_J,
-            self._tau_cmd.copy(),
-            M,
-            self._v_bias.copy(),
-            self._v_grav.copy(),
-            self._site_pose(self.site_E),
-            self._site_pose(self.site_T),
-            self._site_pose(self.site_C),
-            JE,
-            JC,
-            np.dot(JC, dq),
+            s[14:21],
+            s[21:28],
+            s[28:77].reshape(7, 7),
+            s[77:84],
+            s[84:91],
+            Pose(s[91:94], s[94:103].reshape(3, 3)),
+            Pose(s[103:106], s[106:115].reshape(3, 3)),
+            Pose(s[115:118], s[118:127].reshape(3, 3)),
+            s[127:169].reshape(6, 7),
+            J_C,
+            v_C,
             reading.wrench,
             float(d.time),
             reading.saturated,

@@ -17,6 +17,5 @@ E2E = Path(__file__).parent / "e2e"
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        path = Path(item.path)
-        group = "browser" if E2E in path.parents else path.relative_to(E2E.parent).as_posix()
+        group = "browser" if E2E in Path(item.path).parents else item.nodeid.split("::")[0]
         item.add_marker(pytest.mark.xdist_group(group))

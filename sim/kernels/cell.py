@@ -67,6 +67,60 @@ def ft_sample(
     return saturated
 
 
+#: the length of :func:`gather_state`'s output
+STATE_SIZE = 217
+
+
+@_jit
+def gather_state(
+    q: np.ndarray,
+    dq: np.ndarray,
+    tau_J: np.ndarray,
+    noise: np.ndarray,
+    noisy: bool,
+    tau_cmd: np.ndarray,
+    M: np.ndarray,
+    armature: np.ndarray,
+    bias: np.ndarray,
+    grav: np.ndarray,
+    site_xpos: np.ndarray,
+    site_xmat: np.ndarray,
+    sites: np.ndarray,
+    J6_E: np.ndarray,
+    J6_C: np.ndarray,
+    v0: int,
+    out: np.ndarray,
+) -> None:
+    """One tick's measurement into ``out`` (STATE_SIZE,), for :meth:`sim.world.World.robot_state`
+    to view as a RobotState: [0:7] q, [7:14] q̇, [14:21] τ_J (+ ``noise`` when ``noisy``),
+    [21:28] τ_cmd, [28:77] the link-side M = (arm block of the full M) − diag(armature) (7, 7),
+    [77:84] bias, [84:91] g, then for each of ``sites`` (X_E, X_T, X_C) p (3,) and R (3, 3)
+    row-major from site_xpos (nsite, 3) / site_xmat (nsite, 9): [91:103], [103:115], [115:127];
+    [127:169] J_E and [169:211] J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians
+    [linear; angular]; [211:217] is left for v_C = J_C q̇ (the caller's BLAS product)."""
+    for i in range(7):
+        out[i] = q[i]
+        out[7 + i] = dq[i]
+        out[14 + i] = tau_J[i] + noise[i] if noisy else tau_J[i]
+        out[21 + i] = tau_cmd[i]
+        out[77 + i] = bias[i]
+        out[84 + i] = grav[i]
+        for j in range(7):
+            out[28 + 7 * i + j] = M[i, j] - armature[i] if i == j else M[i, j]
+    o = 91
+    for k in range(3):
+        s = sites[k]
+        for i in range(3):
+            out[o + i] = site_xpos[s, i]
+        for i in range(9):
+            out[o + 3 + i] = site_xmat[s, i]
+        o += 12
+    for r in range(6):
+        for j in range(7):
+            out[127 + 7 * r + j] = J6_E[r, v0 + j]
+            out[169 + 7 * r + j] = J6_C[r, v0 + j]
+
+
 @_jit
 def joint_drive(
     dq: np.ndarray,

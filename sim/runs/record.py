@@ -198,10 +198,10 @@ class Recording:
         return buf.getvalue()
 
 
-#: ``np.load`` parses each array's header with ``ast.literal_eval``; CPython 3.11 before 3.11.8
-#: can fail there with "SystemError: AST constructor recursion depth mismatch" when two threads
-#: parse at once (CPython gh-106905): seen on the server, which reads two runs' recordings on
-#: two threads for one Compare. Every read of a recording holds this lock.
+#: ``np.load`` parses each array's header with ``ast.literal_eval``, which failed with
+#: "SystemError: AST constructor recursion depth mismatch" (CPython 3.11.7; cf. CPython
+#: gh-106905) when two threads parsed at once: seen on the server, which reads two runs'
+#: recordings on two threads for one Compare. Every read of a recording holds this lock.
 _NPZ_LOCK = threading.Lock()
 
 

@@ -168,7 +168,7 @@ def test_hard_drag_shows_the_fault_banner_and_recover_clears_it(
     page.locator("[data-testid=btn-recover]").click()
     _until(banner.is_hidden, 10, "the banner to go after Recover")
     _until(lambda: srv.state()["fault"] is None, 10, "the fault to clear")
-    assert "RECOVER" in _text(page, "button-confirm")
+    _until(lambda: "RECOVER" in _text(page, "button-confirm"), 10, "Recover's answer shown")
     _until(lambda: _text(page, "fsm-state") != "FAULT", 10, "the state to leave FAULT")
     assert page.locator("[data-testid=btn-go]").is_enabled()
     assert page.locator("[data-testid=btn-recover]").is_disabled()

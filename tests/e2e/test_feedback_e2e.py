@@ -67,12 +67,18 @@ def test_a_refused_go_shows_its_reason_beside_go(page: Any, artifacts: Path) -> 
 
 
 def _set_speed(page: Any, srv: Any, speed: str) -> None:
+    """The header's speed select, until the runner reports it."""
     _tid(page, "sim-speed").select_option(speed)
     _until(
         lambda: srv.api.get("/api/health").json()["runner"]["speed"] == float(speed),
         WAIT_S,
         f"the twin to run at ×{speed}",
     )
+
+
+def _rest_speed(srv: Any, factor: float) -> None:
+    r = srv.api.post("/api/sim/speed", json={"factor": factor})
+    assert r.status_code == 200, r.text
 
 
 def test_pause_shows_paused_and_disables_go(page: Any, cotwin_server: Any, artifacts: Path) -> None:
@@ -99,7 +105,8 @@ def test_two_screws_with_coupling_feedback_and_results(
 ) -> None:
     srv = cotwin_server
     # The journey at twice real time, set from the header's speed select: the same steps and
-    # checks, half the waiting (the twin runs slower than asked if the machine cannot keep up).
+    # checks, half the waiting (the twin runs slower than asked if the machine cannot keep up);
+    # each drive at ×1, so that the page's "driving" lasts as long as it does for an operator.
     _set_speed(page, srv, "2")
     try:
         for hole in (1, 3):
@@ -121,6 +128,7 @@ def test_two_screws_with_coupling_feedback_and_results(
             if k == 0:
                 page.screenshot(path=str(artifacts / "e2e_coupled.png"))
             time.sleep(1.0)  # the hand holds still, then lets go
+            _rest_speed(srv, 1.0)
             _tid(page, "btn-go").click()
             expect(_tid(page, "robot-state")).to_have_attribute("data-state", "driving", timeout=MS)
             n_seated = k + 1
@@ -129,6 +137,7 @@ def test_two_screws_with_coupling_feedback_and_results(
                 3 * WAIT_S,
                 f"{n_seated} screw(s) seated",
             )
+            _rest_speed(srv, 2.0)
         results = page.locator("[data-testid=screw-result]")
         expect(results).to_have_count(2, timeout=MS)
         for i in range(2):
@@ -143,7 +152,7 @@ def test_two_screws_with_coupling_feedback_and_results(
         summary.scroll_into_view_if_needed()
         page.screenshot(path=str(artifacts / "e2e_two_screws_results.png"), full_page=True)
     finally:
-        _set_speed(page, srv, "1")
+        _rest_speed(srv, 1.0)  # over REST: a broken page cannot leave the server at ×2
 
 
 def test_reset_asks_first_and_separates_the_runs(page: Any, cotwin_server: Any) -> None:

@@ -183,11 +183,12 @@ def test_go_moves_the_fsm_and_rest_sends_it_home(page: Any, cotwin_server: Any) 
     assert any(t.startswith("hold the screw still") for t in seen), seen
     page.locator("[data-testid=btn-go]").click()
     _until(lambda: _text(page, "fsm-state") == "S1", WAIT_S, "GO → S1")
-    assert "BUTTON_GO" in _text(page, "button-confirm")
+    # the command's answer may come after the telemetry frame that shows S1 (a loaded machine)
+    _until(lambda: "BUTTON_GO" in _text(page, "button-confirm"), WAIT_S, "GO's answer shown")
     assert "go to screw" in _text(page, "fsm-phase")
     page.locator("[data-testid=btn-rest]").click()
     _until(lambda: _text(page, "fsm-state") == "S3", WAIT_S, "REST → S3")
-    assert "BUTTON_REST" in _text(page, "button-confirm")
+    _until(lambda: "BUTTON_REST" in _text(page, "button-confirm"), WAIT_S, "REST's answer shown")
     _until(lambda: _text(page, "fsm-state") == "IDLE", WAIT_S, "the robot to reach rest")
 
 
@@ -255,7 +256,7 @@ def _canvas_is_drawn(png: bytes) -> bool:
 def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts: Path) -> None:
     """The page embeds viser's view, which draws the cell; the toggle unloads and reloads it.
     This Chromium renders WebGL in software (SwiftShader), so the page loads the view at half
-    resolution (viser's ``fixedDpr``, frontend/src/viewthrottle.js).
+    resolution (viser's ``fixedDpr``, frontend/src/viewdpr.js).
 
     Software WebGL shares the renderer's main thread with the page, and on a loaded machine a
     frame can take seconds: the test polls for a drawn frame with a long deadline and grabs it
@@ -288,6 +289,12 @@ def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts
         _until(drawn, 5 * WAIT_S, "the embedded 3D view to draw the cell", 1.0)
         (artifacts / "e2e_viser.png").write_bytes(shot)
         assert "swiftshader" in page.evaluate("window.__cotwinViewDpr.renderer").lower()
+        # viser took it: its WebGL canvas (the one with a backing store; an empty 2D overlay
+        # is the other) has half a pixel per CSS pixel (devicePixelRatio is 1 here)
+        ratios = frame.locator("canvas").evaluate_all(
+            "cs => cs.filter(c => c.width > 0).map(c => c.width / c.clientWidth)"
+        )
+        assert ratios and all(r == pytest.approx(0.5, abs=0.01) for r in ratios), ratios
         whole = cdp.send("Page.captureScreenshot", {"format": "png"})  # the page as shown
         (artifacts / "e2e_gui.png").write_bytes(base64.b64decode(whole["data"]))
         # Hidden on demand (the iframe is unloaded), shown again.
@@ -306,12 +313,14 @@ def test_the_3d_view_resolution_follows_the_renderer_or_the_url(
 ) -> None:
     """Which URL the page loads the view from (read from the "open" link, without loading a
     WebGL view: ``?view=off``): half resolution on this software renderer, the resolution
-    ``?view_dpr=`` asks for, and a ``view_dpr`` out of 0.25-2 ignored (the renderer decides)."""
+    ``?view_dpr=`` asks for (``auto``: viser's own), and a ``view_dpr`` out of 0.25-2 ignored (the
+    renderer decides)."""
     pg = browser_context.new_page()
     try:
         for query, want in (
             ("", "/viewer/?fixedDpr=0.5"),
             ("&view_dpr=1.5", "/viewer/?fixedDpr=1.5"),
+            ("&view_dpr=auto", "/viewer/"),  # viser's own adaptive resolution
             ("&view_dpr=9", "/viewer/?fixedDpr=0.5"),
             ("&view_dpr=abc", "/viewer/?fixedDpr=0.5"),
         ):

@@ -5,6 +5,7 @@ refused with its name beside the form."""
 
 from __future__ import annotations
 
+import base64
 import time
 from pathlib import Path
 from typing import Any
@@ -76,7 +77,12 @@ def test_a_sweep_from_the_runs_page_then_open_and_compare(
             time.sleep(0.2)
         st = cotwin_server.api.get("/api/replay").json()
         assert st["run_id"] == ids[0] and st["t"] == pytest.approx(st["duration_s"], abs=0.01)
-        page.screenshot(path=str(artifacts / "e2e_replay.png"), full_page=True)
+        # one compositor frame of the page as shown (a full-page screenshot resizes the
+        # viewport, and the software-rendered replay view draws again at the new size)
+        shot = browser_context.new_cdp_session(page).send(
+            "Page.captureScreenshot", {"format": "png"}
+        )
+        (artifacts / "e2e_replay.png").write_bytes(base64.b64decode(shot["data"]))
     finally:
         page.close()
     assert errors == []

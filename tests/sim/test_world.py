@@ -170,3 +170,50 @@ def test_impact_substeps_keep_the_tick_and_the_hand(monkeypatch: pytest.MonkeyPa
     moved = np.abs(a.robot_state().q - Q_HOME).max()
     assert moved > 1e-3
     assert np.abs(a.robot_state().q - b.robot_state().q).max() < 0.01 * moved  # 0.0031 measured
+
+
+def test_robot_state_is_what_mujoco_holds_in_fresh_arrays() -> None:
+    """Each field of robot_state() against MuJoCo's own read-outs at a moving, off-home state
+    (τ_J and the F/T reading with their noise off): the one-pass gather puts every array where
+    RobotState says, and no two fields share memory with MuJoCo or with each other."""
+    import mujoco
+
+    w = World(EXACT)
+    m, d = w.model, w.data
+    rng = np.random.default_rng(5)
+    d.qpos[w.qs] = Q_HOME + rng.uniform(-0.3, 0.3, N_ARM)
+    d.qvel[w.vs] = rng.uniform(-0.5, 0.5, N_ARM)
+    mujoco.mj_forward(m, d)
+    w.set_arm_torque(rng.uniform(-5, 5, N_ARM))
+    mujoco.mj_step1(m, d)
+    st = w.robot_state()
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    np.testing.assert_array_equal(st.q, d.qpos[w.qs])
+    np.testing.assert_array_equal(st.dq, d.qvel[w.vs])
+    np.testing.assert_array_equal(st.M, M[w.vs, w.vs] - np.diag(m.dof_armature[w.vs]))
+    np.testing.assert_array_equal(st.bias, d.qfrc_bias[w.vs])
+    np.testing.assert_array_equal(st.tau_cmd, w.tau_cmd)
+    saved = d.qvel.copy()
+    d.qvel[:] = 0.0
+    g = np.zeros(m.nv)
+    mujoco.mj_rne(m, d, 0, g)
+    d.qvel[:] = saved
+    np.testing.assert_array_equal(st.gravity, g[w.vs])
+    for pose, site in ((st.X_E, w.site_E), (st.X_T, w.site_T), (st.X_C, w.site_C)):
+        np.testing.assert_array_equal(pose.p, d.site_xpos[site])
+        np.testing.assert_array_equal(pose.R, d.site_xmat[site].reshape(3, 3))
+    for J, site in ((st.J_E, w.site_E), (st.J_C, w.site_C)):
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jp, jr, site)
+        np.testing.assert_array_equal(J, np.vstack([jp, jr])[:, w.vs])
+    np.testing.assert_allclose(st.v_C, st.J_C @ st.dq, rtol=0, atol=1e-12)
+    ft = -np.concatenate([d.sensordata[w.ft_f], d.sensordata[w.ft_t]])
+    np.testing.assert_array_equal(st.ft_T, ft)
+    arrays = [st.q, st.dq, st.tau_J, st.tau_cmd, st.M, st.bias, st.gravity, st.J_E, st.J_C]
+    arrays += [st.v_C, st.ft_T, st.X_E.p, st.X_E.R, st.X_T.p, st.X_T.R, st.X_C.p, st.X_C.R]
+    mj = (d.qpos, d.qvel, d.qfrc_bias, d.site_xpos, d.site_xmat, d.sensordata, w.tau_cmd)
+    for a in arrays:
+        assert not any(np.shares_memory(a, b) for b in mj)
+    for i, a in enumerate(arrays):
+        assert not any(np.shares_memory(a, b) for b in arrays[i + 1 :])

@@ -193,9 +193,9 @@ def test_a_recording_of_another_cell_version_is_refused_with_the_reason(
 def test_recordings_are_read_one_thread_at_a_time(
     runs: dict[str, RunResult], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """np.load's header parsing (ast) is not thread-safe in CPython 3.11 before 3.11.8: the
-    server once answered a Compare's two parallel reads with "SystemError: AST constructor
-    recursion depth mismatch". Four threads reading a recording never parse at once."""
+    """np.load's header parsing (ast) was not thread-safe on CPython 3.11.7: the server once
+    answered a Compare's two parallel reads with "SystemError: AST constructor recursion depth
+    mismatch". Four threads reading a recording never load at once."""
     import threading
     import time
 
