@@ -127,12 +127,13 @@ def test_cancel_and_delete(client: TestClient, done_run: dict[str, Any]) -> None
 
 
 def test_a_sweep_over_rest(client: TestClient) -> None:
-    body = {"scenario": "screw-physics", "grid": {"rig.rundown_force_n": [20, 40],
-            "seed": [0, 1]}, "executor": "local"}  # fmt: skip
+    # two runs (the grouping over seeds: tests/server/test_run_service.py)
+    body = {"scenario": "screw-physics", "grid": {"rig.rundown_force_n": [20, 40]},
+            "executor": "local"}  # fmt: skip
     r = client.post("/api/sweeps", json=body)
     assert r.status_code == 201, r.text
     sid, runs = r.json()["id"], r.json()["runs"]
-    assert len(runs) == 4
+    assert len(runs) == 2
     for rid in runs:
         _until(client, rid, {"done", "failed"})
     sw = client.get(f"/api/sweeps/{sid}").json()

@@ -1,8 +1,8 @@
 """Issue 4's claims on the real twin: the Fig. 7 two-screw run, REST mid-run, a seed sweep.
 
-The default suite holds one run of each case; the four start together in two worker processes
-(the ``runs`` fixture) and each test waits for its own, so that two cores run them side by side.
-The 20-seed sweep is marked slow (``make test-slow``)."""
+The default suite holds one run of each case (REST in S1 is in ``make test-slow``, beside REST in
+S2); they start together in two worker processes (the ``runs`` fixture) and each test waits for
+its own, so that two cores run them side by side. The 20-seed sweep is marked slow too."""
 
 from __future__ import annotations
 
@@ -68,7 +68,9 @@ def test_two_screws_end_to_end(runs: dict[str, Future[dict[str, Any]]]) -> None:
     assert r["collision_ticks"] == 0
 
 
-@pytest.mark.parametrize("rest_in", ["S1", "S2"])
+# REST in S2 (the screw half driven, then driven on) stays in the default suite; REST in S1 is
+# the same scenario's other case (make test-slow)
+@pytest.mark.parametrize("rest_in", [pytest.param("S1", marks=pytest.mark.slow), "S2"])
 def test_rest_mid_run_then_resume(runs: dict[str, Future[dict[str, Any]]], rest_in: str) -> None:
     r = runs[f"rest_in_{rest_in}"].result()
     assert r["success"], r["failure"]
