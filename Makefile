@@ -45,7 +45,7 @@ format: install
 	$(BIN)/ruff check --fix .
 
 # The default suite: everything but the tests marked slow (one run of each scenario is in it),
-# on two pytest-xdist workers (the browser tests all on one: tests/e2e/conftest.py); the 15
+# on two pytest-xdist workers (the browser tests all on one: tests/conftest.py); the 15
 # longest tests are listed at the end. TEST_WORKERS=0 runs it in this one process.
 TEST_WORKERS ?= 2
 test: install system-deps lint

@@ -44,15 +44,9 @@ HOLE_DOC = "threaded hole index, 0 .. n_holes-1 (GET /api/info)"
 HoleIndex = Annotated[int, Field(ge=0, le=MAX_HOLE), BeforeValidator(_json_int)]
 MIN_SPEED = 0.1
 MAX_SPEED = 100.0
-#: a command's idempotency key (``server.outcomes``): 1-64 of letters, digits and ``._:-``
-CMD_ID_MAX = 64
-CMD_ID_PATTERN = r"^[A-Za-z0-9._:-]+$"
-#: the constraints of a ``cmd_id`` wherever it comes (body field, header, path)
-CMD_ID_RULES: dict[str, Any] = {
-    "min_length": 1,
-    "max_length": CMD_ID_MAX,
-    "pattern": CMD_ID_PATTERN,
-}
+#: a command's idempotency key (``server.outcomes``): 1-64 of letters, digits and ``._:-``,
+#: wherever it comes (body field, header, path)
+CMD_ID_RULES: dict[str, Any] = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9._:-]+$"}
 CmdId = Annotated[
     str,
     Field(

@@ -29,6 +29,19 @@ from sim.control.impedance import PANDA_TAU_MAX
 from sim.control.state import Pose, RobotState, cross3
 from sim.ft_sensor import FtReading, FtSensor
 from sim.kernels.cell import (
+    S_BIAS,
+    S_DQ,
+    S_GRAV,
+    S_J_C,
+    S_J_E,
+    S_M,
+    S_Q,
+    S_TAU_CMD,
+    S_TAU_J,
+    S_V_C,
+    S_X_C,
+    S_X_E,
+    S_X_T,
     STATE_SIZE,
     all_finite,
     clip_torque,
@@ -174,6 +187,7 @@ class World:
         self._site_xpos, self._site_xmat = d.site_xpos, d.site_xmat
         self._state_sites = np.array(arm_sites, dtype=np.int64)
         self._no_noise = np.zeros(N_ARM)
+        self._noisy = self.config.torque_sensor_noise_nm > 0  # (the config is frozen)
         self._ft_adjacent = self.ft_t.start == self.ft_f.stop
         self._v_ft = d.sensordata[self.ft_f.start : self.ft_t.stop]
         self._noise_block = np.zeros((0, N_ARM))
@@ -273,7 +287,7 @@ class World:
         mujoco.mj_jacSite(m, d, jCp, jCr, self.site_C)
         reading = self.ft_reading()  # range, saturation, bias, noise (sim.ft_sensor)
         self.ft_saturated = reading.saturated
-        noisy = self.config.torque_sensor_noise_nm > 0
+        noisy = self._noisy
         s = np.empty(STATE_SIZE)
         gather_state(
             self._v_q, self._v_dq, self._tau_J, self._tau_noise() if noisy else self._no_noise,
@@ -281,20 +295,21 @@ class World:
             self._site_xpos, self._site_xmat, self._state_sites, self._J6_E, self._J6_C,
             self.vs.start, s,
         )  # fmt: skip
-        dq, J_C, v_C = s[7:14], s[169:211].reshape(6, 7), s[211:217]
+        dq, v_C = s[S_DQ : S_DQ + 7], s[S_V_C : S_V_C + 6]
+        J_C = s[S_J_C : S_J_C + 42].reshape(6, 7)
         np.dot(J_C, dq, out=v_C)
         return RobotState(
-            s[0:7],
+            s[S_Q : S_Q + 7],
             dq,
-            s[14:21],
-            s[21:28],
-            s[28:77].reshape(7, 7),
-            s[77:84],
-            s[84:91],
-            Pose(s[91:94], s[94:103].reshape(3, 3)),
-            Pose(s[103:106], s[106:115].reshape(3, 3)),
-            Pose(s[115:118], s[118:127].reshape(3, 3)),
-            s[127:169].reshape(6, 7),
+            s[S_TAU_J : S_TAU_J + 7],
+            s[S_TAU_CMD : S_TAU_CMD + 7],
+            s[S_M : S_M + 49].reshape(7, 7),
+            s[S_BIAS : S_BIAS + 7],
+            s[S_GRAV : S_GRAV + 7],
+            Pose(s[S_X_E : S_X_E + 3], s[S_X_E + 3 : S_X_E + 12].reshape(3, 3)),
+            Pose(s[S_X_T : S_X_T + 3], s[S_X_T + 3 : S_X_T + 12].reshape(3, 3)),
+            Pose(s[S_X_C : S_X_C + 3], s[S_X_C + 3 : S_X_C + 12].reshape(3, 3)),
+            s[S_J_E : S_J_E + 42].reshape(6, 7),
             J_C,
             v_C,
             reading.wrench,

@@ -67,7 +67,13 @@ def ft_sample(
     return saturated
 
 
-#: the length of :func:`gather_state`'s output
+#: where :func:`gather_state` puts each measurement in its output (offsets into a float64
+#: array of STATE_SIZE): q, q̇, τ_J, τ_cmd (7 each), the link-side M (7 × 7), bias, g (7
+#: each); the poses of X_E, X_T, X_C (p (3) then R (3 × 3), row-major: 12 each); J_E, J_C
+#: (6 × 7 each); v_C (6)
+S_Q, S_DQ, S_TAU_J, S_TAU_CMD, S_M, S_BIAS, S_GRAV = 0, 7, 14, 21, 28, 77, 84
+S_X_E, S_X_T, S_X_C = 91, 103, 115
+S_J_E, S_J_C, S_V_C = 127, 169, 211
 STATE_SIZE = 217
 
 
@@ -91,23 +97,22 @@ def gather_state(
     v0: int,
     out: np.ndarray,
 ) -> None:
-    """One tick's measurement into ``out`` (STATE_SIZE,), for :meth:`sim.world.World.robot_state`
-    to view as a RobotState: [0:7] q, [7:14] q̇, [14:21] τ_J (+ ``noise`` when ``noisy``),
-    [21:28] τ_cmd, [28:77] the link-side M = (arm block of the full M) − diag(armature) (7, 7),
-    [77:84] bias, [84:91] g, then for each of ``sites`` (X_E, X_T, X_C) p (3,) and R (3, 3)
-    row-major from site_xpos (nsite, 3) / site_xmat (nsite, 9): [91:103], [103:115], [115:127];
-    [127:169] J_E and [169:211] J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians
-    [linear; angular]; [211:217] is left for v_C = J_C q̇ (the caller's BLAS product)."""
+    """One tick's measurement into ``out`` (STATE_SIZE,) at the S_* offsets, for
+    :meth:`sim.world.World.robot_state` to view as a RobotState: q, q̇, τ_J (+ ``noise`` when
+    ``noisy``), τ_cmd; the link-side M = (arm block of the full M) − diag(armature); bias, g;
+    the poses of ``sites`` (X_E, X_T, X_C) from site_xpos (nsite, 3) / site_xmat (nsite, 9);
+    J_E and J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians [linear; angular].
+    v_C = J_C q̇ is left to the caller (a BLAS product)."""
     for i in range(7):
-        out[i] = q[i]
-        out[7 + i] = dq[i]
-        out[14 + i] = tau_J[i] + noise[i] if noisy else tau_J[i]
-        out[21 + i] = tau_cmd[i]
-        out[77 + i] = bias[i]
-        out[84 + i] = grav[i]
+        out[S_Q + i] = q[i]
+        out[S_DQ + i] = dq[i]
+        out[S_TAU_J + i] = tau_J[i] + noise[i] if noisy else tau_J[i]
+        out[S_TAU_CMD + i] = tau_cmd[i]
+        out[S_BIAS + i] = bias[i]
+        out[S_GRAV + i] = grav[i]
         for j in range(7):
-            out[28 + 7 * i + j] = M[i, j] - armature[i] if i == j else M[i, j]
-    o = 91
+            out[S_M + 7 * i + j] = M[i, j] - armature[i] if i == j else M[i, j]
+    o = S_X_E  # X_E, X_T, X_C follow one another
     for k in range(3):
         s = sites[k]
         for i in range(3):
@@ -117,8 +122,8 @@ def gather_state(
         o += 12
     for r in range(6):
         for j in range(7):
-            out[127 + 7 * r + j] = J6_E[r, v0 + j]
-            out[169 + 7 * r + j] = J6_C[r, v0 + j]
+            out[S_J_E + 7 * r + j] = J6_E[r, v0 + j]
+            out[S_J_C + 7 * r + j] = J6_C[r, v0 + j]
 
 
 @_jit

@@ -169,8 +169,9 @@ def chromium_profile(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def browser_context(chromium_path: str, chromium_profile: Path) -> Any:
     """The one Chromium, shared by the e2e modules (each test opens its own tab): opened by
-    the first module that needs it, and again by the next one after the teardown hook below
-    closed it (with pytest-xdist a worker runs other files between two e2e files)."""
+    the first module that needs it, closed by the teardown hook below after the last e2e test
+    in a row (``make test`` runs them all in a row on one worker: tests/conftest.py), and
+    opened again by an e2e module that comes after other tests."""
     return _BROWSER.open(chromium_path, chromium_profile)
 
 
