@@ -38,7 +38,7 @@ from server.bus import CommandBus
 from server.errors import ApiError
 from server.openapi import install_openapi
 from server.ratelimit import RateLimiter
-from server.runner import Frame, SimRunner, TwinLike
+from server.runner import START_TIMEOUT_S, Frame, SimRunner, TwinLike
 from server.serving import uvicorn_config
 from server.settings import ServerSettings
 from server.store import RunStore
@@ -141,7 +141,8 @@ def create_app(
         from server.replay_viewer import ReplayService
 
         app.state.replay = ReplayService()  # its viser starts on the first replay opened
-        app.state.n_holes = await runner.call(lambda twin: twin.n_holes)
+        # the first command runs after the first tick (kernels compiled there on a cold cache)
+        app.state.n_holes = await runner.call(lambda twin: twin.n_holes, START_TIMEOUT_S)
         if settings.viewer:
             from server.viewer import ViewerService
 

@@ -53,6 +53,13 @@ class RunnerStopped(RuntimeError):
     """A command was submitted to a runner that is not running."""
 
 
+#: how long a start may take [s]: building the twin, and its first tick, which on a machine
+#: whose numba cache is cold compiles the kernels (about 10 s of CPU, several times that on a
+#: loaded machine; sim.kernels). ``start`` waits this long for the twin, and the app's start-up
+#: this long for the first command (which runs after that first tick).
+START_TIMEOUT_S = 120.0
+
+
 class SimRunner:
     """Owns one Twin in a background thread; see the module docstring."""
 
@@ -100,7 +107,7 @@ class SimRunner:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self, timeout: float = 60.0) -> None:
+    def start(self, timeout: float = START_TIMEOUT_S) -> None:
         """Build the Twin in the sim thread and start pacing; raises if the Twin fails."""
         if self._thread is not None:
             raise RuntimeError("runner already started")
