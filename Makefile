@@ -22,7 +22,16 @@ frontend/node_modules/.stamp: frontend/package.json frontend/package-lock.json
 	cd frontend && npm ci --no-audit --no-fund --loglevel=error
 	@touch $@
 
-install: $(VENV)/.install-stamp frontend/node_modules/.stamp
+# numba compiles the kernels once per checkout and caches them next to their sources
+# (sim/kernels/__pycache__): ahead of the first tick, so that neither the live server's 1 kHz
+# loop nor each test worker waits for the compiler. Again when a kernel's source changes; a
+# failed warm-up only means that the kernels compile on first use (sim/kernels/warm.py).
+KERNELS_STAMP := sim/kernels/__pycache__/.warm-stamp
+$(KERNELS_STAMP): $(VENV)/.install-stamp $(wildcard sim/kernels/*.py)
+	@mkdir -p $(@D)
+	$(BIN)/python -m sim.kernels.warm && touch $@ || echo "kernel warm-up failed: they compile on first use" >&2
+
+install: $(VENV)/.install-stamp frontend/node_modules/.stamp $(KERNELS_STAMP)
 
 run: install
 	$(BIN)/cotwin serve --host $(HOST) --port $(PORT) --viser-port $(VISER_PORT)

@@ -190,12 +190,14 @@ def screw_constraint_rows(
     hi: float,
     torque: np.ndarray,
     clamp: np.ndarray,
-) -> tuple[float, float]:
+    nonzero: np.ndarray,
+) -> tuple[float, float, int]:
     """sim.screw.wrench.BitScrewWrench.constraint_forces, the row scan: per screw k, the
     torque its engaged hex lock transmits (torque[k] = −f of its equality row, + = tightening)
     and the clamp force of its seat limit (clamp[k] = |f| of its joint-limit row) [N·m, N];
-    returns (Σ f over the engaged locks' rows, max |f|). Limit rows are looked at only when a
-    placed screw's depth lies outside (lo, hi), within the joints' margin of its range."""
+    returns (Σ f over the engaged locks' rows, max |f|, n) with nonzero[:n] the placed screws
+    whose torque or clamp is not 0, ascending. Limit rows are looked at only when a placed
+    screw's depth lies outside (lo, hi), within the joints' margin of its range."""
     for k in range(placed.shape[0]):
         if placed[k]:
             torque[k] = 0.0
@@ -220,7 +222,44 @@ def screw_constraint_rows(
             k = screw_of_jnt[efc_id[r]]
             if k >= 0 and placed[k]:
                 clamp[k] = abs(efc_force[r])
-    return fsum, peak
+    n = 0
+    for k in range(placed.shape[0]):
+        if placed[k] and (torque[k] != 0.0 or clamp[k] != 0.0):
+            nonzero[n] = k
+            n += 1
+    return fsum, peak, n
+
+
+@_jit
+def thread_friction(
+    turn_v: np.ndarray,
+    placed: np.ndarray,
+    engaged: np.ndarray,
+    axial: np.ndarray,
+    clamp: np.ndarray,
+    along: np.ndarray,
+    far_m: float,
+    rundown_nm: float,
+    load_m: float,
+    seat_m: float,
+    frictionloss: np.ndarray,
+    visit: np.ndarray,
+) -> int:
+    """sim.screw.drive.ScrewDrive.apply, the pass over the placed screws k: the thread's
+    friction torque on the turn hinge, frictionloss[turn_v[k]] ← rundown_nm + load_m·max(axial[k],
+    0) + seat_m·clamp[k] [N·m] (the bit's push [N] during run-down, the seated head's clamp
+    force [N] after); returns n with visit[:n] (ascending) the screws the hex lock must look
+    at: engaged, or the bit tip not more than far_m above the head (along[k], NaN included)."""
+    n = 0
+    for k in range(placed.shape[0]):
+        if not placed[k]:
+            continue
+        a = axial[k]
+        frictionloss[turn_v[k]] = rundown_nm + load_m * (0.0 if a < 0.0 else a) + seat_m * clamp[k]
+        if engaged[k] or not along[k] > far_m:
+            visit[n] = k
+            n += 1
+    return n
 
 
 @_jit

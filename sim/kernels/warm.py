@@ -2,8 +2,11 @@
 
 Runs the cell through the paths whose kernels compile on first use: a tick at rest, a plan to a
 screw, the bit on the screw with the drill on and K_f compliant (contacts, constraint rows,
-the tool term). For an image build (the Dockerfile), so that a container's first tick does not
-wait for numba; a checkout compiles on first use instead and caches next to the sources.
+the tool term). Run by ``make install`` (once per checkout, again when a kernel's source
+changes) and by the image build (the Dockerfile), so that the live server's first ticks, its
+first screw and each test worker do not wait for numba (a kernel that is not cached compiles
+on first use, inside a tick). The insert run is enough: the two-screw and abuse scenarios call
+no kernel with types it did not (``tests/sim/test_kernels.py``).
 Prints the sim time run and how long it took [s].
 """
 

@@ -114,7 +114,7 @@ def _start_at(tw: Twin, q: np.ndarray) -> None:
     tw.controller.reset(state)
     tw.controller.impedance.set_posture(q)
     tw.x_p = Pose(state.X_C.p.copy(), state.X_C.R.copy())
-    tw.fsm.handle(LeftRest(), tw.world.t)
+    tw._fsm(LeftRest())  # through the twin: its FSM outputs (drill, seat checks) follow
 
 
 def _stretched(tw: Twin, wt: Watch) -> str:

@@ -34,7 +34,7 @@ from collections import deque
 import mujoco
 import numpy as np
 
-from sim.kernels.cell import heads_along
+from sim.kernels.cell import heads_along, thread_friction
 from sim.screw.clutch import TWO_PI, DrillMotor
 from sim.screw.config import DrillConfig, ScrewConfig
 from sim.screw.engagement import HexEngagement
@@ -95,6 +95,9 @@ class ScrewDrive:
         self._head_sites = np.array([s.head_site for s in self.screws], dtype=np.int64)
         self._along = np.zeros(n_screws)  # the bit tip above each head [m] (apply)
         self._along_min = 0.0  # and the lowest of them
+        self._turn_v = np.array([s.turn_v for s in self.screws], dtype=np.int64)
+        self._visit = np.zeros(n_screws, dtype=np.int64)  # screws the hex lock looks at (apply)
+        self._visited: list[int] = []  # and those of the last apply
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
         # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
         # real 6e-8 kg m^2) would then make the thread as soft as a rubber band. Its true share
@@ -158,6 +161,8 @@ class ScrewDrive:
         data.qvel[s.depth_v] = 0.0
         data.qvel[s.turn_v] = 0.0
         s.placed, s.engaged, s.slipped, s.torque, s.clamp = True, False, False, 0.0, 0.0
+        s.axial, s.lateral = 0.0, math.nan  # lateral: computed when asked, until the bit nears
+        self.wrench.set_flags(index, reset=True)
         data.eq_active[s.eq] = 0
         self.any_placed = True
         self._set_visible(index, True)
@@ -165,7 +170,8 @@ class ScrewDrive:
     def remove(self, data: mujoco.MjData, index: int) -> None:
         s = self.screws[index]
         s.placed = s.engaged = False
-        s.torque = s.clamp = 0.0
+        s.torque = s.clamp = s.axial = 0.0
+        self.wrench.set_flags(index, reset=True)
         data.eq_active[s.eq] = 0
         self.any_placed = any(x.placed for x in self.screws)
         data.qpos[s.depth_q] = 0.0
@@ -207,33 +213,33 @@ class ScrewDrive:
         self.motor.apply(data)
         if not self.any_placed:
             return
-        axial = self._axial
         tip = data.site_xpos[self.tcp]
         bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
         spindle = self.spindle_angle(data)
         # The bit far above a screw's head can engage nothing there: one vectorised pass over
-        # the screws finds them (along = (tip − head)·z_out), and only the others are treated
-        # one by one. The 1 mm margin dwarfs any rounding difference between the two passes.
+        # the screws finds them (along = (tip − head)·z_out) and sets every placed screw's
+        # thread friction, which grows with the load on the flanks: the bit's push during
+        # run-down, the clamp force of the seated head (+ head friction) once seated. Only the
+        # others are treated one by one. The 1 mm margin dwarfs any rounding difference
+        # between the two passes.
         self._along_min = heads_along(tip, data.site_xpos, data.site_xmat, self._head_sites,
                                       self._along)  # fmt: skip
-        far = (self._along > dc.insert_engage_m + 1e-3).tolist()
-        fl = self.m.dof_frictionloss
+        w = self.wrench
+        n = thread_friction(
+            self._turn_v, w.placed, w.engaged, w.axial, w.clamp, self._along,
+            dc.insert_engage_m + 1e-3, sc.rundown_torque_nm, sc.rundown_load_m,
+            sc.seat_friction_m, self.m.dof_frictionloss, self._visit,
+        )  # fmt: skip
+        visit = self._visit[:n].tolist() if n else []
+        for k in self._visited:
+            if k not in visit:  # now far: read-out only, screw_state computes it when asked
+                self.screws[k].lateral = math.nan
+        self._visited = visit
         any_engaged = False
-        for k, s in enumerate(self.screws):
-            if not s.placed:
-                continue
-            s.axial = axial.get(k, 0.0)
-            # Thread friction grows with the load on the flanks: the bit's push during run-down,
-            # the clamp force of the seated head (+ head friction) once seated.
-            fl[s.turn_v] = (
-                sc.rundown_torque_nm
-                + sc.rundown_load_m * max(s.axial, 0.0)
-                + sc.seat_friction_m * s.clamp
-            )
-            if far[k] and not s.engaged:
-                s.lateral = math.nan  # read-out only: screw_state computes it when asked
-                continue
+        for k in visit:
+            s = self.screws[k]
             self.hex.update(data, k, s, tip, bit_axis, spindle, self.on)
+            w.set_flags(k)
             any_engaged |= s.engaged
         if any_engaged:
             data.xfrc_applied[self.housing_body, 3:] += self.wrench.housing_torque

@@ -60,40 +60,56 @@ class BitScrewWrench:
         )
         self._touched: list[int] = []  # screws whose wrench is non-zero (the last measure)
         ns = len(screws)
-        self._placed = np.zeros(ns, dtype=np.bool_)
-        self._engaged = np.zeros(ns, dtype=np.bool_)
+        # Per screw, as arrays for the kernels (the slots keep the same values): placed and
+        # engaged (set through `set_flags` wherever a slot's flag changes), the bit's axial
+        # force [N], the lock's torque [N m] and the seat's clamp force [N] of the last measure.
+        self.placed = np.zeros(ns, dtype=np.bool_)
+        self.engaged = np.zeros(ns, dtype=np.bool_)
+        self.axial = np.zeros(ns)
         self._depth_q = np.array([s.depth_q for s in screws] or [0], dtype=np.int64)[:ns]
         self._torque = np.zeros(ns)
-        self._clamp = np.zeros(ns)
+        self.clamp = np.zeros(ns)
+        self._nonzero = np.zeros(ns, dtype=np.int64)
+        self._rows: list[int] = []  # screws whose slot holds a non-zero torque or clamp
         self._contact_idx = np.zeros((64, 3), dtype=np.int64)  # bit-screw contacts of a step
         self._f6 = np.zeros(6)
         self._work_nv: np.ndarray | None = None
         self.housing_torque = np.zeros(3)  # the hex locks' reaction put back (sim.screw.drive)
         self.peak_torque = 0.0
 
+    def set_flags(self, k: int, reset: bool = False) -> None:
+        """Screw ``k``'s slot was placed, removed, engaged or let go: its arrays follow;
+        ``reset``: placed or removed, it starts from no force."""
+        sl = self.screws[k]
+        self.placed[k], self.engaged[k] = sl.placed, sl.engaged
+        if reset:
+            self._torque[k] = self.clamp[k] = self.axial[k] = 0.0
+
     def constraint_forces(self, data: mujoco.MjData, any_placed: bool) -> None:
         """Per screw, from this step's constraint rows: the torque the hex lock transmits
         (``torque``, + = tightening) and the clamp force of the seat limit (``clamp``, N).
-        Rows are matched to screws through id lookups (one vectorised pass, no search)."""
+        Rows are matched to screws through id lookups (one vectorised pass, no search); only
+        the slots with a non-zero value now or at the last call are written (the others keep
+        their 0), so idle screws cost nothing here."""
         self.housing_torque[:] = 0.0
         if not any_placed:
             return  # no screw: no row to read (the common case between screws)
-        screws = self.screws
-        placed, engaged = self._placed, self._engaged
-        for k, sl in enumerate(screws):
-            placed[k], engaged[k] = sl.placed, sl.engaged
         n = data.nefc
         lo, hi = self._depth_inside
         # MuJoCo makes a joint-limit row only within jnt_margin of the range (or past it): the
         # scan looks for one only when a placed screw's depth is not 1 µm further inside
-        fsum, peak = screw_constraint_rows(
+        fsum, peak, nz = screw_constraint_rows(
             data.efc_type[:n], data.efc_id[:n], data.efc_force[:n], _EQ, _LIM,
-            self._screw_of_eq, self._screw_of_jnt, engaged, placed, self._depth_q, data.qpos,
-            lo, hi, self._torque, self._clamp,
+            self._screw_of_eq, self._screw_of_jnt, self.engaged, self.placed, self._depth_q,
+            data.qpos, lo, hi, self._torque, self.clamp, self._nonzero,
         )  # fmt: skip
-        for k, sl in enumerate(screws):
+        rows = self._nonzero[:nz].tolist() if nz else []
+        screws, torque, clamp = self.screws, self._torque, self.clamp
+        for k in (*self._rows, *rows):  # the last ones (now 0 if not in rows) and these
+            sl = screws[k]
             if sl.placed:
-                sl.torque, sl.clamp = float(self._torque[k]), float(self._clamp[k])
+                sl.torque, sl.clamp = float(torque[k]), float(clamp[k])
+        self._rows = rows
         if fsum != 0.0:
             # the spindle receives +f about its axis; the hinges put −f on the housing, which
             # the housing must not feel (the screw, not the housing, resists the bit)
@@ -112,15 +128,19 @@ class BitScrewWrench:
         (``ScrewSlot.wrench``), and the axial force [N] = net force along the screw's insertion
         axis (−z of X_S, into the hole): signed, > 0 pushing the screw in, < 0 pulling it out.
         Rim contacts that push sideways or upward cancel instead of adding (the axial force is
-        *not* a sum of magnitudes). Returns {screw index: axial force} (0 for a placed screw the
-        bit does not touch). The bit-screw contacts are found with one vectorised pass.
+        *not* a sum of magnitudes). Returns {screw index: axial force} of the placed screws the
+        bit touches (the others' is 0), also set as each slot's ``axial`` and in
+        :attr:`axial`. The bit-screw contacts are found with one vectorised pass; the screws
+        the bit touched at the last call are the only others written (back to 0).
         """
         out: dict[int, float] = {}
         f6 = self._f6
-        screws = self.screws
+        screws, axial = self.screws, self.axial
         for k in self._touched:
-            screws[k].wrench[:] = 0.0
-            screws[k].in_contact = False
+            sl = screws[k]
+            sl.wrench[:] = 0.0
+            sl.in_contact = False
+            sl.axial = axial[k] = 0.0
         touched: list[int] = []
         n = data.ncon
         if n:
@@ -143,13 +163,11 @@ class BitScrewWrench:
                     if f6[0] > 0.0:
                         sl.in_contact = True
         self._touched = touched
-        for k, sl in enumerate(screws):
+        for k in touched:
+            sl = screws[k]
             if sl.placed:
-                if k in touched:
-                    z_in = -data.site_xmat[sl.head_site].reshape(3, 3)[:, 2]
-                    out[k] = float(sl.wrench[:3] @ z_in)
-                else:
-                    out[k] = 0.0
+                z_in = -data.site_xmat[sl.head_site].reshape(3, 3)[:, 2]
+                out[k] = sl.axial = axial[k] = float(sl.wrench[:3] @ z_in)
         return out
 
     def joint_reaction_axial(self, data: mujoco.MjData, index: int) -> float:

@@ -45,13 +45,15 @@ def _physics(*sets: str) -> dict[str, object]:
 
 
 def test_screw_physics_set_is_honoured() -> None:
-    out = _physics("drill.clutch_torque_nm=1.6", "screw.pitch_m=0.00125")
-    assert out["clutch_slip_torque_nm"] == pytest.approx(1.6, rel=0.03)  # measured
-    assert out["advance_per_rev_mm"] == pytest.approx(1.25, rel=2e-3)  # measured
-    tilted = _physics("rig.angle_deg=3")
-    assert tilted["engagement"] == "engaged" and tilted["contact_losses_per_rundown"] == 0
-    far = _physics("rig.lateral_offset_mm=0.8", "rig.lateral_stiffness_n_per_m=1e6")
-    assert far["engagement"] == "refused"
+    """One run with a key of each group (drill, screw, rig), each away from its default and
+    each seen in a measured figure; what each setting does to the physics is tested
+    in-process (tests/sim/test_screw.py), so one subprocess shows ``--set`` reaches all three."""
+    out = _physics("drill.clutch_torque_nm=1.6", "screw.pitch_m=0.00125", "rig.rundown_force_n=60")
+    assert out["clutch_slip_torque_nm"] == pytest.approx(1.6, rel=0.03)  # measured (1.2 default)
+    assert out["advance_per_rev_mm"] == pytest.approx(1.25, rel=2e-3)  # measured (1.0 default)
+    # the bit's push on the screw, from the contact forces, as it engages (30 N default)
+    assert out["engage_peak_axial_n"] == pytest.approx(60.0, rel=0.05)
+    assert out["engagement"] == "engaged" and out["seated"]
 
 
 @pytest.mark.parametrize("key", ["kf_z=0.1", "rig.nosuch=1", "table.tilt_deg=5"])

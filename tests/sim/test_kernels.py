@@ -18,6 +18,8 @@ from sim.kernels.cell import (
     ft_sample,
     heads_along,
     point_speeds,
+    screw_constraint_rows,
+    thread_friction,
 )
 from sim.kernels.control import impedance_torque, mat2quat, quat2rotvec, rotvec2mat
 from sim.kernels.estimator import lowpass, observer_step
@@ -211,3 +213,91 @@ def test_a_nan_is_never_read_as_a_safe_value() -> None:
     along = np.empty(2)
     tip = np.array([0.0, 0.0, math.nan])
     assert math.isnan(heads_along(tip, xpos, xmat, np.array([0, 1], dtype=np.int64), along))
+
+
+def test_thread_friction_sets_the_placed_and_visits_the_near_or_engaged() -> None:
+    """Screws 0-4: placed far (push 20 N), unplaced, placed engaged far (pulled: −5 N), placed
+    near (seated: clamp 900 N), placed with a NaN height (looked at: NaN is not far)."""
+    placed = np.array([True, False, True, True, True])
+    engaged = np.array([False, False, True, False, False])
+    axial = np.array([20.0, 7.0, -5.0, 0.0, 1.0])
+    clamp = np.array([0.0, 0.0, 0.0, 900.0, 0.0])
+    along = np.array([0.5, 0.0, 0.5, 0.001, math.nan])
+    turn_v = np.array([9, 7, 5, 3, 1], dtype=np.int64)
+    fl = np.full(10, -1.0)
+    visit = np.full(5, -1, dtype=np.int64)
+    n = thread_friction(turn_v, placed, engaged, axial, clamp, along, 0.01, 0.2, 0.002, 0.001,
+                        fl, visit)  # fmt: skip
+    assert visit[:n].tolist() == [2, 3, 4]
+    assert fl[9] == 0.2 + 0.002 * 20.0  # the push loads the flanks
+    assert fl[7] == -1.0  # unplaced: untouched
+    assert fl[5] == 0.2  # a pull does not
+    assert fl[3] == 0.2 + 0.001 * 900.0  # the seated head's clamp force
+    assert fl[1] == 0.2 + 0.002 * 1.0
+
+
+def test_screw_constraint_rows_names_the_screws_with_a_force() -> None:
+    """Rows: screw 1's hex-lock equality (f = −0.8: 0.8 N m tightening), screw 2's seat limit
+    (f = 300 N), a contact row (ignored); screw 0 placed with no row, screw 3 unplaced."""
+    eq, lim, con = 3, 5, 7
+    efc_type = np.array([eq, con, lim], dtype=np.int32)
+    efc_id = np.array([1, 0, 2], dtype=np.int32)
+    efc_force = np.array([-0.8, 50.0, -300.0])
+    screw_of_eq = np.array([-1, 1], dtype=np.int64)
+    screw_of_jnt = np.array([-1, -1, 2], dtype=np.int64)
+    engaged = np.array([False, True, False, False])
+    placed = np.array([True, True, True, False])
+    depth_q = np.array([0, 1, 2, 3], dtype=np.int64)
+    qpos = np.array([0.005, 0.005, 0.0119, 0.0])  # screw 2 near its range's end (0.012)
+    torque, clamp = np.full(4, 9.0), np.full(4, 9.0)
+    nonzero = np.full(4, -1, dtype=np.int64)
+    fsum, peak, n = screw_constraint_rows(
+        efc_type, efc_id, efc_force, eq, lim, screw_of_eq, screw_of_jnt, engaged, placed,
+        depth_q, qpos, 0.0001, 0.0118, torque, clamp, nonzero,
+    )  # fmt: skip
+    assert (fsum, peak) == (-0.8, 0.8)
+    assert torque[:3].tolist() == [0.0, 0.8, 0.0] and clamp[:3].tolist() == [0.0, 0.0, 300.0]
+    assert torque[3] == clamp[3] == 9.0  # unplaced: left alone
+    assert nonzero[:n].tolist() == [1, 2]
+
+
+_SIGNATURES = """
+import importlib, json, numba
+from sim.kernels import warm
+from sim.scenarios import abuse, two_screws
+names = ("cell", "control", "estimator", "safety")
+mods = [importlib.import_module("sim.kernels." + n) for n in names]
+def sigs():
+    return {m.__name__ + "." + n: [str(s) for s in f.signatures] for m in mods
+            for n, f in vars(m).items() if isinstance(f, numba.core.registry.CPUDispatcher)}
+warm.main()
+after_warm = sigs()
+two_screws.run({}, seed=11)
+abuse.run({}, seed=0)
+print(json.dumps({"warm": after_warm, "after": sigs()}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
+    """In a fresh process (numba's compiled signatures are per process): after ``python -m
+    sim.kernels.warm``'s insert run, the two-screw task and every abuse case (faults, brake,
+    pushes, drags) call no kernel with argument types it has not compiled, so that a warmed
+    cache leaves nothing to compile inside a live tick."""
+    import json
+    import subprocess
+    import sys
+
+    p = subprocess.run(
+        [sys.executable, "-c", _SIGNATURES], capture_output=True, text=True, timeout=540
+    )
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout.splitlines()[-1])
+    warm, after = out["warm"], out["after"]
+    new = {k: sorted(set(after[k]) - set(warm[k])) for k in after if set(after[k]) - set(warm[k])}
+    assert new == {}, new
+    # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
+    # inlined helpers, called only from other kernels)
+    assert warm["sim.kernels.cell.gather_state"] and warm["sim.kernels.control.command_pose"]
+    assert sum(1 for s in warm.values() if s) >= 18

@@ -306,3 +306,41 @@ def test_the_clutch_slips_the_motor_keeps_turning() -> None:
     assert abs(rig.drive.spindle_speed(d)) < 0.05  # the bit: stopped with the screw
     assert d.qvel[rig.drive.rotor_v] > 5.0  # the motor side: still turning [rad/s]
     assert rig.state.torque_nm == pytest.approx(DrillConfig().clutch_torque_nm, rel=0.02)
+
+
+def _arrays_follow_slots(rig: ScrewRig) -> None:
+    """The drive's per-screw arrays (what its kernels read) hold what the slots hold."""
+    w = rig.drive.wrench
+    for k, s in enumerate(rig.drive.screws):
+        assert (bool(w.placed[k]), bool(w.engaged[k])) == (s.placed, s.engaged)
+        if s.placed:
+            assert (w.axial[k], w.clamp[k]) == (s.axial, s.clamp)
+
+
+def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -> None:
+    """Through engagement, run-down, seating (clamp force) and clutch slip the arrays the
+    kernels read follow the slots; removed and placed again, the screw carries no force over
+    (torque, clamp, axial 0; its thread friction back to the run-down torque after a step)."""
+    rig = ScrewRig()
+    rig.place()
+    _run_down(rig, 30.0, 0)
+    s = rig.drive.screws[0]
+    clamped = 0
+    for _ in range(3300):
+        rig.step()
+        _arrays_follow_slots(rig)
+        clamped += s.clamp > 0.0
+    assert s.engaged and rig.state.seated and rig.drive.clutch_slipping
+    assert clamped > 200 and s.clamp > 100.0 and s.torque > 1.0  # seated, clamped, slipping
+    rig.drive.on = False
+    rig.drive.remove(rig.data, 0)
+    _arrays_follow_slots(rig)
+    rig.place()
+    assert (s.torque, s.clamp, s.axial, s.engaged) == (0.0, 0.0, 0.0, False)
+    assert math.isnan(s.lateral)  # computed when asked until the bit is next looked at
+    _arrays_follow_slots(rig)
+    rig.axial_force = 0.0
+    rig.step()
+    _arrays_follow_slots(rig)
+    fl = rig.model.dof_frictionloss[s.turn_v]
+    assert fl == pytest.approx(ScrewConfig().rundown_torque_nm, abs=1e-12)  # no seat term
