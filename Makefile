@@ -25,11 +25,12 @@ frontend/node_modules/.stamp: frontend/package.json frontend/package-lock.json
 # numba compiles the kernels once per checkout and caches them next to their sources
 # (sim/kernels/__pycache__): ahead of the first tick, so that neither the live server's 1 kHz
 # loop nor each test worker waits for the compiler. Again when a kernel's source changes; a
-# failed warm-up only means that the kernels compile on first use (sim/kernels/warm.py).
+# failed warm-up only means that the kernels compile on first use (sim/kernels/warm.py), and
+# the tests say what is broken.
 KERNELS_STAMP := sim/kernels/__pycache__/.warm-stamp
 $(KERNELS_STAMP): $(VENV)/.install-stamp $(wildcard sim/kernels/*.py)
-	@mkdir -p $(@D)
-	$(BIN)/python -m sim.kernels.warm && touch $@ || echo "kernel warm-up failed: they compile on first use" >&2
+	$(BIN)/python -m sim.kernels.warm || echo "kernel warm-up failed: they compile on first use" >&2
+	@mkdir -p $(@D) && touch $@
 
 install: $(VENV)/.install-stamp frontend/node_modules/.stamp $(KERNELS_STAMP)
 

@@ -344,3 +344,19 @@ def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -
     _arrays_follow_slots(rig)
     fl = rig.model.dof_frictionloss[s.turn_v]
     assert fl == pytest.approx(ScrewConfig().rundown_torque_nm, abs=1e-12)  # no seat term
+
+
+def test_a_screw_let_go_mid_run_down_reads_no_torque() -> None:
+    """Half-way down (the lock transmitting the run-down torque, no clamp yet), drill off and
+    the bit pulled back: the lock lets go and the screw's torque reads 0 again (a slot is
+    written back when its force vanishes, not only while it has one)."""
+    rig = ScrewRig()
+    rig.place()
+    _run_down(rig, 30.0, 1000)
+    s = rig.drive.screws[0]
+    assert s.engaged and s.torque > 0.1 and s.clamp == 0.0
+    rig.drive.on = False
+    rig.axial_force = -20.0
+    rig.step(300)
+    _arrays_follow_slots(rig)
+    assert not s.engaged and (s.torque, s.clamp, s.axial) == (0.0, 0.0, 0.0)
