@@ -105,7 +105,6 @@ class ScrewDrive:
         # regulariser matches the row's real inverse mass and the coupling error stays small.
         for s in self.screws:
             model.dof_invweight0[s.turn_v] *= self.c**2
-        self._axial: dict[int, float] = {}
         self.any_placed = False
 
     # ------------------------------------------------------------------ delegated state
@@ -259,7 +258,7 @@ class ScrewDrive:
     def measure(self, data: mujoco.MjData) -> None:
         """Read the bit-screw contact forces; call right after mj_step2, while ``efc_force``
         still belongs to this step's contacts (after mj_step1 the rows are rebuilt)."""
-        self._axial = self.wrench.contact_wrenches(data)
+        self.wrench.contact_wrenches(data)
         self.wrench.constraint_forces(data, self.any_placed)
 
     def joint_reaction_axial(self, data: mujoco.MjData, index: int) -> float:
@@ -280,7 +279,7 @@ class ScrewDrive:
             engaged=s.engaged,
             seated=self.seated(data, index),
             torque_nm=s.torque,
-            axial_force_n=self._axial.get(index, 0.0) if s.placed else 0.0,
+            axial_force_n=s.axial if s.placed else 0.0,
             coupling_error_m=depth - self.c * turn,
             lateral_offset_m=self._lateral(data, s) if math.isnan(s.lateral) else s.lateral,
         )

@@ -117,7 +117,7 @@ class BitScrewWrench:
             self.housing_torque += fsum * axis
         self.peak_torque = max(self.peak_torque, peak)
 
-    def contact_wrenches(self, data: mujoco.MjData) -> dict[int, float]:
+    def contact_wrenches(self, data: mujoco.MjData) -> None:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
 
         For every contact between ``bit_tip`` and a screw geom, ``mj_contactForce`` gives the
@@ -128,12 +128,11 @@ class BitScrewWrench:
         (``ScrewSlot.wrench``), and the axial force [N] = net force along the screw's insertion
         axis (−z of X_S, into the hole): signed, > 0 pushing the screw in, < 0 pulling it out.
         Rim contacts that push sideways or upward cancel instead of adding (the axial force is
-        *not* a sum of magnitudes). Returns {screw index: axial force} of the placed screws the
-        bit touches (the others' is 0), also set as each slot's ``axial`` and in
-        :attr:`axial`. The bit-screw contacts are found with one vectorised pass; the screws
-        the bit touched at the last call are the only others written (back to 0).
+        *not* a sum of magnitudes). The axial force is set as each placed screw's slot
+        ``axial`` and in :attr:`axial` (0 where the bit does not touch). The bit-screw contacts
+        are found with one vectorised pass; the screws the bit touched at the last call are the
+        only others written (back to 0).
         """
-        out: dict[int, float] = {}
         f6 = self._f6
         screws, axial = self.screws, self.axial
         for k in self._touched:
@@ -167,8 +166,7 @@ class BitScrewWrench:
             sl = screws[k]
             if sl.placed:
                 z_in = -data.site_xmat[sl.head_site].reshape(3, 3)[:, 2]
-                out[k] = sl.axial = axial[k] = float(sl.wrench[:3] @ z_in)
-        return out
+                sl.axial = axial[k] = float(sl.wrench[:3] @ z_in)
 
     def joint_reaction_axial(self, data: mujoco.MjData, index: int) -> float:
         """The axial force of the bit on screw ``index`` [N] inferred from the screw's own joint
