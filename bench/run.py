@@ -24,7 +24,13 @@ import sys
 
 import mujoco
 
-from bench.stages import cpu_us_per_call, detection_figures, stage_profile, tick_us_by_holes
+from bench.stages import (
+    cpu_us_per_call,
+    detection_figures,
+    stage_profile,
+    tick_us_by_holes,
+    twin_build_ms,
+)
 from sim.config import apply_overrides, load_config
 from sim.twin import Twin
 
@@ -49,7 +55,7 @@ def headless(ticks: int = 5000) -> dict[str, float]:
 
 #: the stages of a tick (sim.twin.Twin._tick_once), by the function that does each
 STAGES = {
-    "world_measure": ("sim/world.py", "robot_state"),
+    "world_measure": ("sim/world.py", "tick_state"),
     "controller": ("sim/control/controller.py", "update"),
     "reflexes": ("sim/safety.py", "check"),
     "operator_vision_fsm": ("sim/twin_core.py", "_sense_and_decide"),
@@ -96,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     result["tick_profile"] = tick_profile()
     result["tick_stages_us"] = stage_profile()
     result.update(tick_us_by_holes())
+    result["twin_build_ms"] = twin_build_ms()
     if not args.no_vision:
         result.update(detection_figures())
     if not args.no_runs:

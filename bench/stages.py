@@ -116,7 +116,7 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
         patches.append((obj, name, getattr(obj, name), own))
         setattr(obj, name, tm.wrap(stage, getattr(obj, name)))
 
-    for name in ("robot_state", "step", "is_finite"):
+    for name in ("robot_state", "tick_state", "step", "is_finite"):
         wrap(w, name, "world")
     wrap(w, "cell_contact", "reflexes")
     for name in ("apply", "measure"):
@@ -190,6 +190,24 @@ def tick_us_by_holes(ticks: int = 2000) -> dict[str, dict[str, float]]:
         m, d = tw.world.model, tw.world.data
         bare[key] = cpu_us_per_call(lambda m=m, d=d: mujoco.mj_step(m, d), ticks)
     return {"tick_us_by_holes": tick, "bare_step_us_by_holes": bare}
+
+
+def twin_build_ms(repeats: int = 5) -> dict[str, float]:
+    """CPU ms to build a cell (``Twin(config)``: the model, the controller, the operator and,
+    with vision on, the two cameras and the button board found in a first frame): what a
+    server reset and every run of a sweep pay before their first tick. Least of ``repeats``,
+    after one build that loads the kernels."""
+    out: dict[str, float] = {}
+    for key, over in (("vision", {}), ("no_vision", {"vision.enabled": False})):
+        cfg = apply_overrides(load_config(), over)
+        Twin(cfg)
+        best = float("inf")
+        for seed in range(repeats):  # a new seed each: a sweep over seeds
+            t0 = time.process_time()
+            Twin(cfg, seed)
+            best = min(best, time.process_time() - t0)
+        out[key] = best * 1e3
+    return out
 
 
 def detection_figures(seed: int = 0) -> dict[str, Any]:

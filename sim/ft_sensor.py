@@ -78,7 +78,8 @@ class FtSensor:
 
     BLOCK = 1024  # noise samples drawn at once (one draw per second of readings, not per tick)
 
-    def _noise(self) -> NDArray[np.float64]:
+    def next_noise(self) -> NDArray[np.float64]:
+        """The next sample's noise (6,) (a row of the block drawn once per BLOCK samples)."""
         if self._k >= self.BLOCK:
             self._block = self.rng.standard_normal((self.BLOCK, 6)) * self.noise_std
             self._k = 0
@@ -92,5 +93,6 @@ class FtSensor:
         if not self.config.enabled:
             return FtReading(w.copy(), False)
         y = np.empty(6)
-        saturated = ft_sample(w, self.bias, self._noise(), self.range, y)  # + bias + noise, clip
+        # + bias + noise, clipped to the range
+        saturated = ft_sample(w, self.bias, self.next_noise(), self.range, y)
         return FtReading(y, bool(saturated))

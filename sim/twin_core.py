@@ -4,7 +4,7 @@
 threads, no I/O, no web: the server paces it, scenarios run it as fast as the CPU allows.
 
 Per tick (order matters, documented once here):
-1. measure: ``World.robot_state()`` (after mj_step1 of the previous tick);
+1. measure: ``World.tick_state()`` (after mj_step1 of the previous tick);
 2. plan: sample the active trajectory → x_p, ẋ_p; K_f^B while the plan is compliant
    (``Plan.compliant``: the planner gives it to the S2 stroke only);
 3. control: ``ContactAdaptiveController.update`` → τ (impedance at X_C, Eqs. 4-9);
@@ -228,10 +228,10 @@ class TwinCore:
     def _tick_once(self) -> None:
         w = self.world
         t = w.t
-        state = w.robot_state()
+        state = w.tick_state()
         if self.fault is None and not w.is_finite():
             self._trip(Reflex("non_finite", "physics diverged (non-finite state)", t))
-            state = w.robot_state()
+            state = w.tick_state()
         if self.fault is not None:
             self._brake(state)
             return
@@ -263,7 +263,7 @@ class TwinCore:
         )  # fmt: skip
         if reflex is not None:
             self._trip(reflex)
-            self._brake(w.robot_state())
+            self._brake(w.tick_state())
             return
         self._sense_and_decide(t)
         self._physics_step()

@@ -27,10 +27,11 @@ from numpy.typing import NDArray
 from sim.collisions import robot_on_cell
 from sim.control.impedance import PANDA_TAU_MAX
 from sim.control.state import Pose, RobotState, cross3
-from sim.ft_sensor import FtReading, FtSensor
+from sim.ft_sensor import FtSensor
 from sim.kernels.cell import (
     S_BIAS,
     S_DQ,
+    S_FT,
     S_GRAV,
     S_J_C,
     S_J_E,
@@ -68,6 +69,9 @@ TAU_MAX = np.array(PANDA_TAU_MAX)
 #: "ready" pose: bit pointing down, tip ~0.35 m above the table, in front of the robot.
 Q_HOME = np.array([0.0, -0.25, 0.0, -2.25, 0.0, 2.0, 0.785398])
 TouchPoint = Literal["flange", "tool"]
+_V = NDArray[np.float64]
+#: the RobotState fields q … ft_T as views of one measurement (World._views)
+StateViews = tuple[_V, _V, _V, _V, _V, _V, _V, Pose, Pose, Pose, _V, _V, _V, _V]
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,10 +192,10 @@ class World:
         self._state_sites = np.array(arm_sites, dtype=np.int64)
         self._no_noise = np.zeros(N_ARM)
         self._noisy = self.config.torque_sensor_noise_nm > 0  # (the config is frozen)
-        self._ft_adjacent = self.ft_t.start == self.ft_f.stop
-        self._v_ft = d.sensordata[self.ft_f.start : self.ft_t.stop]
         self._noise_block = np.zeros((0, N_ARM))
         self._noise_k = self.NOISE_BLOCK
+        self._tick_s = np.zeros(STATE_SIZE)  # tick_state's measurement and its views
+        self._tick_views = self._views(self._tick_s)
 
     # ------------------------------------------------------------------ state
     def reset(self, q: np.ndarray | None = None) -> None:
@@ -240,19 +244,6 @@ class World:
         np.copyto(out, self._J6_arm)
         return out
 
-    def ft_reading(self) -> FtReading:
-        """One F/T sample now, as the sensor reports it (tool on sensor, X_T; sim.ft_sensor)."""
-        d = self.data
-        # MuJoCo reports the wrench the sensor exerts on the tool; the F/T sensor reports the
-        # wrench the tool exerts on it (at rest: +weight along gravity), hence the sign.
-        ft = np.empty(6)
-        if self._ft_adjacent:
-            np.negative(self._v_ft, out=ft)
-        else:
-            np.negative(d.sensordata[self.ft_f], out=ft[:3])
-            np.negative(d.sensordata[self.ft_t], out=ft[3:])
-        return self.ft_sensor.read(ft)
-
     #: torque-sensor noise samples drawn at once [ticks]
     NOISE_BLOCK = 1024
 
@@ -268,12 +259,11 @@ class World:
         self._noise_k += 1
         return cast("NDArray[np.float64]", row)
 
-    def robot_state(self) -> RobotState:
-        """What the controller measures this tick (valid after mj_step1, i.e. between steps).
-
-        Every array of the returned state is new (the state is an immutable sample): views of
-        one array that :func:`sim.kernels.cell.gather_state` fills from MuJoCo's (read through
-        views bound once, :meth:`_bind_views`) in one pass."""
+    def _measure(self, s: np.ndarray, views: StateViews) -> bool:
+        """Fill ``s`` (STATE_SIZE,) with this tick's measurement at the S_* offsets
+        (:func:`sim.kernels.cell.gather_state`, reading MuJoCo through views bound once,
+        :meth:`_bind_views`), v_C = J_C q̇ included (``views``: :meth:`_views` of ``s``);
+        returns the F/T saturation flag."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
         # g(q): bias at zero velocity (mj_rne with the velocities zeroed for one call).
@@ -285,22 +275,25 @@ class World:
         jEp, jEr, jCp, jCr = self._J6_halves
         mujoco.mj_jacSite(m, d, jEp, jEr, self.site_E)
         mujoco.mj_jacSite(m, d, jCp, jCr, self.site_C)
-        reading = self.ft_reading()  # range, saturation, bias, noise (sim.ft_sensor)
-        self.ft_saturated = reading.saturated
-        noisy = self._noisy
-        s = np.empty(STATE_SIZE)
-        gather_state(
+        noisy, ft = self._noisy, self.ft_sensor  # F/T: range, saturation, bias, noise
+        ft_on = ft.config.enabled
+        sat = gather_state(
             self._v_q, self._v_dq, self._tau_J, self._tau_noise() if noisy else self._no_noise,
             noisy, self._tau_cmd, self._v_M, self.armature, self._v_bias, self._v_grav,
             self._site_xpos, self._site_xmat, self._state_sites, self._J6_E, self._J6_C,
-            self.vs.start, s,
+            self.vs.start, d.sensordata, self.ft_f.start, self.ft_t.start, ft_on, ft.bias,
+            ft.next_noise() if ft_on else self._no_noise, ft.range, s,
         )  # fmt: skip
-        dq, v_C = s[S_DQ : S_DQ + 7], s[S_V_C : S_V_C + 6]
-        J_C = s[S_J_C : S_J_C + 42].reshape(6, 7)
-        np.dot(J_C, dq, out=v_C)
-        return RobotState(
+        np.dot(views[11], views[1], out=views[12])  # v_C = J_C q̇
+        self.ft_saturated = bool(sat)
+        return self.ft_saturated
+
+    @staticmethod
+    def _views(s: np.ndarray) -> StateViews:
+        """The RobotState fields q … ft_T as views of one measurement ``s``."""
+        return (
             s[S_Q : S_Q + 7],
-            dq,
+            s[S_DQ : S_DQ + 7],
             s[S_TAU_J : S_TAU_J + 7],
             s[S_TAU_CMD : S_TAU_CMD + 7],
             s[S_M : S_M + 49].reshape(7, 7),
@@ -310,12 +303,30 @@ class World:
             Pose(s[S_X_T : S_X_T + 3], s[S_X_T + 3 : S_X_T + 12].reshape(3, 3)),
             Pose(s[S_X_C : S_X_C + 3], s[S_X_C + 3 : S_X_C + 12].reshape(3, 3)),
             s[S_J_E : S_J_E + 42].reshape(6, 7),
-            J_C,
-            v_C,
-            reading.wrench,
-            float(d.time),
-            reading.saturated,
+            s[S_J_C : S_J_C + 42].reshape(6, 7),
+            s[S_V_C : S_V_C + 6],
+            s[S_FT : S_FT + 6],
         )
+
+    def robot_state(self) -> RobotState:
+        """What the controller measures this tick (valid after mj_step1, i.e. between steps).
+
+        Every array of the returned state is new (the state is an immutable sample that may be
+        kept): views of one new array that :meth:`_measure` fills."""
+        s = np.empty(STATE_SIZE)
+        views = self._views(s)
+        sat = self._measure(s, views)
+        return RobotState(*views, float(self.data.time), sat)
+
+    def tick_state(self) -> RobotState:
+        """:meth:`robot_state` (the same measurement, the same draws of sensor noise) into the
+        world's own buffer: its arrays are views bound once, and the next ``tick_state`` call
+        overwrites them. For the tick (:meth:`sim.twin_core.TwinCore._tick_once`), whose
+        consumers copy what they keep; building a state's 14 views anew costs more than the
+        rest of the measurement. Anything that keeps a state calls :meth:`robot_state`."""
+        views = self._tick_views
+        sat = self._measure(self._tick_s, views)
+        return RobotState(*views, float(self.data.time), sat)
 
     # ------------------------------------------------------------------ inputs
     def set_arm_torque(self, tau: np.ndarray) -> None:

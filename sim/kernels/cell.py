@@ -70,11 +70,11 @@ def ft_sample(
 #: where :func:`gather_state` puts each measurement in its output (offsets into a float64
 #: array of STATE_SIZE): q, q̇, τ_J, τ_cmd (7 each), the link-side M (7 × 7), bias, g (7
 #: each); the poses of X_E, X_T, X_C (p (3) then R (3 × 3), row-major: 12 each); J_E, J_C
-#: (6 × 7 each); v_C (6)
+#: (6 × 7 each); v_C (6); the F/T reading ft_T (6)
 S_Q, S_DQ, S_TAU_J, S_TAU_CMD, S_M, S_BIAS, S_GRAV = 0, 7, 14, 21, 28, 77, 84
 S_X_E, S_X_T, S_X_C = 91, 103, 115
-S_J_E, S_J_C, S_V_C = 127, 169, 211
-STATE_SIZE = 217
+S_J_E, S_J_C, S_V_C, S_FT = 127, 169, 211, 217
+STATE_SIZE = 223
 
 
 @_jit
@@ -95,14 +95,26 @@ def gather_state(
     J6_E: np.ndarray,
     J6_C: np.ndarray,
     v0: int,
+    sensordata: np.ndarray,
+    ft_f: int,
+    ft_t: int,
+    ft_on: bool,
+    ft_bias: np.ndarray,
+    ft_noise: np.ndarray,
+    ft_range: np.ndarray,
     out: np.ndarray,
-) -> None:
+) -> bool:
     """One tick's measurement into ``out`` (STATE_SIZE,) at the S_* offsets, for
     :meth:`sim.world.World.robot_state` to view as a RobotState: q, q̇, τ_J (+ ``noise`` when
     ``noisy``), τ_cmd; the link-side M = (arm block of the full M) − diag(armature); bias, g;
     the poses of ``sites`` (X_E, X_T, X_C) from site_xpos (nsite, 3) / site_xmat (nsite, 9);
     J_E and J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians [linear; angular].
-    v_C = J_C q̇ is left to the caller (a BLAS product)."""
+    v_C = J_C q̇ is left to the caller (a BLAS product).
+
+    ft_T: the F/T reading, from MuJoCo's force and torque sensors at ``sensordata[ft_f:+3]``
+    and ``[ft_t:+3]``, negated (MuJoCo gives the sensor's wrench on the tool, the sensor reads
+    the tool's on it), then with ``ft_on`` :func:`ft_sample` (+ bias + noise, clipped to the
+    range); without, the wrench as it is. Returns the sample's saturation flag."""
     for i in range(7):
         out[S_Q + i] = q[i]
         out[S_DQ + i] = dq[i]
@@ -124,6 +136,14 @@ def gather_state(
         for j in range(7):
             out[S_J_E + 7 * r + j] = J6_E[r, v0 + j]
             out[S_J_C + 7 * r + j] = J6_C[r, v0 + j]
+    w = np.empty(6)
+    for i in range(3):
+        w[i] = -sensordata[ft_f + i]
+        w[3 + i] = -sensordata[ft_t + i]
+    if not ft_on:
+        out[S_FT : S_FT + 6] = w
+        return False
+    return ft_sample(w, ft_bias, ft_noise, ft_range, out[S_FT : S_FT + 6])
 
 
 @_jit

@@ -28,6 +28,7 @@ randomness comes from one seeded ``numpy.random.Generator``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -114,11 +115,14 @@ class CameraIntrinsics:
         return CameraIntrinsics(width, height, self.fx, self.fy, self.cx - u0, self.cy - v0)
 
     def rays(self) -> Vec:
-        """Ray directions in X_O with z = 1, shape (H, W, 3)."""
-        u = (np.arange(self.width) - self.cx) / self.fx
-        v = (np.arange(self.height) - self.cy) / self.fy
-        uu, vv = np.meshgrid(u, v)
-        return np.stack([uu, vv, np.ones_like(uu)], axis=-1)
+        """Ray directions in X_O with z = 1, shape (H, W, 3), read-only (computed once per
+        intrinsics and shared: a 1280 × 720 image's are 22 MB, and every camera of every twin
+        and every frame's point cloud asks for them)."""
+        return _rays(self)
+
+    def ray_norms(self) -> Vec:
+        """‖ray‖ per pixel (H·W,), read-only (shared as :meth:`rays`)."""
+        return _ray_norms(self)
 
     def project(self, points_O: Vec) -> Vec:
         """Pixel coordinates (N, 2) [u, v] of points (N, 3) in X_O (z > 0)."""
@@ -131,6 +135,23 @@ class CameraIntrinsics:
         """Points in X_O (H, W, 3) from a z-depth image (H, W); invalid pixels (0) give NaN."""
         z = np.where(depth > 0.0, depth, np.nan)
         return self.rays() * z[..., None]
+
+
+@functools.lru_cache(maxsize=4)
+def _rays(K: CameraIntrinsics) -> Vec:
+    u = (np.arange(K.width) - K.cx) / K.fx
+    v = (np.arange(K.height) - K.cy) / K.fy
+    uu, vv = np.meshgrid(u, v)
+    rays = np.stack([uu, vv, np.ones_like(uu)], axis=-1)
+    rays.setflags(write=False)
+    return rays
+
+
+@functools.lru_cache(maxsize=4)
+def _ray_norms(K: CameraIntrinsics) -> Vec:
+    norms: Vec = np.linalg.norm(_rays(K).reshape(-1, 3), axis=1)
+    norms.setflags(write=False)
+    return norms
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,7 +240,7 @@ class DepthCamera:
         self.intrinsics = CameraIntrinsics.from_config(self.config)
         self._rays_O = self.intrinsics.rays()  # (H, W, 3), z = 1
         self._rays_flat = self._rays_O.reshape(-1, 3)
-        self._ray_norms = np.linalg.norm(self._rays_flat, axis=1)
+        self._ray_norms = self.intrinsics.ray_norms()
         self._cutoff = self.config.max_depth * float(self._ray_norms.max())
         self._groups = np.zeros(6, dtype=np.uint8)
         self._groups[list(self.config.geom_groups)] = 1
@@ -352,9 +373,8 @@ def _depth_edges(depth: Vec, jump: float) -> NDArray[np.bool_]:
 def _geom_colours(model: mujoco.MjModel) -> Vec:
     """RGB in [0, 1] per geom as MuJoCo draws it: an explicit geom rgba wins over the material."""
     rgba = np.array(model.geom_rgba, dtype=np.float64)
-    for g in range(model.ngeom):
-        mat = int(model.geom_matid[g])
-        is_default = np.allclose(model.geom_rgba[g], _DEFAULT_GEOM_RGBA)
-        if mat >= 0 and is_default:
-            rgba[g] = model.mat_rgba[mat]
+    mat = np.asarray(model.geom_matid)
+    is_default = np.isclose(model.geom_rgba, _DEFAULT_GEOM_RGBA).all(axis=1)  # as allclose
+    from_mat = (mat >= 0) & is_default
+    rgba[from_mat] = model.mat_rgba[mat[from_mat]]
     return rgba[:, :3]

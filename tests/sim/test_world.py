@@ -217,3 +217,47 @@ def test_robot_state_is_what_mujoco_holds_in_fresh_arrays() -> None:
         assert not any(np.shares_memory(a, b) for b in mj)
     for i, a in enumerate(arrays):
         assert not any(np.shares_memory(a, b) for b in arrays[i + 1 :])
+
+
+def test_the_ft_reading_in_the_state_is_the_sensors_own() -> None:
+    """robot_state's F/T reading (compiled with the rest of the gather) against
+    FtSensor.read of MuJoCo's sensor wrench, negated, in a twin world of the same seed: the
+    same bias, noise draw, range and saturation flag, in range and past the 580 N on Fz."""
+    a, b = World(seed=3), World(seed=3)
+    for push in (40.0, 700.0):
+        for w in (a, b):
+            w.set_human_wrench("tool", w.data.site_xmat[w.site_T].reshape(3, 3)[:, 2] * push)
+            w.step()
+        st = a.robot_state()
+        d = b.data
+        r = b.ft_sensor.read(-np.concatenate([d.sensordata[b.ft_f], d.sensordata[b.ft_t]]))
+        np.testing.assert_array_equal(st.ft_T, r.wrench)
+        assert st.ft_saturated is r.saturated is (push > 580.0)
+        assert np.abs(st.ft_T[2]) > 0.8 * min(push, 580.0)  # the push is in the reading
+
+
+def test_tick_state_is_robot_state_in_the_worlds_own_buffer() -> None:
+    """tick_state() measures what robot_state() does (the same values, the same draws of
+    sensor noise: two worlds of one seed, one read each way, stay equal tick by tick), into
+    arrays bound once: the next call overwrites them (the tick's consumers copy what they
+    keep), while each robot_state() is new."""
+    a, b = World(seed=4), World(seed=4)
+    kept = []
+    for _ in range(30):
+        sa, sb = a.tick_state(), b.robot_state()
+        for f in ("q", "dq", "tau_J", "tau_cmd", "M", "bias", "gravity", "J_E", "J_C", "v_C",
+                  "ft_T"):  # fmt: skip
+            np.testing.assert_array_equal(getattr(sa, f), getattr(sb, f), err_msg=f)
+        for f in ("X_E", "X_T", "X_C"):
+            np.testing.assert_array_equal(getattr(sa, f).p, getattr(sb, f).p)
+            np.testing.assert_array_equal(getattr(sa, f).R, getattr(sb, f).R)
+        assert (sa.t, sa.ft_saturated) == (sb.t, sb.ft_saturated)
+        kept.append((sa, sb))
+        for w, s in ((a, sa), (b, sb)):
+            w.set_arm_torque(s.gravity + 0.5)  # off balance: the arm moves
+            w.step()
+    (first_a, first_b), (last_a, last_b) = kept[0], kept[-1]
+    assert first_a.q is last_a.q and first_a.X_C.R is last_a.X_C.R  # one buffer, overwritten
+    np.testing.assert_array_equal(first_a.q, last_a.q)
+    assert not np.shares_memory(first_b.q, last_b.q)  # robot_state: a sample to keep
+    assert np.abs(first_b.q - last_b.q).max() > 1e-4

@@ -74,6 +74,29 @@ def test_intrinsics_from_the_d435i_field_of_view() -> None:
     assert np.allclose(crop.rays(), rays[50:82, 100:164])
 
 
+def test_rays_are_computed_once_per_intrinsics_and_read_only() -> None:
+    """Every camera and frame of one image size shares one (H, W, 3) ray array (and the norms):
+    it cannot be written through, so no user of it changes another's."""
+    K = CameraIntrinsics.from_fov(64, 48)
+    rays = K.rays()
+    assert rays is CameraIntrinsics.from_fov(64, 48).rays()  # equal intrinsics: one array
+    assert rays is not K.crop(1, 1, 62, 46).rays()
+    np.testing.assert_array_equal(rays[47, 63], [(63 - K.cx) / K.fx, (47 - K.cy) / K.fy, 1.0])
+    np.testing.assert_array_equal(K.ray_norms(), np.linalg.norm(rays.reshape(-1, 3), axis=1))
+    for a in (rays, K.ray_norms()):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 0.0
+
+
+def test_an_explicit_geom_colour_wins_over_its_material() -> None:
+    """As MuJoCo draws it: the material's colour only where the geom keeps the default rgba."""
+    xml = DOWN_XML.replace('material="blue"/>', 'material="blue" rgba="0.1 0.9 0.1 1"/>')
+    model, data = _load(xml)
+    frame = DepthCamera(model, "d435i", NOISELESS).capture(data)
+    north = frame.rgb[frame.geom_id == _gid(model, "north")].astype(float)
+    assert north.size and np.all(north[:, 1] > 3 * north[:, 2])  # green rgba, not blue
+
+
 def test_optical_frame_convention_and_z_depth() -> None:
     model, data = _load(DOWN_XML)
     cam = DepthCamera(model, "d435i", NOISELESS)
