@@ -44,7 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sim.control.state import norm3
 from sim.errors import CommandError
 from sim.vision.buttons import palm_centre
-from sim.vision.skeleton import HandTruth, hand_keypoints, wrist_for_pinch
+from sim.vision.skeleton import HandTruth, hand_keypoints, pinch_offset
 from sim.world import World
 
 HAND_HOME = np.array([0.95, -0.3, 0.25])
@@ -149,12 +149,16 @@ class Operator:
         #: the hand's reference point: the pinch point (closed hand) or the palm centre (open)
         self.hand = HAND_HOME.copy()
         self.hand_open = 1.0
+        # the hand's orientation, fixed (read-only: the offsets below are computed from it once)
         self.palm_normal = PALM_DOWN.copy()
         self.fingers = FACING.copy()
+        self.palm_normal.setflags(write=False)
+        self.fingers.setflags(write=False)
         self.facing = FACING.copy()
         self.root = world.data.mocap_pos[world.torso_mocap].copy() - np.array([0.0, 0.0, 0.2])
         kp = hand_keypoints(HandTruth(np.zeros(3), self.palm_normal, 1.0, self.fingers))
         self._palm_offset = palm_centre(kp)  # wrist → palm centre of the open hand
+        self._pinch_offset = pinch_offset(self.palm_normal, self.fingers)  # → the closed's pinch
         self._shown_open = -1.0
         self.hand_target = HAND_HOME.copy()
         self.log = OperatorLog()
@@ -271,7 +275,7 @@ class Operator:
     def wrist(self) -> np.ndarray:
         """Wrist position (ground truth for the skeleton tracker) from the reference point."""
         if self.hand_open < 0.5:
-            return wrist_for_pinch(self.hand, self.palm_normal, self.fingers)
+            return np.asarray(self.hand - self._pinch_offset)  # skeleton.wrist_for_pinch
         return np.asarray(self.hand - self._palm_offset)
 
     def _show_hand(self) -> None:
@@ -300,6 +304,7 @@ class Operator:
             tremor = self.rng.normal(0.0, self.cfg.hold_tremor_m / 4.0, 3)
             self.hand_target = head - hole.R[:, 2] * 0.003 + tremor
             self.hand = self.hand_target.copy()
+            self._show_hand()  # set, not moved there: _move_hand sees nothing left to move
             if self.detection_ack or t - a.t0 > self.cfg.hold_timeout_s:
                 a.phase = "withdraw"
         elif a.phase == "withdraw":

@@ -140,10 +140,15 @@ def pinch_point(hand: HandTruth, side: Side = "right", facing: Vec | None = None
     return cast("NDArray[np.float64]", 0.5 * (kp[THUMB_TIP] + kp[INDEX_TIP]))
 
 
+def pinch_offset(palm_normal: Vec, fingers: Vec, side: Side = "right") -> Vec:
+    """Wrist → pinch point (3,) of a closed hand (open = 0) in X_B, for its orientation."""
+    R = hand_frame(HandTruth(np.zeros(3), np.asarray(palm_normal), 0.0, np.asarray(fingers)))
+    return cast("NDArray[np.float64]", R @ (PINCH_IN_HAND * _mirror(side)))
+
+
 def wrist_for_pinch(pinch: Vec, palm_normal: Vec, fingers: Vec, side: Side = "right") -> Vec:
     """Wrist position (3,) that puts a closed hand's (open = 0) pinch point at ``pinch``."""
-    R = hand_frame(HandTruth(np.zeros(3), np.asarray(palm_normal), 0.0, np.asarray(fingers)))
-    return np.asarray(pinch, dtype=np.float64) - R @ (PINCH_IN_HAND * _mirror(side))
+    return np.asarray(pinch, dtype=np.float64) - pinch_offset(palm_normal, fingers, side)
 
 
 def body_keypoints(op: OperatorTruth) -> Vec:

@@ -1,0 +1,43 @@
+"""The simulated operator's hand: where its mocap body is for the hand pose it holds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.config import apply_overrides, load_config
+from sim.twin import Twin
+from sim.vision.buttons import palm_centre
+from sim.vision.skeleton import HandTruth, hand_keypoints, pinch_point
+
+
+def test_the_hand_holds_the_screw_between_thumb_and_index_then_opens() -> None:
+    """Placing a screw, the closed hand's pinch point (thumb and index tips) is the hand's
+    reference point, with the hand's body at the wrist that puts it there (also while it holds
+    the screw still, where the reference is set, not moved to); let go, the open hand's palm
+    centre is. The hand's orientation is fixed (its offsets are computed once)."""
+    tw = Twin(apply_overrides(load_config(), {"vision.enabled": False}))
+    op, w = tw.operator, tw.world
+    op.place_screw(1)
+    closed = opened = 0
+    held = 0
+    for _ in range(6000):
+        tw.advance()
+        act = op.current
+        held += act is not None and getattr(act, "phase", None) == "hold"
+        if held == 300:
+            op.detection_ack = True  # what a detection of the held screw does
+        wrist = w.data.mocap_pos[w.hand_mocap]
+        hand = HandTruth(wrist.copy(), op.palm_normal, op.hand_open, op.fingers)
+        if op.hand_open == 0.0:
+            closed += 1
+            np.testing.assert_allclose(pinch_point(hand), op.hand, rtol=0, atol=1e-12)
+        elif closed:
+            opened += 1
+            centre = palm_centre(hand_keypoints(hand))
+            np.testing.assert_allclose(centre, op.hand, rtol=0, atol=1e-12)
+        if opened > 50:
+            break
+    assert held >= 300 and closed > held and opened > 50 and w.drive.screws[1].placed
+    with pytest.raises(ValueError, match="read-only"):
+        op.palm_normal[0] = 1.0
