@@ -5,7 +5,7 @@ exclusive timers (a stage's own time, without the stages it calls) and runs a re
 stretch: a screw placed and detected, GO, the robot moving to it (S1, a planned trajectory, the
 FSM and the operator active). Stages:
 
-* ``world``: measurement (``World.robot_state``: mass matrix, g(q), Jacobians, F/T and torque
+* ``world``: measurement (``World.tick_state``: mass matrix, g(q), Jacobians, F/T and torque
   sensors) and the physics step (``World.step`` without the screw model);
 * ``screw``: the drill, bit and screw model (``ScrewDrive.apply`` / ``measure``);
 * ``estimator``: momentum observer, wrench map, tool compensation, their low-pass filters;

@@ -8,8 +8,9 @@ Frames: X_B = MuJoCo world (robot base at the origin, table top z = 0); X_E flan
 plate). Poses are :class:`~sim.control.state.Pose` (p [m], R columns = axes, in X_B).
 
 A tick (:meth:`World.step`): ``mj_step1`` (kinematics, M, bias, contacts at the current state) →
-the caller reads :meth:`robot_state` and sets the arm torque → :meth:`World.step` adds the human
-wrench, the screw/drill torques and the joints' residual Coulomb friction, then ``mj_step2``.
+the caller reads :meth:`tick_state` (or :meth:`robot_state`, a sample to keep) and sets the arm
+torque → :meth:`World.step` adds the human wrench, the screw/drill torques and the joints'
+residual Coulomb friction, then ``mj_step2``.
 
 Joint torque sensors: tau_J = the torque the link side receives (actuator − residual friction +
 passive damping − rotor inertia · q̈), as on the Panda, whose sensors sit after the gearbox.
@@ -95,7 +96,7 @@ class World:
         # the sensor's own stream: its bias and noise do not shift the other random draws
         self.ft_sensor = FtSensor(self.config.ft_sensor, np.random.default_rng([seed, 0xF7]))
         self.tau_rng = np.random.default_rng([seed, 0x7A])
-        self.ft_saturated = False  # of the latest robot_state()
+        self.ft_saturated = False  # of the latest measurement (robot_state, tick_state)
         m = self.model
         name = mujoco.mj_name2id
         jids = [name(m, mujoco.mjtObj.mjOBJ_JOINT, f"joint{i + 1}") for i in range(N_ARM)]
@@ -184,8 +185,8 @@ class World:
         #: (6, nv): rows 0-2 linear, 3-5 angular; mj_jacSite writes both halves in place
         self._J6 = np.zeros((6, m.nv))
         self._J6_arm = self._J6[:, self.vs]
-        # robot_state's: the Jacobians of X_E and X_C (with their halves), the MjData site
-        # arrays, the sites whose poses it reads, and a zero noise row
+        # the measurement's (_measure): the Jacobians of X_E and X_C (with their halves), the
+        # MjData site arrays, the sites whose poses it reads, and a zero noise row
         self._J6_E, self._J6_C = np.zeros((6, m.nv)), np.zeros((6, m.nv))
         self._J6_halves = (self._J6_E[:3], self._J6_E[3:], self._J6_C[:3], self._J6_C[3:])
         self._site_xpos, self._site_xmat = d.site_xpos, d.site_xmat
@@ -322,8 +323,8 @@ class World:
         """:meth:`robot_state` (the same measurement, the same draws of sensor noise) into the
         world's own buffer: its arrays are views bound once, and the next ``tick_state`` call
         overwrites them. For the tick (:meth:`sim.twin_core.TwinCore._tick_once`), whose
-        consumers copy what they keep; building a state's 14 views anew costs more than the
-        rest of the measurement. Anything that keeps a state calls :meth:`robot_state`."""
+        consumers copy what they keep: it saves building the state's 14 views (16 slices, 7
+        reshapes, 3 Poses) every tick. Anything that keeps a state calls :meth:`robot_state`."""
         views = self._tick_views
         sat = self._measure(self._tick_s, views)
         return RobotState(*views, float(self.data.time), sat)

@@ -105,7 +105,7 @@ def gather_state(
     out: np.ndarray,
 ) -> bool:
     """One tick's measurement into ``out`` (STATE_SIZE,) at the S_* offsets, for
-    :meth:`sim.world.World.robot_state` to view as a RobotState: q, q̇, τ_J (+ ``noise`` when
+    :meth:`sim.world.World._measure` to view as a RobotState: q, q̇, τ_J (+ ``noise`` when
     ``noisy``), τ_cmd; the link-side M = (arm block of the full M) − diag(armature); bias, g;
     the poses of ``sites`` (X_E, X_T, X_C) from site_xpos (nsite, 3) / site_xmat (nsite, 9);
     J_E and J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians [linear; angular].
@@ -136,14 +136,13 @@ def gather_state(
         for j in range(7):
             out[S_J_E + 7 * r + j] = J6_E[r, v0 + j]
             out[S_J_C + 7 * r + j] = J6_C[r, v0 + j]
-    w = np.empty(6)
-    for i in range(3):
-        w[i] = -sensordata[ft_f + i]
-        w[3 + i] = -sensordata[ft_t + i]
+    y = out[S_FT : S_FT + 6]  # the wrench, then the reading in place (ft_sample reads each
+    for i in range(3):  # element before it writes it)
+        y[i] = -sensordata[ft_f + i]
+        y[3 + i] = -sensordata[ft_t + i]
     if not ft_on:
-        out[S_FT : S_FT + 6] = w
         return False
-    return ft_sample(w, ft_bias, ft_noise, ft_range, out[S_FT : S_FT + 6])
+    return ft_sample(y, ft_bias, ft_noise, ft_range, y)
 
 
 @_jit

@@ -137,7 +137,12 @@ class CameraIntrinsics:
         return self.rays() * z[..., None]
 
 
-@functools.lru_cache(maxsize=4)
+#: intrinsics whose rays are kept: a cell's two full images (~42 MB together) and the last few
+#: detection windows (small), so that a window never pushes a full image out
+_RAY_CACHE = 16
+
+
+@functools.lru_cache(maxsize=_RAY_CACHE)
 def _rays(K: CameraIntrinsics) -> Vec:
     u = (np.arange(K.width) - K.cx) / K.fx
     v = (np.arange(K.height) - K.cy) / K.fy
@@ -147,7 +152,7 @@ def _rays(K: CameraIntrinsics) -> Vec:
     return rays
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=_RAY_CACHE)
 def _ray_norms(K: CameraIntrinsics) -> Vec:
     norms: Vec = np.linalg.norm(_rays(K).reshape(-1, 3), axis=1)
     norms.setflags(write=False)

@@ -258,6 +258,5 @@ def test_tick_state_is_robot_state_in_the_worlds_own_buffer() -> None:
             w.step()
     (first_a, first_b), (last_a, last_b) = kept[0], kept[-1]
     assert first_a.q is last_a.q and first_a.X_C.R is last_a.X_C.R  # one buffer, overwritten
-    np.testing.assert_array_equal(first_a.q, last_a.q)
     assert not np.shares_memory(first_b.q, last_b.q)  # robot_state: a sample to keep
     assert np.abs(first_b.q - last_b.q).max() > 1e-4
