@@ -18,8 +18,8 @@ passive damping − rotor inertia · q̈), as on the Panda, whose sensors sit af
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal, cast
+from dataclasses import dataclass, fields
+from typing import Final, Literal, cast
 
 import mujoco
 import numpy as np
@@ -73,6 +73,11 @@ TouchPoint = Literal["flange", "tool"]
 _V = NDArray[np.float64]
 #: the RobotState fields q … ft_T as views of one measurement (World._views)
 StateViews = tuple[_V, _V, _V, _V, _V, _V, _V, Pose, Pose, Pose, _V, _V, _V, _V]
+#: where q̇, J_C and v_C sit in StateViews: RobotState's field order
+_DQ: Final = 1
+_J_C: Final = 11
+_V_C: Final = 12
+assert [fields(RobotState)[i].name for i in (_DQ, _J_C, _V_C)] == ["dq", "J_C", "v_C"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,6 +198,12 @@ class World:
         self._state_sites = np.array(arm_sites, dtype=np.int64)
         self._no_noise = np.zeros(N_ARM)
         self._noisy = self.config.torque_sensor_noise_nm > 0  # (the config is frozen)
+        # the F/T sensor's: MjData's sensor array, where its force and torque start, on or off
+        self._v0 = self.vs.start
+        self._sensordata = d.sensordata
+        self._ft_f0, self._ft_t0 = self.ft_f.start, self.ft_t.start
+        self._ft_on = self.config.ft_sensor.enabled
+        self._no_ft_noise = np.zeros(6)
         self._noise_block = np.zeros((0, N_ARM))
         self._noise_k = self.NOISE_BLOCK
         self._tick_s = np.zeros(STATE_SIZE)  # tick_state's measurement and its views
@@ -276,16 +287,16 @@ class World:
         jEp, jEr, jCp, jCr = self._J6_halves
         mujoco.mj_jacSite(m, d, jEp, jEr, self.site_E)
         mujoco.mj_jacSite(m, d, jCp, jCr, self.site_C)
-        noisy, ft = self._noisy, self.ft_sensor  # F/T: range, saturation, bias, noise
-        ft_on = ft.config.enabled
+        ft, ft_on = self.ft_sensor, self._ft_on  # F/T: range, saturation, bias, noise
+        noisy = self._noisy
         sat = gather_state(
             self._v_q, self._v_dq, self._tau_J, self._tau_noise() if noisy else self._no_noise,
             noisy, self._tau_cmd, self._v_M, self.armature, self._v_bias, self._v_grav,
             self._site_xpos, self._site_xmat, self._state_sites, self._J6_E, self._J6_C,
-            self.vs.start, d.sensordata, self.ft_f.start, self.ft_t.start, ft_on, ft.bias,
-            ft.next_noise() if ft_on else self._no_noise, ft.range, s,
+            self._v0, self._sensordata, self._ft_f0, self._ft_t0, ft_on, ft.bias,
+            ft.next_noise() if ft_on else self._no_ft_noise, ft.range, s,
         )  # fmt: skip
-        np.dot(views[11], views[1], out=views[12])  # v_C = J_C q̇
+        np.dot(views[_J_C], views[_DQ], out=views[_V_C])  # v_C = J_C q̇
         self.ft_saturated = bool(sat)
         return self.ft_saturated
 
