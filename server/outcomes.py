@@ -16,7 +16,11 @@ A command whose ``cmd_id`` is in the table is not run again: the bus answers wit
 outcome (``repeated``); the same id with another command or other arguments is a 409. The table
 is bounded (the last :data:`MAX_ENTRIES`); at start-up it is seeded from the run store's last
 command records, so that a restarted server still knows what the previous one did
-(``previous_server``). ``GET /api/commands/{cmd_id}`` serves :meth:`OutcomeTable.get`.
+(``previous_server``). A GO/REST recorded while it still waited for the FSM (``queued``) takes
+the decision that came after its record (the twin's event in the store); one that the old twin
+never decided (stopped first) had no effect, and that twin is gone: it is left out, so that
+the client's retry with the same ``cmd_id`` runs it on this one.
+``GET /api/commands/{cmd_id}`` serves :meth:`OutcomeTable.get`.
 
 Threads: :meth:`OutcomeTable.on_frame` runs in the sim thread (a frame's events decide the
 GO/REST waiting on them); everything else in the event loop; one lock between them.
@@ -248,6 +252,10 @@ class OutcomeTable:
                     continue
                 if out.get("http_status") == 503:  # nothing ran (forgotten then too: retry)
                     continue
+                queued = out.get("status") in ("pending", "queued")
+                decision = rec.get("decision") if queued else None
+                if queued and not isinstance(decision, dict):
+                    continue  # that twin never decided it (it is gone): a retry runs it here
                 name = str(rec.get("name", ""))
                 args = rec.get("args") if isinstance(rec.get("args"), dict) else {}
                 key = json.dumps(args, sort_keys=True, separators=(",", ":"))
@@ -257,6 +265,12 @@ class OutcomeTable:
                 e.reason, e.http_status = out.get("reason"), out.get("http_status")
                 e.event_seq, e.generation = out.get("event_seq"), out.get("generation")
                 e.t_wall = float(out.get("t_wall") or 0.0)
+                if isinstance(decision, dict):  # decided after its record was written
+                    e.status = "accepted" if decision.get("kind") == "fsm" else "ignored"
+                    why = decision.get("cause") or decision.get("message") or ""
+                    e.reason = str(why) or None
+                    seq = decision.get("seq")
+                    e.event_seq = seq if isinstance(seq, int) else None
                 err = rec.get("error")
                 e.detail = err if isinstance(err, list) else None
                 if rec.get("ok"):

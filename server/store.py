@@ -298,13 +298,33 @@ class RunStore:
 
     def recent_commands(self, limit: int = 256, scan: int = 5000) -> list[dict[str, Any]]:
         """The last ``limit`` command records sent with a ``cmd_id`` (of the last ``scan``
-        command events), oldest first: what ``server.outcomes`` seeds its table with."""
+        command events), oldest first: what ``server.outcomes`` seeds its table with. A record
+        written while its GO/REST was still waiting for the FSM (``queued``) gains
+        ``decision``: the twin event that decided it later (:meth:`_decision`), or None."""
         with self._connect() as con:
             rows = con.execute(
                 "SELECT data FROM events WHERE kind = 'command' ORDER BY id DESC LIMIT ?", (scan,)
             ).fetchall()
-        out = [d for d in (json.loads(r[0] or "{}") for r in rows) if "cmd_id" in d]
-        return out[:limit][::-1]
+            out = [d for d in (json.loads(r[0] or "{}") for r in rows) if "cmd_id" in d]
+            out = out[:limit][::-1]
+            for rec in out:  # written while its GO/REST waited for the FSM: decided since?
+                if (rec.get("outcome") or {}).get("status") in ("pending", "queued"):
+                    rec["decision"] = self._decision(con, str(rec["cmd_id"]))
+        return out
+
+    @staticmethod
+    def _decision(con: sqlite3.Connection, cmd_id: str) -> dict[str, Any] | None:
+        """The twin's ``fsm``/``ignored`` event that decided the GO/REST sent with ``cmd_id``
+        (the newest, if any): its data, as the twin emitted it."""
+        row = con.execute(
+            "SELECT kind, data FROM events WHERE kind IN ('fsm', 'ignored') "
+            "AND json_extract(data, '$.cmd_id') = ? ORDER BY id DESC LIMIT 1",
+            (cmd_id,),
+        ).fetchone()
+        if row is None:
+            return None
+        data: dict[str, Any] = json.loads(row[1] or "{}")
+        return {**data, "kind": row[0]}
 
     def events(self, run_id: int, after_id: int = 0, limit: int = 1000) -> list[dict[str, Any]]:
         with self._connect() as con:

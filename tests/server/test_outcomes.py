@@ -180,3 +180,34 @@ def test_a_command_cut_off_by_its_socket_closing_still_gets_its_outcome(
         time.sleep(0.05)
     assert out["status"] == "accepted", out
     assert float(app.state.runner.call_sync(lambda tw: tw.world.t)) >= t0 + 2.9  # it ran
+
+
+def test_a_go_the_previous_server_left_queued_gets_its_real_outcome(tmp_path: Path) -> None:
+    """Its record is written while the GO waits (queued) for the FSM; the decision that comes
+    later is an event in the same store. A restarted server answers with that decision (a GO
+    the old server ignored), or, when the old twin never decided (stopped while paused), does
+    not know the id: the client's one retry runs it on the new twin."""
+    settings = make_settings(tmp_path)
+    with TestClient(create_app(settings, twin_factory=real_twin_factory())) as c:
+        assert c.post("/api/sim/pause", headers=HEADERS).status_code == 200
+        assert _rest(c, "/api/buttons/go", {"source": "api"}, "go-decided").json()["outcome"] == (
+            "queued"
+        )
+        assert c.post("/api/sim/resume", headers=HEADERS).status_code == 200
+        for _ in range(500):  # the next tick decides it
+            if c.get("/api/commands/go-decided", headers=HEADERS).json()["status"] != "queued":
+                break
+            time.sleep(0.02)
+        assert c.post("/api/sim/pause", headers=HEADERS).status_code == 200
+        r = _rest(c, "/api/buttons/go", {"source": "api"}, "go-never-decided")
+        assert r.json()["outcome"] == "queued"
+    settings = make_settings(tmp_path)  # the same run store
+    with TestClient(create_app(settings, twin_factory=real_twin_factory())) as c:
+        out = c.get("/api/commands/go-decided", headers=HEADERS).json()
+        assert out["previous_server"] and out["command"] == "go"
+        assert out["status"] == "ignored" and "no screw detected" in out["reason"], out
+        assert isinstance(out["event_seq"], int)
+        assert c.get("/api/commands/go-never-decided", headers=HEADERS).status_code == 404
+        r = _rest(c, "/api/buttons/go", {"source": "api"}, "go-never-decided")  # the retry
+        assert r.status_code == 200 and not r.json()["repeated"]
+        assert r.json()["outcome"] == "ignored" and "no screw detected" in r.json()["reason"]
