@@ -13,7 +13,8 @@ WebSocket and viser clients on loopback, and GO's latency during a burst of step
 inline (``bench/detection_live.py``), 1/10/50 WebSocket clients (``bench/ws_scaling.py``).
 Load (``bench/load.py``, unless ``--no-load``): a two-screw run driven while 50 WebSocket clients
 watch (10 never read), then the server's memory over 100 resets. GUI (``bench/gui.py``, unless
-``--no-gui``): ``gui_click_to_visible_ms`` in Chromium with the 3D view shown.
+``--no-gui``): ``gui_click_to_visible_ms`` in Chromium with the 3D view shown, and
+``viewer_frames_per_s`` of the 3D view with and without shadows (``bench/viewer_frames.py``).
 """
 
 from __future__ import annotations
@@ -125,8 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         result.update(run_ws_scaling_bench())
     if not args.no_live and not args.no_gui:
         from bench.gui import run_gui_bench
+        from bench.viewer_frames import run_viewer_frames_bench
 
         result.update(run_gui_bench())
+        result.update(run_viewer_frames_bench())
     if not args.no_live and not args.no_load:
         from bench.load import run_load_bench
 

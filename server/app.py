@@ -140,7 +140,8 @@ def create_app(
         app.state.viser_port = None
         from server.replay_viewer import ReplayService
 
-        app.state.replay = ReplayService()  # its viser starts on the first replay opened
+        # its viser starts on the first replay opened
+        app.state.replay = ReplayService(shadows=settings.viewer_shadows)
         # the first command runs after the first tick (kernels compiled there on a cold cache)
         app.state.n_holes = await runner.call(lambda twin: twin.n_holes, START_TIMEOUT_S)
         if settings.viewer:
@@ -152,6 +153,7 @@ def create_app(
                 settings.viser_port,
                 settings.viewer_hz,
                 bus=app.state.bus,
+                shadows=settings.viewer_shadows,
                 loop=asyncio.get_running_loop(),
             )
             try:

@@ -37,8 +37,10 @@ class ReplayClosed(RuntimeError):
 class ReplayService:
     """Owns the replay's viser server and the thread that plays it."""
 
-    def __init__(self, hz: float = 30.0) -> None:
+    def __init__(self, hz: float = 30.0, shadows: bool = True) -> None:
+        """``shadows``: viser's default lights cast shadows (as in the live 3D view)."""
         self.period = 1.0 / hz
+        self.shadows = shadows
         self._lock = threading.RLock()
         self._server: Any = None
         self._scene: Any = None
@@ -155,6 +157,7 @@ class ReplayService:
                     self._server.scene.reset()
             self._scene = ViserMujocoScene(self._server, replay.model, num_envs=1)
             self._scene.camera_tracking_enabled = False
+            self._server.scene.configure_default_lights(cast_shadow=self.shadows)
         self._replay = replay
         self._data = mujoco.MjData(replay.model)
         self.run_id = run_id

@@ -37,6 +37,11 @@ class ServerSettings(BaseModel):
         True, description="screw detections on a worker thread, off the 1 kHz loop"
     )
     viewer_hz: float = Field(30.0, ge=1.0, le=60.0, description="3D view update rate")
+    viewer_shadows: bool = Field(
+        True,
+        description="the 3D view's lights cast shadows (off: more frames a second with "
+        "software WebGL, in a browser without a GPU)",
+    )
     speed: float = Field(1.0, gt=0.0, description="initial real-time factor target (inf = max)")
     seed: int = 0
     telemetry_hz: float = Field(60.0, ge=50.0, le=200.0, description="WebSocket telemetry rate")
@@ -103,6 +108,8 @@ class ServerSettings(BaseModel):
                 env[field] = os.environ[var]
         if os.environ.get("COTWIN_VIEWER", "").lower() in {"0", "false", "no", "off"}:
             env["viewer"] = False
+        if os.environ.get("COTWIN_VIEWER_SHADOWS", "").lower() in {"0", "false", "no", "off"}:
+            env["viewer_shadows"] = False
         if os.environ.get("COTWIN_VISION_WORKER", "").lower() in {"0", "false", "no", "off"}:
             env["vision_worker"] = False  # detections inline in the tick (bench/live.py's before)
         if env.get("db_path") in {"", "none", "off"}:

@@ -57,9 +57,12 @@ class ViewerService:
         hz: float = 30.0,
         bus: CommandBus | None = None,
         loop: asyncio.AbstractEventLoop | None = None,
+        shadows: bool = True,
     ) -> None:
         """``bus``/``loop``: the app's command bus and the event loop it runs on; without them
-        the viewer makes its own bus (no store) on a small loop thread of its own."""
+        the viewer makes its own bus (no store) on a small loop thread of its own. ``shadows``:
+        viser's default lights cast shadows (the robot's on the table)."""
+        self.shadows = shadows
         self.runner = runner
         self.bus = bus if bus is not None else CommandBus(runner, None)
         self._cmd_loop: asyncio.AbstractEventLoop | None = loop
@@ -105,6 +108,7 @@ class ViewerService:
         self.scene = ViserMujocoScene(server, model, num_envs=1)
         # World coordinates on screen: the overlays are drawn in X_B (= MuJoCo world).
         self.scene.camera_tracking_enabled = False
+        server.scene.configure_default_lights(cast_shadow=self.shadows)
 
         self._camera = default_camera(model, self.data)
 

@@ -14,7 +14,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,18 @@ OPERATOR_TOKEN = "e2e-operator-token-0123"
 VIEWER_TOKEN = "e2e-viewer-token-456789"
 E2E_CLIENT = "e2e-operator"
 OP_HEADERS = {"Authorization": f"Bearer {OPERATOR_TOKEN}", "X-Cotwin-Client": E2E_CLIENT}
+
+
+def until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.1) -> Any:
+    """Poll ``cond`` every ``every`` s until it is truthy (returned) or ``timeout`` s pass (an
+    AssertionError naming ``what``): a deadline for a condition, never a bound on speed."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        out = cond()
+        if out:
+            return out
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _free_port() -> int:
@@ -78,10 +90,19 @@ def chromium_path() -> str:
 
 
 @pytest.fixture(scope="module")
-def cotwin_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+def server_env() -> dict[str, str]:
+    """Environment settings of the module's server (server/settings.py), over the default."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def cotwin_server(
+    tmp_path_factory: pytest.TempPathFactory, server_env: dict[str, str]
+) -> Iterator[ServerProcess]:
     tmp = tmp_path_factory.mktemp("e2e")
     port, viser_port = _free_port(), _free_port()
     env = {**os.environ, "COTWIN_DB": str(tmp / "runs.db"), "PYTHONUNBUFFERED": "1"}
+    env.update(server_env)
     env.update(COTWIN_OPERATOR_TOKEN=OPERATOR_TOKEN, COTWIN_VIEWER_TOKEN=VIEWER_TOKEN)
     log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed below
     cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1"]

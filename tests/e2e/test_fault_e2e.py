@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,22 +21,22 @@ import numpy as np
 import pytest
 
 from sim.operator import DRAG_SPRING_MAX_N
+from tests.e2e.conftest import until as _until
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
+
+
+@pytest.fixture(scope="module")
+def server_env() -> dict[str, str]:
+    """The 3D view without shadows (server/settings.py ``viewer_shadows``): software WebGL
+    draws more frames a second without them (bench/viewer_frames.py), and this module tests
+    what the view does, not how it looks (with shadows: tests/e2e/test_view_e2e.py)."""
+    return {"COTWIN_VIEWER_SHADOWS": "0"}
+
 
 #: the gizmo's xz-plane handle (PivotControls' y-axis colour, with its opacity) on screen
 PLANE_HANDLE_RGB = (120, 216, 155)
 PLANE_HANDLE_TOL = 18
-
-
-def _until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.1) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        out = cond()
-        if out:
-            return out
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _text(page: Any, testid: str) -> str:

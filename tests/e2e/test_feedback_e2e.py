@@ -15,6 +15,8 @@ from typing import Any
 import pytest
 from playwright.sync_api import expect
 
+from tests.e2e.conftest import until
+
 pytestmark = [pytest.mark.e2e]
 
 WAIT_S = 90.0
@@ -22,13 +24,7 @@ MS = WAIT_S * 1e3
 
 
 def _until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.2) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        out = cond()
-        if out:
-            return out
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+    return until(cond, timeout, what, every)
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,7 @@
 """The operator page in a real browser against a real server: live state, GO → S1, REST → S3,
 the force chart (and its freeze and drag-to-zoom), the event log's severity filter, the
-hand-guiding pad and the embedded 3D view (screenshots in artifacts/).
+hand-guiding pad and which resolution the embedded 3D view is loaded at (the view drawn:
+tests/e2e/test_view_e2e.py).
 
 No test asserts how fast anything happened (a loaded machine with software WebGL stretches
 everything): each condition is polled with a generous deadline (``WAIT_S``), and the telemetry
@@ -8,33 +9,23 @@ stream is checked by its sequence numbers."""
 
 from __future__ import annotations
 
-import base64
-import io
 import time
-from collections.abc import Callable
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 from playwright.sync_api import expect
 
+from tests.e2e.conftest import until as _until
+
 pytestmark = [pytest.mark.e2e]
 
 WAIT_S = 60.0  # generous deadline for a condition (never a bound on how fast it happened)
 
 
-def _until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.1) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        out = cond()
-        if out:
-            return out
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
-
-
 @pytest.fixture(scope="module")
-def page(cotwin_server: Any, browser_context: Any) -> Any:
+def page(cotwin_server: Any, browser_context: Any) -> Iterator[Any]:
     pg = browser_context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
@@ -43,7 +34,8 @@ def page(cotwin_server: Any, browser_context: Any) -> Any:
     pg.goto(cotwin_server.gui("/?view=off"))
     pg.wait_for_selector("[data-testid=connection][data-state=open]", timeout=WAIT_S * 1e3)
     pg.errors = errors
-    return pg
+    yield pg
+    pg.close()  # a live page left open beside a later module's 3D view slows it down
 
 
 def _text(page: Any, testid: str) -> str:
@@ -239,73 +231,6 @@ def test_hand_guiding_pad_moves_the_robot(page: Any, cotwin_server: Any) -> None
     time.sleep(1.0)  # the pushes have stopped; the robot keeps its new pose
     z1 = cotwin_server.state()["x"][2]
     assert z1 > z0 + 0.005, f"the flange is {1e3 * (z1 - z0):.1f} mm above where it started"
-
-
-def _canvas_is_drawn(png: bytes) -> bool:
-    """The lower half of the view (the table, its legs and the floor grid; the upper corners
-    hold viser's notices, HTML over the canvas) has the contrast of the drawn cell: ~50 grey
-    levels of standard deviation once drawn, ~10 while the scene still fades in, 0 blank."""
-    from PIL import Image, ImageStat
-
-    img = Image.open(io.BytesIO(png)).convert("L")
-    lower = img.crop((0, img.height // 2, img.width, img.height))
-    return max(ImageStat.Stat(lower).stddev) > 25.0
-
-
-@pytest.mark.timeout(900)  # above the deadlines below; software WebGL on a loaded machine is slow
-def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts: Path) -> None:
-    """The page embeds viser's view, which draws the cell; the toggle unloads and reloads it.
-    This Chromium renders WebGL in software (SwiftShader), so the page loads the view at half
-    resolution (viser's ``fixedDpr``, frontend/src/viewdpr.js).
-
-    Software WebGL shares the renderer's main thread with the page, and on a loaded machine a
-    frame can take seconds: the test polls for a drawn frame with a long deadline and grabs it
-    with CDP's ``Page.captureScreenshot`` (one compositor frame, no waiting for the canvas to
-    be "stable" between two animation frames as an element screenshot does; a full-page
-    screenshot resizes the viewport, and the view draws again at the new size)."""
-    page = browser_context.new_page()
-    try:
-        page.goto(cotwin_server.gui("/"), timeout=3 * WAIT_S * 1e3)
-        frame_el = page.locator("[data-testid=viewer]")
-        # viser proxied by the app, behind its access control, at half resolution
-        want = "/viewer/?fixedDpr=0.5"
-        _until(
-            lambda: frame_el.get_attribute("src") == want, WAIT_S, "the iframe to point at viser"
-        )
-        frame = page.frame_locator("[data-testid=viewer]")
-        frame.locator("canvas").first.wait_for(timeout=4 * WAIT_S * 1e3)
-        cdp = browser_context.new_cdp_session(page)
-        shot = b""
-
-        def drawn() -> bool:
-            nonlocal shot
-            box = frame_el.bounding_box(timeout=WAIT_S * 1e3)
-            if not box or box["width"] < 10 or box["height"] < 10:
-                return False
-            r = cdp.send("Page.captureScreenshot", {"format": "png", "clip": {**box, "scale": 1}})
-            shot = base64.b64decode(r["data"])
-            return _canvas_is_drawn(shot)
-
-        _until(drawn, 5 * WAIT_S, "the embedded 3D view to draw the cell", 1.0)
-        (artifacts / "e2e_viser.png").write_bytes(shot)
-        assert "swiftshader" in page.evaluate("window.__cotwinViewDpr.renderer").lower()
-        # viser took it: its WebGL canvas (the one with a backing store; an empty 2D overlay
-        # is the other) has half a pixel per CSS pixel (devicePixelRatio is 1 here)
-        ratios = frame.locator("canvas").evaluate_all(
-            "cs => cs.filter(c => c.width > 0).map(c => c.width / c.clientWidth)"
-        )
-        assert ratios and all(r == pytest.approx(0.5, abs=0.01) for r in ratios), ratios
-        whole = cdp.send("Page.captureScreenshot", {"format": "png"})  # the page as shown
-        (artifacts / "e2e_gui.png").write_bytes(base64.b64decode(whole["data"]))
-        # Hidden on demand (the iframe is unloaded), shown again.
-        toggle = page.locator("[data-testid=viewer-toggle]")
-        toggle.click(timeout=2 * WAIT_S * 1e3)
-        _until(lambda: frame_el.get_attribute("src") is None, WAIT_S, "the 3D view to unload")
-        toggle.click(timeout=2 * WAIT_S * 1e3)
-        _until(lambda: frame_el.get_attribute("src") == want, WAIT_S, "the 3D view to reload")
-        assert cotwin_server.api.get("/api/health").json()["viewer"] is True
-    finally:
-        page.close()
 
 
 def test_the_3d_view_resolution_follows_the_renderer_or_the_url(

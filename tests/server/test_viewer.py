@@ -102,3 +102,35 @@ def test_drag_handle_pulls_the_flange_with_a_spring(viewer_and_twin: Any) -> Non
     n = len(pushes)
     time.sleep(0.3)
     assert len(pushes) == n
+
+
+@pytest.mark.parametrize(("env", "shadows"), [(None, True), ("0", False), ("off", False)])
+def test_the_views_shadows_follow_the_setting(
+    twin_factory: Any, monkeypatch: pytest.MonkeyPatch, env: str | None, shadows: bool
+) -> None:
+    """``COTWIN_VIEWER_SHADOWS`` reaches viser's default lights (cast_shadow) of the live view."""
+    from server.settings import ServerSettings
+
+    if env is None:
+        monkeypatch.delenv("COTWIN_VIEWER_SHADOWS", raising=False)
+    else:
+        monkeypatch.setenv("COTWIN_VIEWER_SHADOWS", env)
+    settings = ServerSettings.from_env(db_path=None)
+    assert settings.viewer_shadows is shadows
+    calls: list[bool] = []
+    orig = viser.SceneApi.configure_default_lights
+
+    def spy(self: Any, enabled: bool = True, cast_shadow: bool = True) -> None:
+        calls.append(cast_shadow)
+        orig(self, enabled, cast_shadow)
+
+    monkeypatch.setattr(viser.SceneApi, "configure_default_lights", spy)
+    runner = SimRunner(twin_factory)
+    runner.start()
+    viewer = ViewerService(runner, "127.0.0.1", 0, shadows=settings.viewer_shadows)
+    try:
+        viewer.start()
+    finally:
+        viewer.stop()
+        runner.stop()
+    assert calls == [shadows]
