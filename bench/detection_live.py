@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
 import tempfile
 import time
 from pathlib import Path
@@ -133,22 +132,14 @@ async def _run(srv: _Server, n_ws: int, n_viser: int) -> dict[str, Any]:
 
 
 def _one(worker: bool, n_ws: int, n_viser: int) -> dict[str, Any]:
-    old = os.environ.get("COTWIN_VISION_WORKER")
-    os.environ["COTWIN_VISION_WORKER"] = "1" if worker else "0"
-    try:
-        with tempfile.TemporaryDirectory(prefix="cotwin-detect-") as tmp:
-            srv = _Server(Path(tmp))
-            try:
-                srv.wait_ready()
-                return asyncio.run(_run(srv, n_ws, n_viser))
-            finally:
-                with contextlib.suppress(Exception):
-                    srv.stop()
-    finally:
-        if old is None:
-            os.environ.pop("COTWIN_VISION_WORKER", None)
-        else:
-            os.environ["COTWIN_VISION_WORKER"] = old
+    with tempfile.TemporaryDirectory(prefix="cotwin-detect-") as tmp:
+        srv = _Server(Path(tmp), {"COTWIN_VISION_WORKER": "1" if worker else "0"})
+        try:
+            srv.wait_ready()
+            return asyncio.run(_run(srv, n_ws, n_viser))
+        finally:
+            with contextlib.suppress(Exception):
+                srv.stop()
 
 
 def run_detection_live_bench(n_ws: int = 10, n_viser: int = 2) -> dict[str, Any]:

@@ -65,9 +65,12 @@ def _percentile(xs: list[float], q: float) -> float:
 class _Server:
     """``python -m server.cli serve`` on free loopback ports, stopped with SIGINT."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, settings: dict[str, str] | None = None) -> None:
+        """``settings``: environment settings of the server (server/settings.py), over this
+        process's environment."""
         self.port, self.viser_port = _free_port(), _free_port()
         env = {**os.environ, "COTWIN_DB": str(tmp / "bench.db"), "PYTHONUNBUFFERED": "1"}
+        env.update(settings or {})
         env.setdefault("COTWIN_OPERATOR_TOKEN", BENCH_TOKEN)  # access control (issue 11)
         env.setdefault("COTWIN_VIEWER_TOKEN", BENCH_TOKEN + "-viewer")
         self.token = env["COTWIN_OPERATOR_TOKEN"]

@@ -38,32 +38,22 @@ _COUNT = """(ms) => new Promise((done) => {
 def _frames_per_s(shadows: bool) -> list[float]:
     from playwright.sync_api import sync_playwright
 
-    old = os.environ.get("COTWIN_VIEWER_SHADOWS")
-    os.environ["COTWIN_VIEWER_SHADOWS"] = "1" if shadows else "0"
-    try:
-        with tempfile.TemporaryDirectory(prefix="cotwin-view-bench-") as tmp:
-            srv = _Server(Path(tmp))
-            try:
-                srv.wait_ready()
-                with sync_playwright() as p:
-                    browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-                    try:
-                        page = browser.new_page(viewport={"width": 1440, "height": 900})
-                        page.goto(f"{srv.url}/viewer/?fixedDpr=0.5&token={srv.token}")
-                        page.locator("canvas").first.wait_for(timeout=240_000)
-                        time.sleep(SETTLE_S)
-                        return [
-                            float(page.evaluate(_COUNT, WINDOW_S * 1e3)) for _ in range(WINDOWS)
-                        ]
-                    finally:
-                        browser.close()
-            finally:
-                srv.stop()
-    finally:
-        if old is None:
-            os.environ.pop("COTWIN_VIEWER_SHADOWS", None)
-        else:
-            os.environ["COTWIN_VIEWER_SHADOWS"] = old
+    with tempfile.TemporaryDirectory(prefix="cotwin-view-bench-") as tmp:
+        srv = _Server(Path(tmp), {"COTWIN_VIEWER_SHADOWS": "1" if shadows else "0"})
+        try:
+            srv.wait_ready()
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+                try:
+                    page = browser.new_page(viewport={"width": 1440, "height": 900})
+                    page.goto(f"{srv.url}/viewer/?fixedDpr=0.5&token={srv.token}")
+                    page.locator("canvas").first.wait_for(timeout=240_000)
+                    time.sleep(SETTLE_S)
+                    return [float(page.evaluate(_COUNT, WINDOW_S * 1e3)) for _ in range(WINDOWS)]
+                finally:
+                    browser.close()
+        finally:
+            srv.stop()
 
 
 def run_viewer_frames_bench() -> dict[str, Any]:
