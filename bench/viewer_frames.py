@@ -12,6 +12,7 @@ other. Skipped (``viewer_frames_skipped``) when /usr/bin/chromium or Playwright 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import statistics
 import tempfile
@@ -53,7 +54,8 @@ def _frames_per_s(shadows: bool) -> list[float]:
                 finally:
                     browser.close()
         finally:
-            srv.stop()
+            with contextlib.suppress(Exception):
+                srv.stop()
 
 
 def run_viewer_frames_bench() -> dict[str, Any]:

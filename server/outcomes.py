@@ -17,9 +17,10 @@ outcome (``repeated``); the same id with another command or other arguments is a
 is bounded (the last :data:`MAX_ENTRIES`); at start-up it is seeded from the run store's last
 command records, so that a restarted server still knows what the previous one did
 (``previous_server``). A GO/REST recorded while it still waited for the FSM (``queued``) takes
-the decision that came after its record (the twin's event in the store); one that the old twin
-never decided (stopped first) had no effect, and that twin is gone: it is left out, so that
-the client's retry with the same ``cmd_id`` runs it on this one.
+the decision that came after its record (the twin's event in the store); one whose decision is
+not in the store (the old server stopped first, or the event was lost) is left out: its twin
+is gone, and the client's one retry with the same ``cmd_id`` runs it on this one (a GO pressed
+before the restart is pressed again on the new twin: at most once a twin).
 ``GET /api/commands/{cmd_id}`` serves :meth:`OutcomeTable.get`.
 
 Threads: :meth:`OutcomeTable.on_frame` runs in the sim thread (a frame's events decide the
@@ -251,11 +252,13 @@ class OutcomeTable:
                 if not isinstance(cid, str) or not isinstance(out, dict):
                     continue
                 if out.get("http_status") == 503:  # nothing ran (forgotten then too: retry)
+                    self._entries.pop(cid, None)  # the newest record decides, not an older one
                     continue
                 queued = out.get("status") in ("pending", "queued")
                 decision = rec.get("decision") if queued else None
                 if queued and not isinstance(decision, dict):
-                    continue  # that twin never decided it (it is gone): a retry runs it here
+                    self._entries.pop(cid, None)  # that twin never decided it: a retry runs it
+                    continue
                 name = str(rec.get("name", ""))
                 args = rec.get("args") if isinstance(rec.get("args"), dict) else {}
                 key = json.dumps(args, sort_keys=True, separators=(",", ":"))

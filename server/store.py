@@ -303,23 +303,26 @@ class RunStore:
         ``decision``: the twin event that decided it later (:meth:`_decision`), or None."""
         with self._connect() as con:
             rows = con.execute(
-                "SELECT data FROM events WHERE kind = 'command' ORDER BY id DESC LIMIT ?", (scan,)
+                "SELECT run_id, data FROM events WHERE kind = 'command' ORDER BY id DESC LIMIT ?",
+                (scan,),
             ).fetchall()
-            out = [d for d in (json.loads(r[0] or "{}") for r in rows) if "cmd_id" in d]
-            out = out[:limit][::-1]
-            for rec in out:  # written while its GO/REST waited for the FSM: decided since?
+            recs = [(r[0], json.loads(r[1] or "{}")) for r in rows]
+            recs = [(run, d) for run, d in recs if "cmd_id" in d][:limit][::-1]
+            for run, rec in recs:  # written while its GO/REST waited for the FSM: decided since?
                 if (rec.get("outcome") or {}).get("status") in ("pending", "queued"):
-                    rec["decision"] = self._decision(con, str(rec["cmd_id"]))
-        return out
+                    rec["decision"] = self._decision(con, int(run), str(rec["cmd_id"]))
+        return [rec for _run, rec in recs]
 
     @staticmethod
-    def _decision(con: sqlite3.Connection, cmd_id: str) -> dict[str, Any] | None:
-        """The twin's ``fsm``/``ignored`` event that decided the GO/REST sent with ``cmd_id``
-        (the newest, if any): its data, as the twin emitted it."""
+    def _decision(con: sqlite3.Connection, run_id: int, cmd_id: str) -> dict[str, Any] | None:
+        """The twin's ``fsm``/``ignored`` event of run ``run_id`` (the twin generation the
+        command was recorded in: a reset drops a press not yet decided) that decided the GO/REST
+        sent with ``cmd_id``, the first one as :meth:`OutcomeTable.on_frame` takes it, or None:
+        its data, as the twin emitted it. One run's events only (the ``events_run`` index)."""
         row = con.execute(
-            "SELECT kind, data FROM events WHERE kind IN ('fsm', 'ignored') "
-            "AND json_extract(data, '$.cmd_id') = ? ORDER BY id DESC LIMIT 1",
-            (cmd_id,),
+            "SELECT kind, data FROM events WHERE run_id = ? AND kind IN ('fsm', 'ignored') "
+            "AND json_extract(data, '$.cmd_id') = ? ORDER BY id LIMIT 1",
+            (run_id, cmd_id),
         ).fetchone()
         if row is None:
             return None

@@ -29,8 +29,8 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
 @pytest.fixture(scope="module")
 def server_env() -> dict[str, str]:
     """The 3D view without shadows (server/settings.py ``viewer_shadows``): software WebGL
-    draws more frames a second without them (bench/viewer_frames.py), and this module tests
-    what the view does, not how it looks (with shadows: tests/e2e/test_view_e2e.py)."""
+    draws more frames a second without them (bench/viewer_frames.py); this module tests what
+    is done through the view, not its shading (with shadows: tests/e2e/test_view_e2e.py)."""
     return {"COTWIN_VIEWER_SHADOWS": "0"}
 
 

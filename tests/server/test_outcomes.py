@@ -198,6 +198,7 @@ def test_a_go_the_previous_server_left_queued_gets_its_real_outcome(tmp_path: Pa
             if c.get("/api/commands/go-decided", headers=HEADERS).json()["status"] != "queued":
                 break
             time.sleep(0.02)
+        assert c.get("/api/commands/go-decided", headers=HEADERS).json()["status"] == "ignored"
         assert c.post("/api/sim/pause", headers=HEADERS).status_code == 200
         r = _rest(c, "/api/buttons/go", {"source": "api"}, "go-never-decided")
         assert r.json()["outcome"] == "queued"
@@ -211,3 +212,31 @@ def test_a_go_the_previous_server_left_queued_gets_its_real_outcome(tmp_path: Pa
         r = _rest(c, "/api/buttons/go", {"source": "api"}, "go-never-decided")  # the retry
         assert r.status_code == 200 and not r.json()["repeated"]
         assert r.json()["outcome"] == "ignored" and "no screw detected" in r.json()["reason"]
+
+
+def test_seeding_takes_the_newest_record_of_an_id_and_an_accepted_decision() -> None:
+    """From records as the run store gives them (oldest first, a queued one with the decision
+    found in the store): an id refused first and then sent again and never decided is
+    forgotten (a retry runs it); a queued GO whose FSM accepted it later is accepted, with the
+    event's message and seq."""
+    from server.outcomes import OutcomeTable
+
+    go = {"name": "go", "args": {"source": "gui"}, "ok": True, "result": None}
+    refused = {"status": "refused", "http_status": 409}
+    table = OutcomeTable()
+    table.seed(
+        [
+            {**go, "cmd_id": "a", "ok": False, "outcome": refused},
+            {**go, "cmd_id": "a", "outcome": {"status": "queued"}, "decision": None},
+            {
+                **go,
+                "cmd_id": "b",
+                "outcome": {"status": "queued", "t_wall": 1.0},
+                "decision": {"kind": "fsm", "message": "IDLE -> S1", "seq": 7, "cmd_id": "b"},
+            },
+        ]
+    )
+    assert table.get("a") is None
+    b = table.get("b")
+    assert b is not None and b.previous_server
+    assert (b.status, b.reason, b.event_seq) == ("accepted", "IDLE -> S1", 7)

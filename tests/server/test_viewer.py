@@ -134,3 +134,17 @@ def test_the_views_shadows_follow_the_setting(
         viewer.stop()
         runner.stop()
     assert calls == [shadows]
+
+
+def test_the_app_gives_the_setting_to_the_live_view_and_the_replay(
+    twin_factory: Any, tmp_path: Any
+) -> None:
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from tests.server.conftest import make_settings
+
+    settings = make_settings(tmp_path, viewer=True, viewer_shadows=False)
+    with TestClient(create_app(settings, twin_factory=twin_factory)) as c:
+        app: Any = c.app
+        assert app.state.viewer.shadows is False and app.state.replay.shadows is False
