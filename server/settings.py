@@ -106,12 +106,14 @@ class ServerSettings(BaseModel):
         for var, field in names.items():
             if var in os.environ:
                 env[field] = os.environ[var]
-        if os.environ.get("COTWIN_VIEWER", "").lower() in {"0", "false", "no", "off"}:
-            env["viewer"] = False
-        if os.environ.get("COTWIN_VIEWER_SHADOWS", "").lower() in {"0", "false", "no", "off"}:
-            env["viewer_shadows"] = False
-        if os.environ.get("COTWIN_VISION_WORKER", "").lower() in {"0", "false", "no", "off"}:
-            env["vision_worker"] = False  # detections inline in the tick (bench/live.py's before)
+        switches = {  # on unless set to one of OFF
+            "COTWIN_VIEWER": "viewer",
+            "COTWIN_VIEWER_SHADOWS": "viewer_shadows",
+            "COTWIN_VISION_WORKER": "vision_worker",  # off: detections inline in the tick
+        }
+        for var, field in switches.items():
+            if os.environ.get(var, "").lower() in {"0", "false", "no", "off"}:
+                env[field] = False
         if env.get("db_path") in {"", "none", "off"}:
             env["db_path"] = None
         env.update(overrides)

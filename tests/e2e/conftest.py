@@ -89,10 +89,18 @@ def chromium_path() -> str:
     return CHROMIUM
 
 
+#: a test module's ``SERVER_ENV`` for a 3D view without shadows (server/settings.py
+#: ``viewer_shadows``): software WebGL draws more frames a second without them
+#: (bench/viewer_frames.py), for a module that tests what is done through the view, not its
+#: shading (with shadows: tests/e2e/test_view_e2e.py)
+NO_SHADOWS = {"COTWIN_VIEWER_SHADOWS": "0"}
+
+
 @pytest.fixture(scope="module")
-def server_env() -> dict[str, str]:
-    """Environment settings of the module's server (server/settings.py), over the default."""
-    return {}
+def server_env(request: pytest.FixtureRequest) -> dict[str, str]:
+    """Environment settings of the module's server (server/settings.py) over the default: the
+    test module's ``SERVER_ENV``, if it has one."""
+    return dict(getattr(request.module, "SERVER_ENV", {}))
 
 
 @pytest.fixture(scope="module")

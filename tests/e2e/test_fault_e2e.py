@@ -21,17 +21,11 @@ import numpy as np
 import pytest
 
 from sim.operator import DRAG_SPRING_MAX_N
+from tests.e2e.conftest import NO_SHADOWS
 from tests.e2e.conftest import until as _until
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
-
-
-@pytest.fixture(scope="module")
-def server_env() -> dict[str, str]:
-    """The 3D view without shadows (server/settings.py ``viewer_shadows``): software WebGL
-    draws more frames a second without them (bench/viewer_frames.py); this module tests what
-    is done through the view, not its shading (with shadows: tests/e2e/test_view_e2e.py)."""
-    return {"COTWIN_VIEWER_SHADOWS": "0"}
+SERVER_ENV = NO_SHADOWS  # what is done through the 3D view is tested here, not its shading
 
 
 #: the gizmo's xz-plane handle (PivotControls' y-axis colour, with its opacity) on screen

@@ -7,8 +7,8 @@ artifacts/. Conditions are polled with generous deadlines (never a bound on spee
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +23,7 @@ WAIT_S = 90.0
 MS = WAIT_S * 1e3
 
 
-def _until(cond: Callable[[], Any], timeout: float, what: str, every: float = 0.2) -> Any:
-    return until(cond, timeout, what, every)
+_until = functools.partial(until, every=0.2)
 
 
 @pytest.fixture(scope="module")

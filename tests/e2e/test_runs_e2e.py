@@ -12,15 +12,10 @@ from typing import Any
 
 import pytest
 
+from tests.e2e.conftest import NO_SHADOWS
+
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(900)]
-
-
-@pytest.fixture(scope="module")
-def server_env() -> dict[str, str]:
-    """The 3D view without shadows (server/settings.py ``viewer_shadows``): software WebGL
-    draws more frames a second without them (bench/viewer_frames.py); this module tests what
-    is done through the view, not its shading (with shadows: tests/e2e/test_view_e2e.py)."""
-    return {"COTWIN_VIEWER_SHADOWS": "0"}
+SERVER_ENV = NO_SHADOWS  # what is done through the 3D view is tested here, not its shading
 
 
 def test_a_sweep_from_the_runs_page_then_open_and_compare(
