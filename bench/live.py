@@ -17,8 +17,9 @@ connects the clients from this process (asyncio), measures for ``duration_s`` an
   instead (``go_latency_kind = "fsm_event"``). Expect about one tick plus up to one frame
   period (1/60 s) plus the loopback.
 
-The viser clients are raw WebSocket clients speaking viser's subprotocol: they receive (and
-count) every scene update the server sends, which is the server-side cost of a viewer; the
+The viser clients are raw WebSocket clients speaking viser's subprotocol: each announces its
+camera as viser's browser client does (:func:`viser_camera_hello`), then receives (and
+counts) every scene update the server sends, which is the server-side cost of a viewer; the
 browser's own WebGL rendering happens on the viewer's machine and is not measured here.
 Only 127.0.0.1 is used; every loop is bounded in time.
 """
@@ -141,11 +142,26 @@ class _WsClient:
                     self.acks[msg.get("id")] = (now, msg)
 
 
+def viser_camera_hello() -> bytes:
+    """The first message viser's browser client sends, its camera (a ``ViewerCameraMessage``,
+    msgpack as viser encodes it): viser counts a connection as a client from then on, and the
+    live 3D view draws only while it has one (``server.viewer.ViewerService._watched``)."""
+    import msgspec.msgpack
+    from viser._messages import ViewerCameraMessage
+
+    cam = ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.5, -0.5, 0.5), fov=0.9, near=0.01, far=100.0,
+        image_height=720, image_width=1280, look_at=(0.5, 0.0, 0.1), up_direction=(0.0, 0.0, 1.0),
+    )  # fmt: skip
+    return bytes(msgspec.msgpack.encode(cam.as_serializable_dict()))
+
+
 async def _viser_client(url: str, stop: asyncio.Event, counts: list[int], i: int) -> None:
     import viser
 
     proto: Any = f"viser-v{viser.__version__}"
     async with connect(url, subprotocols=[proto], max_size=2**26, close_timeout=1) as ws:
+        await ws.send(viser_camera_hello())  # as a browser does: viser counts it as a client
         while not stop.is_set():
             try:
                 await asyncio.wait_for(ws.recv(), 0.5)

@@ -12,6 +12,12 @@ For each n (``ws_clients_scaling[str(n)]``):
   wall time over the window, and ``server_cpu_per_client_ms_per_s``: its growth over the
   1-client figure divided by the added clients (ms of CPU per second per client).
 
+``server_idle_cpu_s_per_s``: the same server's CPU time per second with no WebSocket client,
+``{"no_client": …, "viser_client": …}``: nobody watching (the 3D view draws nothing then,
+``server.viewer.ViewerService._watched``), and one viser client through ``/viewer``
+(``bench.live._viser_client``: the view draws at its rate): what an idle twin costs, and what the
+3D view adds.
+
 ``ws_clients_scaling_linear``: True when the server's CPU per second grows at most linearly in
 the number of clients: the per-client growth from 10 to 50 clients
 (``ws_cpu_per_client_ms_per_s_10_to_50``) is not above the one from 1 to 10 (with 20 % + 0.5 ms/s
@@ -30,7 +36,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.live import _Server, _until, _WsClient
+from bench.live import HOST, _Server, _until, _viser_client, _WsClient
 from bench.load import _Counter
 
 COUNTS = (1, 10, 50)
@@ -76,12 +82,36 @@ async def _measure(srv: _Server, n: int, window_s: float) -> dict[str, float]:
     }
 
 
+async def _idle(srv: _Server, window_s: float, viser: bool) -> float:
+    """The server's CPU s per s over ``window_s`` with no WebSocket client; ``viser``: one
+    viser client watching the 3D view."""
+    stop = asyncio.Event()
+    counts = [0]
+    url = f"ws://{HOST}:{srv.port}/viewer?token={srv.token}"
+    tasks = [asyncio.create_task(_viser_client(url, stop, counts, 0))] if viser else []
+    try:
+        if viser and not await _until(lambda: counts[0] > 0, 30, 0.05):
+            raise RuntimeError("the viser client got no scene in time")
+        await asyncio.sleep(1.0)  # settle
+        cpu0, t0 = _cpu_s(srv.proc.pid), time.monotonic()
+        await asyncio.sleep(window_s)
+        cpu1, t1 = _cpu_s(srv.proc.pid), time.monotonic()
+    finally:
+        stop.set()
+        await asyncio.gather(*tasks, return_exceptions=True)
+    return round((cpu1 - cpu0) / (t1 - t0), 4)
+
+
 def run_ws_scaling_bench(window_s: float = 8.0) -> dict[str, Any]:
-    """About 40 s; keys as in the module docstring."""
+    """About 60 s; keys as in the module docstring."""
     with tempfile.TemporaryDirectory(prefix="cotwin-ws-scaling-") as tmp:
         srv = _Server(Path(tmp))
         try:
             srv.wait_ready()
+            idle = {
+                "no_client": asyncio.run(_idle(srv, window_s, viser=False)),
+                "viser_client": asyncio.run(_idle(srv, window_s, viser=True)),
+            }
             per = {n: asyncio.run(_measure(srv, n, window_s)) for n in COUNTS}
         finally:
             with contextlib.suppress(Exception):
@@ -94,6 +124,7 @@ def run_ws_scaling_bench(window_s: float = 8.0) -> dict[str, Any]:
     g50 = (per[50]["server_cpu_s_per_s"] - per[10]["server_cpu_s_per_s"]) / 40 * 1e3
     linear = g50 <= 1.2 * max(g10, 0.0) + 0.5
     return {
+        "server_idle_cpu_s_per_s": idle,
         "ws_clients_scaling": {str(n): v for n, v in per.items()},
         "ws_cpu_per_client_ms_per_s_10_to_50": round(g50, 3),
         "ws_clients_scaling_linear": bool(linear),

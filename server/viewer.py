@@ -79,6 +79,7 @@ class ViewerService:
         self._drag_target: np.ndarray | None = None
         self._drag_by: tuple[str, str] | None = None  # (token, client) of the dragging operator
         self.frames_rendered = 0
+        self.frames_skipped = 0  # frames published while nobody watched (see _watched)
 
     @property
     def port(self) -> int:
@@ -176,7 +177,7 @@ class ViewerService:
             next_t += self.period
             frame = self.runner.latest
             try:
-                if frame is not None and frame.seq != last_seq:
+                if frame is not None and frame.seq != last_seq and self._watched():
                     last_seq = frame.seq
                     self._render(frame)
                 self._hand_guide()
@@ -188,6 +189,20 @@ class ViewerService:
                 self._stop.wait(delay)
             else:
                 next_t = time.perf_counter()
+
+    def _watched(self) -> bool:
+        """Whether a frame is worth drawing: a viser client is connected, or a drag is on (its
+        spring is pulled from the drawn flange). With nobody watching, the scene stays as last
+        drawn: mj_forward and mjviser's update of every body are most of what an idle server
+        costs (server/README.md); a client that connects gets the frame of the next period.
+        ``frames_skipped`` counts the frames left undrawn."""
+        if self._server.get_clients():
+            return True
+        with self._drag_lock:
+            if self._drag_target is not None:
+                return True
+        self.frames_skipped += 1
+        return False
 
     def _render(self, frame: Frame | None) -> None:
         if frame is None or frame.qpos.size != self.model.nq:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from types import SimpleNamespace
 from typing import Any
@@ -13,6 +14,7 @@ import pytest
 import viser
 from websockets.asyncio.client import connect
 
+from bench.live import viser_camera_hello
 from server.auth import AccessControl, Tokens
 from server.bus import CommandBus
 from server.runner import SimRunner
@@ -56,15 +58,19 @@ def test_viewer_serves_and_streams(viewer_and_twin: Any) -> None:
     assert viewer.port > 0
     r = httpx.get(f"http://127.0.0.1:{viewer.port}/", timeout=10)
     assert r.status_code == 200 and "<html" in r.text.lower()
-    n0 = viewer.frames_rendered
-    assert _wait(lambda: viewer.frames_rendered >= n0 + 10)
+    # Nobody watching: the published frames are left undrawn.
+    n0, k0 = viewer.frames_rendered, viewer.frames_skipped
+    assert _wait(lambda: viewer.frames_skipped >= k0 + 10)
+    assert viewer.frames_rendered == n0
     # Its MjData is its own (a copy of the published state), never the live one.
     assert viewer.data is not twin.world.data and viewer.model is not twin.world.model
 
-    async def client() -> int:
-        """Messages a viser client gets: it keeps getting them (up to 20, 60 s deadline)."""
+    async def client() -> tuple[int, int]:
+        """Messages a viser client gets: it keeps getting them (up to 20, 60 s deadline); and
+        the frames drawn while it watches (up to 10, the same deadline)."""
         proto = f"viser-v{viser.__version__}"
         async with connect(f"ws://127.0.0.1:{viewer.port}", subprotocols=[proto]) as ws:  # type: ignore[list-item]
+            await ws.send(viser_camera_hello())  # as viser's browser client does on connect
             got = 0
             end = time.monotonic() + 60.0
             while got < 20 and (left := end - time.monotonic()) > 0:
@@ -73,9 +79,14 @@ def test_viewer_serves_and_streams(viewer_and_twin: Any) -> None:
                     got += 1
                 except TimeoutError:
                     break
-            return got
+            while viewer.frames_rendered < n0 + 10 and time.monotonic() < end:
+                with contextlib.suppress(TimeoutError):  # keep reading while it draws
+                    await asyncio.wait_for(ws.recv(), 0.05)
+            return got, viewer.frames_rendered - n0
 
-    assert asyncio.run(client()) >= 20  # the scene, then the stream of poses
+    got, drawn = asyncio.run(client())
+    assert got >= 20  # the scene, then the stream of poses
+    assert drawn >= 10  # drawn while the client watched
     assert viewer.clients() == 0 or viewer.clients() == 1
 
 
