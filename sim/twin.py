@@ -300,7 +300,9 @@ class Twin(TwinCore):
         if self._snapshot is not None:
             return self._snapshot
         w = self.world
-        st = w.robot_state()
+        # read-only kinematics: never robot_state(), which draws the sensors' noise (a snapshot
+        # would then change the run: the live server takes one per published frame)
+        q, X_C = w.data.qpos[w.qs], w.pose(w.site_C)
         out = self.last_output
         fo = self.fsm.outputs
         zeros = (0.0,) * 6
@@ -338,9 +340,9 @@ class Twin(TwinCore):
                 queue=fo.queue,
             ),
             robot=RobotRecord(
-                q=_vec(st.q),
-                x=pose7(st.X_C),
-                x_c=pose7(out.x_c) if out else pose7(st.X_C),
+                q=_vec(q),
+                x=pose7(X_C),
+                x_c=pose7(out.x_c) if out else pose7(X_C),
                 x_p=pose7(self.x_p),
                 E=_vec(out.E) if out else zeros,
                 x_d=_vec(out.x_d) if out else zeros,

@@ -27,6 +27,26 @@ def test_snapshot_is_json_and_has_the_contract_keys(twin: Twin) -> None:
     assert snap["sim_time_s"] == pytest.approx(0.010, abs=1e-9)
 
 
+def test_taking_snapshots_does_not_change_the_run() -> None:
+    """A snapshot reads the twin, never its sensors: the live server takes one per published
+    frame, a scripted run none, and the same seed must give the same run. The observer's
+    F_ext^E carries the joint-torque sensors' noise, so a snapshot that drew a sample would
+    shift every later reading."""
+    cfg = apply_overrides(load_config(), {"vision.enabled": False})
+    watched, alone = Twin(cfg, seed=3), Twin(cfg, seed=3)
+    assert watched.world.config.torque_sensor_noise_nm > 0  # the noise the reads would draw
+    for _ in range(60):
+        watched.advance(5)
+        watched.snapshot()  # a frame published every 5 ticks
+        alone.advance(5)
+    assert watched.last_output is not None and alone.last_output is not None
+    np.testing.assert_array_equal(watched.last_output.F_ext_E, alone.last_output.F_ext_E)
+    np.testing.assert_array_equal(watched.world.data.qpos, alone.world.data.qpos)
+    snap = watched.snapshot()
+    np.testing.assert_allclose(snap.robot.q, watched.world.data.qpos[watched.world.qs])
+    np.testing.assert_allclose(snap.robot.x[:3], watched.world.robot_state().X_C.p)
+
+
 @pytest.mark.parametrize(
     ("call", "field"),
     [
