@@ -90,8 +90,9 @@ async def _idle(srv: _Server, window_s: float, viser: bool) -> float:
     url = f"ws://{HOST}:{srv.port}/viewer?token={srv.token}"
     tasks = [asyncio.create_task(_viser_client(url, stop, counts, 0))] if viser else []
     try:
-        if viser and not await _until(lambda: counts[0] > 0, 30, 0.05):
-            raise RuntimeError("the viser client got no scene in time")
+        # more than the stored scene (a few messages): the view draws for this client
+        if viser and not await _until(lambda: counts[0] > 20, 30, 0.05):
+            raise RuntimeError("the 3D view did not stream to its viser client in time")
         await asyncio.sleep(1.0)  # settle
         cpu0, t0 = _cpu_s(srv.proc.pid), time.monotonic()
         await asyncio.sleep(window_s)

@@ -79,7 +79,7 @@ class ViewerService:
         self._drag_target: np.ndarray | None = None
         self._drag_by: tuple[str, str] | None = None  # (token, client) of the dragging operator
         self.frames_rendered = 0
-        self.frames_skipped = 0  # frames published while nobody watched (see _watched)
+        self.frames_skipped = 0  # published frames left undrawn: nobody watched (_watched)
 
     @property
     def port(self) -> int:
@@ -171,15 +171,19 @@ class ViewerService:
                 self._drag_target = np.asarray(event.target.position, dtype=float).copy()
 
     def _loop(self) -> None:
-        last_seq = -1
+        last_seq = skipped_seq = -1
         next_t = time.perf_counter()
         while not self._stop.is_set():
             next_t += self.period
             frame = self.runner.latest
             try:
-                if frame is not None and frame.seq != last_seq and self._watched():
-                    last_seq = frame.seq
-                    self._render(frame)
+                if frame is not None and frame.seq != last_seq:
+                    if self._watched():
+                        last_seq = frame.seq
+                        self._render(frame)
+                    elif frame.seq != skipped_seq:
+                        skipped_seq = frame.seq
+                        self.frames_skipped += 1
                 self._hand_guide()
             except Exception as exc:  # never let a drawing glitch kill the view
                 self._warn(f"3D view frame failed: {type(exc).__name__}: {exc}", exc)
@@ -193,16 +197,14 @@ class ViewerService:
     def _watched(self) -> bool:
         """Whether a frame is worth drawing: a viser client is connected, or a drag is on (its
         spring is pulled from the drawn flange). With nobody watching, the scene stays as last
-        drawn: mj_forward and mjviser's update of every body are most of what an idle server
-        costs (server/README.md); a client that connects gets the frame of the next period.
-        ``frames_skipped`` counts the frames left undrawn."""
+        drawn and a client that connects gets the frame of the next period: mj_forward and
+        mjviser's update of every body at 30 Hz cost an idle server about a quarter of its CPU
+        (README: ``server_idle_cpu_s_per_s``). The GUI page embeds the 3D view, so an open GUI
+        counts as watching."""
         if self._server.get_clients():
             return True
         with self._drag_lock:
-            if self._drag_target is not None:
-                return True
-        self.frames_skipped += 1
-        return False
+            return self._drag_target is not None
 
     def _render(self, frame: Frame | None) -> None:
         if frame is None or frame.qpos.size != self.model.nq:
@@ -226,10 +228,10 @@ class ViewerService:
     def _hand_guide(self) -> None:
         with self._drag_lock:
             target = None if self._drag_target is None else self._drag_target.copy()
-        p = self.overlays.flange_position(self.data)
         if target is None:
             self.overlays.spring(None, None)
             return
+        p = self.overlays.flange_position(self.data)
         self.overlays.spring(p, target)
         force = drag_spring_force(target, p)
         self._submit_push([float(v) for v in force], 3.0 * self.period)

@@ -9,6 +9,7 @@ import pytest
 
 from sim.config import apply_overrides, load_config
 from sim.errors import ConflictError
+from sim.so3 import pose7
 from sim.twin import CommandError, Twin
 
 
@@ -42,9 +43,9 @@ def test_taking_snapshots_does_not_change_the_run() -> None:
     assert watched.last_output is not None and alone.last_output is not None
     np.testing.assert_array_equal(watched.last_output.F_ext_E, alone.last_output.F_ext_E)
     np.testing.assert_array_equal(watched.world.data.qpos, alone.world.data.qpos)
-    snap = watched.snapshot()
-    np.testing.assert_allclose(snap.robot.q, watched.world.data.qpos[watched.world.qs])
-    np.testing.assert_allclose(snap.robot.x[:3], watched.world.robot_state().X_C.p)
+    snap, measured = watched.snapshot(), watched.world.robot_state()  # the same values
+    assert snap.robot.q == tuple(float(v) for v in measured.q)
+    assert snap.robot.x == pose7(measured.X_C)
 
 
 @pytest.mark.parametrize(
