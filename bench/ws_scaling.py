@@ -48,6 +48,14 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+async def _cpu_window(srv: _Server, window_s: float) -> tuple[float, float]:
+    """The server's CPU s per s over the next ``window_s``, and the window measured [s]."""
+    cpu0, t0 = _cpu_s(srv.proc.pid), time.monotonic()
+    await asyncio.sleep(window_s)
+    cpu1, t1 = _cpu_s(srv.proc.pid), time.monotonic()
+    return (cpu1 - cpu0) / (t1 - t0), t1 - t0
+
+
 async def _measure(srv: _Server, n: int, window_s: float) -> dict[str, float]:
     stop = asyncio.Event()
     probe = _WsClient()
@@ -62,15 +70,12 @@ async def _measure(srv: _Server, n: int, window_s: float) -> dict[str, float]:
         await asyncio.sleep(1.0)  # settle
         for c in (probe, *counters):
             c.recording = True
-        cpu0, t0 = _cpu_s(srv.proc.pid), time.monotonic()
-        await asyncio.sleep(window_s)
-        cpu1, t1 = _cpu_s(srv.proc.pid), time.monotonic()
+        cpu, wall = await _cpu_window(srv, window_s)
         for c in (probe, *counters):
             c.recording = False
     finally:
         stop.set()
         await asyncio.gather(*tasks, return_exceptions=True)
-    wall = t1 - t0
     rates = [len(probe.frames) / wall] + [c.count / wall for c in counters]
     f = probe.frames
     rtf = (f[-1][2] - f[0][2]) / (f[-1][1] - f[0][1]) if len(f) > 1 else float("nan")
@@ -78,7 +83,7 @@ async def _measure(srv: _Server, n: int, window_s: float) -> dict[str, float]:
         "live_rtf": round(rtf, 4),
         "msgs_per_s_min": round(min(rates), 2),
         "msgs_per_s_mean": round(statistics.fmean(rates), 2),
-        "server_cpu_s_per_s": round((cpu1 - cpu0) / wall, 4),
+        "server_cpu_s_per_s": round(cpu, 4),
     }
 
 
@@ -94,13 +99,11 @@ async def _idle(srv: _Server, window_s: float, viser: bool) -> float:
         if viser and not await _until(lambda: counts[0] > 20, 30, 0.05):
             raise RuntimeError("the 3D view did not stream to its viser client in time")
         await asyncio.sleep(1.0)  # settle
-        cpu0, t0 = _cpu_s(srv.proc.pid), time.monotonic()
-        await asyncio.sleep(window_s)
-        cpu1, t1 = _cpu_s(srv.proc.pid), time.monotonic()
+        cpu, _wall = await _cpu_window(srv, window_s)
     finally:
         stop.set()
         await asyncio.gather(*tasks, return_exceptions=True)
-    return round((cpu1 - cpu0) / (t1 - t0), 4)
+    return round(cpu, 4)
 
 
 def run_ws_scaling_bench(window_s: float = 8.0) -> dict[str, Any]:

@@ -251,13 +251,12 @@ class OutcomeTable:
                 cid, out = rec.get("cmd_id"), rec.get("outcome")
                 if not isinstance(cid, str) or not isinstance(out, dict):
                     continue
-                if out.get("http_status") == 503:  # nothing ran (forgotten then too: retry)
-                    self._entries.pop(cid, None)  # the newest record decides, not an older one
-                    continue
                 queued = out.get("status") in ("pending", "queued")
                 decision = rec.get("decision") if queued else None
-                if queued and not isinstance(decision, dict):
-                    self._entries.pop(cid, None)  # that twin never decided it: a retry runs it
+                # forgotten, so that a retry runs it here: nothing ran (503), or that twin never
+                # decided it; the newest record of an id decides, so an older entry goes too
+                if out.get("http_status") == 503 or (queued and not isinstance(decision, dict)):
+                    self._entries.pop(cid, None)
                     continue
                 name = str(rec.get("name", ""))
                 args = rec.get("args") if isinstance(rec.get("args"), dict) else {}
