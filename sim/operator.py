@@ -48,6 +48,7 @@ from sim.vision.skeleton import HandTruth, hand_keypoints, pinch_offset
 from sim.world import World
 
 HAND_HOME = np.array([0.95, -0.3, 0.25])
+HAND_HOME.setflags(write=False)  # a shared target: the hand's arrays are replaced, never written
 PUSH_MAX_N = 300.0  # |force| of one push [N]
 PUSH_MAX_NM = 30.0  # |torque| of one push [N·m]
 PUSH_MAX_S = 10.0  # duration of one push [s]
@@ -161,6 +162,9 @@ class Operator:
         self._pinch_offset = pinch_offset(self.palm_normal, self.fingers)  # → the closed's pinch
         self._shown_open = -1.0
         self.hand_target = HAND_HOME.copy()
+        # (hand, hand_target) as the hand came to rest on that target: while both are still
+        # these very arrays (each is replaced, never written in place) it has not moved
+        self._rest: tuple[np.ndarray, np.ndarray] | None = None
         self.log = OperatorLog()
         self.detection_ack = False  # set by the twin when vision says "remove your hand"
         self.markers: dict[str, np.ndarray] = {
@@ -263,9 +267,13 @@ class Operator:
                 self.world.set_human_wrench(pt, f, m)
 
     def _move_hand(self, dt: float) -> None:
+        rest, shown = self._rest, self._shown_open == self.hand_open
+        if rest is not None and rest[0] is self.hand and rest[1] is self.hand_target and shown:
+            return  # at rest on the same target (most ticks): no arithmetic at all
         d = self.hand_target - self.hand
         n = math.sqrt(float(d @ d))
-        if n == 0.0 and self._shown_open == self.hand_open:
+        if n == 0.0 and shown:
+            self._rest = (self.hand, self.hand_target)
             return  # nothing moved: the mocap body is where it was
         step = self.cfg.hand_speed_m_s * dt
         self.hand = self.hand_target.copy() if n <= step else self.hand + d * (step / n)

@@ -30,7 +30,6 @@ the detected screw origin, which carries the vision error.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import mujoco
@@ -381,8 +380,8 @@ class TwinCore:
         # the command is where the arm is, and the torque reported is the brake's
         here = Pose(state.X_C.p.copy(), state.X_C.R.copy())
         out = self.controller.update(state, here, None, None)
-        self.last_output = replace(out, tau=tau, x_c=here, x_d=np.zeros(6), x_q=np.zeros(6),
-                                   E=np.zeros(6), v_c=np.zeros(6))  # fmt: skip
+        self.last_output = out._replace(tau=tau, x_c=here, x_d=np.zeros(6), x_q=np.zeros(6),
+                                        E=np.zeros(6), v_c=np.zeros(6))  # fmt: skip
         w.set_arm_torque(tau)
         self._sense_and_decide(w.t)
         self._physics_step()

@@ -51,7 +51,7 @@ from sim.kernels.cell import (
     joint_drive,
     joint_torque_sensors,
 )
-from sim.safety import CellContact
+from sim.safety import NO_CONTACT, CellContact
 from sim.screw import (
     DrillState,
     ScrewDrive,
@@ -206,8 +206,9 @@ class World:
         self._no_ft_noise = np.zeros(6)
         self._noise_block = np.zeros((0, N_ARM))
         self._noise_k = self.NOISE_BLOCK
-        self._tick_s = np.zeros(STATE_SIZE)  # tick_state's measurement and its views
+        self._tick_s = np.zeros(STATE_SIZE)  # tick_state's measurement, its views, its state
         self._tick_views = self._views(self._tick_s)
+        self._tick_state = RobotState(*self._tick_views, 0.0, False)
 
     # ------------------------------------------------------------------ state
     def reset(self, q: np.ndarray | None = None) -> None:
@@ -332,13 +333,16 @@ class World:
 
     def tick_state(self) -> RobotState:
         """:meth:`robot_state` (the same measurement, the same draws of sensor noise) into the
-        world's own buffer: its arrays are views bound once, and the next ``tick_state`` call
-        overwrites them. For the tick (:meth:`sim.twin_core.TwinCore._tick_once`), whose
-        consumers copy what they keep: it saves building the state's 14 views (16 slices, 7
-        reshapes, 3 Poses) every tick. Anything that keeps a state calls :meth:`robot_state`."""
-        views = self._tick_views
-        sat = self._measure(self._tick_s, views)
-        return RobotState(*views, float(self.data.time), sat)
+        world's own buffer: one RobotState whose arrays are views bound once; the next
+        ``tick_state`` call overwrites them and its ``t`` and ``ft_saturated``. For the tick
+        (:meth:`sim.twin_core.TwinCore._tick_once`), whose consumers copy what they keep: it
+        saves building the state's 14 views (16 slices, 7 reshapes, 3 Poses) and the frozen
+        dataclass every tick. Anything that keeps a state calls :meth:`robot_state`."""
+        st = self._tick_state
+        sat = self._measure(self._tick_s, self._tick_views)
+        object.__setattr__(st, "t", float(self.data.time))  # frozen for its other users
+        object.__setattr__(st, "ft_saturated", sat)
+        return st
 
     # ------------------------------------------------------------------ inputs
     def set_arm_torque(self, tau: np.ndarray) -> None:
@@ -426,6 +430,8 @@ class World:
 
     def cell_contact(self) -> CellContact:
         """The hardest robot/tool-on-cell contact now (:func:`sim.collisions.robot_on_cell`)."""
+        if self.data.ncon == 0:
+            return NO_CONTACT  # (most ticks away from the plate)
         return robot_on_cell(self.model, self.data, self._robot_geom, self._cell_geom, self._cforce)
 
     def is_finite(self) -> bool:

@@ -272,8 +272,8 @@ class AdaptiveLaw:
         Returns the correction (6,) taken off x_d_int (and so off x_d and E), or None.
         Call after :meth:`update`."""
         corr: Vec | None = None
-        if not self._moved:
-            return None  # inside the deadband: no increment to take back
+        if self._sc[2] == 0.0:  # not _moved: inside the deadband, no increment to take back
+            return None
         for sl, lim in ((slice(0, 3), self._lag_lin), (slice(3, 6), self._lag_rot)):
             e = lag[sl]
             n = math.sqrt(float(e @ e))

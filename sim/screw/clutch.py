@@ -61,9 +61,10 @@ class DrillMotor:
         else:
             u = 0.0
         data.ctrl[self.actuator] = u
-        self.motor_torque = dc.stall_torque_nm * (u - float(data.qvel[self.rotor_v]) / self.omega0)
+        qvel = data.qvel
+        self.motor_torque = dc.stall_torque_nm * (u - float(qvel[self.rotor_v]) / self.omega0)
         # measured: the spindle turning against the rotor through the clutch
-        self.clutch_slipping = abs(float(data.qvel[self.spindle_v])) > dc.slip_speed_rad_s
+        self.clutch_slipping = abs(float(qvel[self.spindle_v])) > dc.slip_speed_rad_s
 
     def spindle_angle(self, data: mujoco.MjData) -> float:
         """The spindle's (bit's) angle relative to the housing [rad]: rotor + clutch slip."""

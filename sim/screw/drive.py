@@ -97,6 +97,7 @@ class ScrewDrive:
         self._along_min = 0.0  # and the lowest of them
         self._turn_v = np.array([s.turn_v for s in self.screws], dtype=np.int64)
         self._visit = np.zeros(n_screws, dtype=np.int64)  # screws the hex lock looks at (apply)
+        self._frictionloss = model.dof_frictionloss  # a view, bound once (its buffer stays)
         self._visited: list[int] = []  # and those of the last apply
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
         # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
@@ -213,8 +214,6 @@ class ScrewDrive:
         if not self.any_placed:
             return
         tip = data.site_xpos[self.tcp]
-        bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
-        spindle = self.spindle_angle(data)
         # The bit far above a screw's head can engage nothing there: one vectorised pass over
         # the screws finds them (along = (tip − head)·z_out) and sets every placed screw's
         # thread friction, which grows with the load on the flanks: the bit's push during
@@ -227,7 +226,7 @@ class ScrewDrive:
         n = thread_friction(
             self._turn_v, w.placed, w.engaged, w.axial, w.clamp, self._along,
             dc.insert_engage_m + 1e-3, sc.rundown_torque_nm, sc.rundown_load_m,
-            sc.seat_friction_m, self.m.dof_frictionloss, self._visit,
+            sc.seat_friction_m, self._frictionloss, self._visit,
         )  # fmt: skip
         visit = self._visit[:n].tolist() if n else []
         for k in self._visited:
@@ -235,6 +234,9 @@ class ScrewDrive:
                 self.screws[k].lateral = math.nan
         self._visited = visit
         any_engaged = False
+        if visit:  # the bit near a screw: its axis and angle for the hex lock
+            bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
+            spindle = self.spindle_angle(data)
         for k in visit:
             s = self.screws[k]
             self.hex.update(data, k, s, tip, bit_axis, spindle, self.on)
@@ -257,7 +259,11 @@ class ScrewDrive:
 
     def measure(self, data: mujoco.MjData) -> None:
         """Read the bit-screw contact forces; call right after mj_step2, while ``efc_force``
-        still belongs to this step's contacts (after mj_step1 the rows are rebuilt)."""
+        still belongs to this step's contacts (after mj_step1 the rows are rebuilt). With no
+        screw placed (their geoms do not collide) and nothing left from the last call, there is
+        nothing to read: the common tick between screws skips both passes."""
+        if not self.any_placed and self.wrench.idle:
+            return
         self.wrench.contact_wrenches(data)
         self.wrench.constraint_forces(data, self.any_placed)
 

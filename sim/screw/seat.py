@@ -27,6 +27,9 @@ class SeatDetector:
         self.reset()
 
     def reset(self) -> None:
+        if getattr(self, "_fresh", False):
+            return  # nothing fed since the last reset (every tick outside S2 driving)
+        self._fresh = True
         self._slip = 0
         self._engaged_once = False
         self._along: list[float] = []
@@ -34,6 +37,7 @@ class SeatDetector:
 
     def update(self, depth_m: float, drill_on: bool, engaged: bool, clutch_slipping: bool) -> bool:
         """``depth_m``: the screw's depth in its hole [m]."""
+        self._fresh = False
         if not drill_on:
             self._slip = 0
             self._along.clear()

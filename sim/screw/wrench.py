@@ -75,6 +75,7 @@ class BitScrewWrench:
         self._f6 = np.zeros(6)
         self._work_nv: np.ndarray | None = None
         self.housing_torque = np.zeros(3)  # the hex locks' reaction put back (sim.screw.drive)
+        self._housing_set = False  # housing_torque holds a non-zero value
         self.peak_torque = 0.0
 
     def set_flags(self, k: int, reset: bool = False) -> None:
@@ -91,7 +92,9 @@ class BitScrewWrench:
         Rows are matched to screws through id lookups (one vectorised pass, no search); only
         the slots with a non-zero value now or at the last call are written (the others keep
         their 0), so idle screws cost nothing here."""
-        self.housing_torque[:] = 0.0
+        if self._housing_set:
+            self.housing_torque[:] = 0.0
+            self._housing_set = False
         if not any_placed:
             return  # no screw: no row to read (the common case between screws)
         n = data.nefc
@@ -115,7 +118,14 @@ class BitScrewWrench:
             # the housing must not feel (the screw, not the housing, resists the bit)
             axis = data.xmat[self.spindle_body].reshape(3, 3)[:, 2]
             self.housing_torque += fsum * axis
+            self._housing_set = True
         self.peak_torque = max(self.peak_torque, peak)
+
+    @property
+    def idle(self) -> bool:
+        """Nothing to read or to clear: no screw was touched at the last call and no hex-lock
+        reaction is held (with no screw placed, reading this step would change nothing)."""
+        return not self._touched and not self._housing_set
 
     def contact_wrenches(self, data: mujoco.MjData) -> None:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
