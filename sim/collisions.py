@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.kernels.cell import geom_pair_contacts
 from sim.safety import NO_CONTACT, CellContact
 
 
@@ -21,19 +22,26 @@ def robot_on_cell(
     robot_geom: NDArray[np.bool_],
     cell_geom: NDArray[np.bool_],
     buf: NDArray[np.float64],
+    idx: NDArray[np.int64] | None = None,
 ) -> CellContact:
-    """``buf``: a (6,) scratch array for ``mj_contactForce``."""
-    n = d.ncon
-    if n == 0:
+    """``buf``: a (6,) scratch array for ``mj_contactForce``; ``idx``: an int64 scratch array
+    for the indices of the robot-on-cell contacts (one compiled scan,
+    :func:`sim.kernels.cell.geom_pair_contacts`; a larger one is made when it is short)."""
+    if d.ncon == 0:
         return NO_CONTACT
     con = d.contact
-    g1, g2 = con.geom1[:n], con.geom2[:n]
-    hit = (robot_geom[g1] & cell_geom[g2]) | (robot_geom[g2] & cell_geom[g1])
-    if not hit.any():
+    g1, g2 = con.geom1, con.geom2  # (ncon,): MuJoCo's binding sizes them by ncon
+    if idx is None:
+        idx = np.zeros(8, dtype=np.int64)
+    n = geom_pair_contacts(g1, g2, robot_geom, cell_geom, idx)
+    if n == 0:
         return NO_CONTACT
+    if n > idx.shape[0]:
+        idx = np.zeros(n, dtype=np.int64)
+        geom_pair_contacts(g1, g2, robot_geom, cell_geom, idx)
     best, depth, pair = 0.0, 0.0, (0, 0)
-    for i in np.flatnonzero(hit):
-        mujoco.mj_contactForce(m, d, int(i), buf)
+    for i in idx[:n].tolist():
+        mujoco.mj_contactForce(m, d, i, buf)
         f = abs(float(buf[0]))
         depth = max(depth, -float(con.dist[i]))
         if f >= best:

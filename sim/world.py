@@ -157,6 +157,7 @@ class World:
         for g in screw_geoms:
             self._cell_geom[g] = False
         self._cforce = np.zeros(6)
+        self._cell_hits = np.zeros(16, dtype=np.int64)  # robot-on-cell contacts (cell_contact)
         # Preallocated work arrays.
         self._M = np.zeros((m.nv, m.nv))
         self._tau_cmd = np.zeros(N_ARM)
@@ -432,7 +433,9 @@ class World:
         """The hardest robot/tool-on-cell contact now (:func:`sim.collisions.robot_on_cell`)."""
         if self.data.ncon == 0:
             return NO_CONTACT  # (most ticks away from the plate)
-        return robot_on_cell(self.model, self.data, self._robot_geom, self._cell_geom, self._cforce)
+        return robot_on_cell(
+            self.model, self.data, self._robot_geom, self._cell_geom, self._cforce, self._cell_hits
+        )
 
     def is_finite(self) -> bool:
         return bool(all_finite(self._v_qpos, self._v_qvel))

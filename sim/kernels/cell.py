@@ -305,6 +305,24 @@ def bit_screw_contacts(
 
 
 @_jit
+def geom_pair_contacts(
+    geom1: np.ndarray, geom2: np.ndarray, a: np.ndarray, b: np.ndarray, idx: np.ndarray
+) -> int:
+    """The contacts between a geom of class ``a`` and one of class ``b``, in either order
+    (a, b: boolean masks over geoms (ngeom,)): idx[:n] ← their indices, ascending, for
+    n = min(the returned count, len(idx)); the count is of all of them (more than len(idx):
+    the caller grows idx and scans again)."""
+    n = 0
+    for i in range(geom1.shape[0]):
+        g1, g2 = geom1[i], geom2[i]
+        if (a[g1] and b[g2]) or (a[g2] and b[g1]):
+            if n < idx.shape[0]:
+                idx[n] = i
+            n += 1
+    return n
+
+
+@_jit
 def add_contact_wrench(
     f6: np.ndarray,
     frame: np.ndarray,

@@ -97,12 +97,11 @@ class BitScrewWrench:
             self._housing_set = False
         if not any_placed:
             return  # no screw: no row to read (the common case between screws)
-        n = data.nefc
         lo, hi = self._depth_inside
         # MuJoCo makes a joint-limit row only within jnt_margin of the range (or past it): the
         # scan looks for one only when a placed screw's depth is not 1 µm further inside
         fsum, peak, nz = screw_constraint_rows(
-            data.efc_type[:n], data.efc_id[:n], data.efc_force[:n], _EQ, _LIM,
+            data.efc_type, data.efc_id, data.efc_force, _EQ, _LIM,  # (nefc,) each
             self._screw_of_eq, self._screw_of_jnt, self.engaged, self.placed, self._depth_q,
             data.qpos, lo, hi, self._torque, self.clamp, self._nonzero,
         )  # fmt: skip
@@ -154,7 +153,7 @@ class BitScrewWrench:
         n = data.ncon
         if n:
             con = data.contact
-            g1, g2 = con.geom1[:n], con.geom2[:n]
+            g1, g2 = con.geom1, con.geom2  # (ncon,): MuJoCo's binding sizes them by ncon
             idx = self._contact_idx
             found = bit_screw_contacts(g1, g2, self.bit_geom, self._screw_of_geom, idx)
             while found == len(idx):  # full: there may be more (never seen; grow and rescan)

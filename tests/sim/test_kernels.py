@@ -16,6 +16,7 @@ from sim.kernels.cell import (
     bit_screw_contacts,
     clip_torque,
     ft_sample,
+    geom_pair_contacts,
     heads_along,
     point_speeds,
     screw_constraint_rows,
@@ -160,6 +161,29 @@ def test_bit_screw_contacts_finds_both_orders_and_stops_when_full() -> None:
     assert idx[:n].tolist() == [[0, 0, 0], [2, 1, 1]]  # contact 2: the screw is geom1
     small = np.zeros((1, 3), dtype=np.int64)
     assert bit_screw_contacts(g1, g2, bit, screw_of_geom, small) == 1  # full: the caller grows
+
+
+def test_geom_pair_contacts_is_the_masked_search_and_counts_past_a_full_buffer() -> None:
+    """Against numpy's masks (what robot_on_cell did before): the contacts of a robot geom with
+    a cell geom in either order, ascending; none within a class; a short buffer still gets the
+    full count (the caller grows it and scans again)."""
+    rng = np.random.default_rng(5)
+    robot = np.zeros(30, dtype=bool)
+    robot[:10] = True
+    cell = np.zeros(30, dtype=bool)
+    cell[10:25] = True  # 25-29: neither (the screws)
+    for _ in range(20):
+        pairs = rng.integers(0, 30, size=(rng.integers(0, 40), 2))
+        contacts = np.zeros(len(pairs), dtype=[("g1", np.int32), ("g2", np.int32)])
+        contacts["g1"], contacts["g2"] = pairs[:, 0], pairs[:, 1]
+        g1, g2 = contacts["g1"], contacts["g2"]  # strided, like MuJoCo's contact fields
+        want = np.flatnonzero((robot[g1] & cell[g2]) | (robot[g2] & cell[g1]))
+        idx = np.zeros(64, dtype=np.int64)
+        n = geom_pair_contacts(g1, g2, robot, cell, idx)
+        assert idx[:n].tolist() == want.tolist()
+        short = np.zeros(2, dtype=np.int64)
+        assert geom_pair_contacts(g1, g2, robot, cell, short) == len(want)
+        assert short[: len(want)].tolist() == want[:2].tolist()
 
 
 def test_add_contact_wrench_rotates_signs_and_takes_the_moment() -> None:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from sim.config import apply_overrides, load_config
+from sim.operator import HAND_HOME
 from sim.twin import Twin
 from sim.vision.buttons import palm_centre
 from sim.vision.skeleton import HandTruth, hand_keypoints, pinch_point
@@ -41,3 +42,24 @@ def test_the_hand_holds_the_screw_between_thumb_and_index_then_opens() -> None:
     assert held >= 300 and closed > held and opened > 50 and w.drive.screws[1].placed
     with pytest.raises(ValueError, match="read-only"):
         op.palm_normal[0] = 1.0
+
+
+def test_a_hand_at_rest_moves_the_tick_its_target_changes() -> None:
+    """At rest on its target the hand (and its mocap body) stays put; given a new target (a
+    press of GO) it moves at once, one tick's worth of its speed towards it. The shared home
+    target cannot be written (the hand's arrays are replaced, never written in place)."""
+    tw = Twin(apply_overrides(load_config(), {"vision.enabled": False}))
+    op, w = tw.operator, tw.world
+    tw.advance(20)
+    body = w.data.mocap_pos[w.hand_mocap].copy()
+    hand = op.hand.copy()
+    tw.advance(20)
+    np.testing.assert_array_equal(w.data.mocap_pos[w.hand_mocap], body)
+    np.testing.assert_array_equal(op.hand, hand)
+    op.press("GO")
+    tw.advance()
+    step = float(np.linalg.norm(op.hand - hand))
+    assert step == pytest.approx(op.cfg.hand_speed_m_s * tw.dt, rel=1e-9)
+    assert float(np.linalg.norm(w.data.mocap_pos[w.hand_mocap] - body)) > 0.5 * step
+    with pytest.raises(ValueError, match="read-only"):
+        HAND_HOME[0] = 0.0

@@ -257,6 +257,7 @@ def test_tick_state_is_robot_state_in_the_worlds_own_buffer() -> None:
             w.set_arm_torque(s.gravity + 0.5)  # off balance: the arm moves
             w.step()
     (first_a, first_b), (last_a, last_b) = kept[0], kept[-1]
-    assert first_a.q is last_a.q and first_a.X_C.R is last_a.X_C.R  # one buffer, overwritten
+    assert first_a is last_a and first_a.q is last_a.q  # one state, one buffer, overwritten
+    assert last_a.t == last_b.t > first_b.t  # its time follows the world's
     assert not np.shares_memory(first_b.q, last_b.q)  # robot_state: a sample to keep
     assert np.abs(first_b.q - last_b.q).max() > 1e-4
