@@ -48,8 +48,10 @@ from sim.kernels.cell import (
     all_finite,
     clip_torque,
     gather_state,
+    hold_still,
     joint_drive,
     joint_torque_sensors,
+    move_again,
 )
 from sim.safety import NO_CONTACT, CellContact
 from sim.screw import (
@@ -164,6 +166,7 @@ class World:
         self._tau_J = np.zeros(N_ARM)
         self._grav = np.zeros(m.nv)
         self._qvel_buf = np.zeros(m.nv)
+        self._cvel_buf = np.zeros((m.nbody, 6))
         self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True
         self._bind_views()
@@ -178,6 +181,7 @@ class World:
         self._v_dq = d.qvel[self.vs]
         self._v_qpos = d.qpos
         self._v_qvel = d.qvel
+        self._v_cvel = d.cvel  # (nbody, 6): spatial velocities, read by mj_rne
         self._v_bias = d.qfrc_bias[self.vs]
         self._v_grav = self._grav[self.vs]
         self._v_M = self._M[self.vs, self.vs]
@@ -280,12 +284,11 @@ class World:
         returns the F/T saturation flag."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
-        # g(q): bias at zero velocity (mj_rne with the velocities zeroed for one call).
-        qvel, buf = self._v_qvel, self._qvel_buf
-        np.copyto(buf, qvel)
-        qvel.fill(0.0)
+        # g(q): the bias at rest, mj_rne with q̇ and the bodies' velocities zeroed for one call
+        qvel, cvel, sq, sc = self._v_qvel, self._v_cvel, self._qvel_buf, self._cvel_buf
+        hold_still(qvel, cvel, sq, sc)
         mujoco.mj_rne(m, d, 0, self._grav)
-        np.copyto(qvel, buf)
+        move_again(qvel, cvel, sq, sc)
         jEp, jEr, jCp, jCr = self._J6_halves
         mujoco.mj_jacSite(m, d, jEp, jEr, self.site_E)
         mujoco.mj_jacSite(m, d, jCp, jCr, self.site_C)

@@ -146,6 +146,35 @@ def gather_state(
 
 
 @_jit
+def hold_still(
+    qvel: np.ndarray, cvel: np.ndarray, saved_qvel: np.ndarray, saved_cvel: np.ndarray
+) -> None:
+    """saved ← (q̇ (nv,), cvel (nbody, 6)), then both ← 0: MjData at rest for one ``mj_rne``
+    call, whose bias is then g(q) alone. MuJoCo's RNE reads the bodies' spatial velocities
+    cvel as well as q̇ (the gyroscopic cvel × I cvel), so zeroing q̇ alone is not enough.
+    :func:`move_again` puts both back."""
+    for i in range(qvel.shape[0]):
+        saved_qvel[i] = qvel[i]
+        qvel[i] = 0.0
+    for b in range(cvel.shape[0]):
+        for j in range(6):
+            saved_cvel[b, j] = cvel[b, j]
+            cvel[b, j] = 0.0
+
+
+@_jit
+def move_again(
+    qvel: np.ndarray, cvel: np.ndarray, saved_qvel: np.ndarray, saved_cvel: np.ndarray
+) -> None:
+    """(q̇, cvel) ← saved: undoes :func:`hold_still`."""
+    for i in range(qvel.shape[0]):
+        qvel[i] = saved_qvel[i]
+    for b in range(cvel.shape[0]):
+        for j in range(6):
+            cvel[b, j] = saved_cvel[b, j]
+
+
+@_jit
 def joint_drive(
     dq: np.ndarray,
     coulomb: np.ndarray,

@@ -175,7 +175,8 @@ def test_impact_substeps_keep_the_tick_and_the_hand(monkeypatch: pytest.MonkeyPa
 def test_robot_state_is_what_mujoco_holds_in_fresh_arrays() -> None:
     """Each field of robot_state() against MuJoCo's own read-outs at a moving, off-home state
     (τ_J and the F/T reading with their noise off): the one-pass gather puts every array where
-    RobotState says, and no two fields share memory with MuJoCo or with each other."""
+    RobotState says, g(q) is the bias of the pose at rest (no velocity term), and no two fields
+    share memory with MuJoCo or with each other."""
     import mujoco
 
     w = World(EXACT)
@@ -194,12 +195,14 @@ def test_robot_state_is_what_mujoco_holds_in_fresh_arrays() -> None:
     np.testing.assert_array_equal(st.M, M[w.vs, w.vs] - np.diag(m.dof_armature[w.vs]))
     np.testing.assert_array_equal(st.bias, d.qfrc_bias[w.vs])
     np.testing.assert_array_equal(st.tau_cmd, w.tau_cmd)
-    saved = d.qvel.copy()
-    d.qvel[:] = 0.0
-    g = np.zeros(m.nv)
-    mujoco.mj_rne(m, d, 0, g)
-    d.qvel[:] = saved
-    np.testing.assert_array_equal(st.gravity, g[w.vs])
+    # g(q): MuJoCo's bias of the same pose at rest, from a second MjData (no velocity at all,
+    # so no gyroscopic cvel × I cvel term either)
+    rest = mujoco.MjData(m)
+    rest.qpos[:] = d.qpos
+    mujoco.mj_forward(m, rest)
+    np.testing.assert_allclose(st.gravity, rest.qfrc_bias[w.vs], rtol=0, atol=1e-12)
+    assert np.abs(st.bias - st.gravity).max() > 1e-2  # moving: the velocity terms are there
+    np.testing.assert_array_equal(d.qvel[w.vs], st.dq)  # and the world's state is untouched
     for pose, site in ((st.X_E, w.site_E), (st.X_T, w.site_T), (st.X_C, w.site_C)):
         np.testing.assert_array_equal(pose.p, d.site_xpos[site])
         np.testing.assert_array_equal(pose.R, d.site_xmat[site].reshape(3, 3))
