@@ -8,8 +8,11 @@ FSM and the operator active). Stages:
 * ``world``: measurement (``World.tick_state``: mass matrix, g(q), Jacobians, F/T and torque
   sensors) and the physics step (``World.step`` without the screw model);
 * ``screw``: the drill, bit and screw model (``ScrewDrive.apply`` / ``measure``);
-* ``estimator``: momentum observer, wrench map, tool compensation, their low-pass filters;
-* ``controller``: the adaptive law (Eqs. 5-9), the impedance (Eq. 4) and the glue between;
+* ``estimator``: the estimators' caches refreshed every few ticks (the wrench map, the tool's
+  reference points) and the tool's gravity term;
+* ``controller``: one compiled call a tick (``sim.kernels.control.controller_step``: the
+  momentum observer, F_ext^E, F_ext^T, F_H, the adaptive law of Eqs. 5-9, the impedance of
+  Eq. 4), the impedance's cached Λ, D_d, N and the glue around it;
 * ``planner``: sampling the active trajectory; ``fsm``: seat/outcome bookkeeping, FSM events;
 * ``operator``: the simulated human; ``vision``: :class:`sim.perception.Perception` (off here,
   as in the headless figure); ``reflexes``: the safety checks, cell contacts, soft limits;
@@ -34,7 +37,6 @@ from typing import Any
 import mujoco
 import numpy as np
 
-import sim.control.controller
 import sim.twin_core
 from sim.config import apply_overrides, load_config
 from sim.planner import CartesianTrajectory
@@ -124,11 +126,7 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
     wrap(c, "_wmap_current", "estimator")
     for name in ("inertial_gravity", "gravity_terms", "bind_points"):
         wrap(tool, name, "estimator")
-    wrap(sim.control.controller, "estimate", "estimator")
-    for name in ("update", "_law_update", "_torque"):
-        wrap(c, name, "controller")
-    wrap(c.law, "hold_human", "controller")
-    wrap(sim.control.controller, "command_pose", "controller")
+    wrap(c, "update", "controller")
     for name in ("_check_seated", "_fsm"):
         wrap(tw, name, "fsm")
     wrap(tw.operator, "update", "operator")

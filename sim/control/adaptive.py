@@ -68,13 +68,12 @@ from __future__ import annotations
 import math
 from typing import cast
 
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from sim.control.state import Pose
-from sim.kernels.control import ADAPTIVE_PARAMS, adaptive_update
+from sim.kernels.control import ADAPTIVE_PARAMS, adaptive_update, hold_human
 from sim.so3 import oplus
 
 Vec = NDArray[np.float64]
@@ -270,26 +269,17 @@ class AdaptiveLaw:
         """Anti-windup: take back this tick's human increment along the tracking lag
         x_c − x (6,) [m, rad] where the lag exceeds its limit and the increment grows it.
         Returns the correction (6,) taken off x_d_int (and so off x_d and E), or None.
-        Call after :meth:`update`."""
-        corr: Vec | None = None
-        if self._sc[2] == 0.0:  # not _moved: inside the deadband, no increment to take back
-            return None
-        for sl, lim in ((slice(0, 3), self._lag_lin), (slice(3, 6), self._lag_rot)):
-            e = lag[sl]
-            n = math.sqrt(float(e @ e))
-            if n <= lim:
-                continue
-            u = e / n
-            along = float(self._O_inc[sl] @ u)
-            if along > 0.0:
-                if corr is None:
-                    corr = np.zeros(6)
-                corr[sl] = along * u
-        if corr is not None:
-            self._xd_int -= corr
-            self._x_d = self._x_d - corr
-            mujoco.mju_addToScl(self._v_offset, corr, -self._inv_dt)  # ẋ_d taken back too
-        return corr
+        Call after :meth:`update` (:func:`sim.kernels.control.hold_human`; the controller's
+        fused tick calls the same kernel)."""
+        if not self._moved:
+            return None  # inside the deadband: no increment to take back
+        corr = np.zeros(6)
+        lag = np.ascontiguousarray(lag, dtype=float)
+        held = hold_human(
+            lag, self._O_inc, self._lag_lin, self._lag_rot, self._inv_dt, self._xd_int,
+            self._x_d, self._v_offset, corr,
+        )  # fmt: skip
+        return corr if held else None
 
     # ---- per tick --------------------------------------------------------------------------
     def update(self, F_H: Vec, F_T: Vec, kf_B: Vec | None) -> tuple[Vec, Vec, Vec]:

@@ -29,6 +29,12 @@ ControlOutput (all in X_B): tau (7,) N·m; x_c Pose of X_C; v_c (6,) = ẋ_c; x_
 (6,) [m, rad] (rotation vectors, E = x_d + x_q); F_ext_E, F_ext_T, F_H (6,) wrenches about X_E
 (use :func:`~sim.control.estimator.shift_wrench` for another point; the forces do not change).
 Every array in a ControlOutput is a fresh array, never touched again by the controller.
+
+Steps 1-5 run as one compiled call (``sim.kernels.control.controller_step``); the caches refreshed
+every few ticks (the wrench map, the tool's points, the impedance's Λ, D_d, N) and the tool's
+gravity term are computed before it, in Python. The parts' persistent arrays are views of one
+workspace that the call takes (:meth:`ContactAdaptiveController.workspace_bound`): the parts
+write them in place, never rebind them.
 """
 
 from __future__ import annotations
@@ -45,8 +51,22 @@ from sim.control.estimator import FirstOrderFilter, MomentumObserver, WrenchMap
 from sim.control.impedance import CartesianImpedance, ImpedanceConfig
 from sim.control.state import Pose, RobotState
 from sim.control.tool import Reading, ToolCompensator, ToolParams
-from sim.kernels.control import command_pose
-from sim.kernels.estimator import estimate
+from sim.kernels.control import (
+    OUT_E,
+    OUT_F_E,
+    OUT_F_H,
+    OUT_F_T,
+    OUT_P_C,
+    OUT_R_C,
+    OUT_SIZE,
+    OUT_TAU,
+    OUT_V_C,
+    OUT_X_D,
+    OUT_X_Q,
+    W_FIELDS,
+    W_SIZE,
+    controller_step,
+)
 
 Vec = NDArray[np.float64]
 Mode = Literal["adaptive", "impedance"]
@@ -137,14 +157,54 @@ class ContactAdaptiveController:
         # F_H from the unfiltered F_ext^T (0), the filter of the last tick (1), or of this one (2)
         self._est_mode = 0 if not cfg.match_observer_filter else 1 if cfg.ft_one_tick_ahead else 2
         self._wmap_current = self.wrench_map.current  # bound once: the per-tick path
-        self._law_update = self.law.update
-        self._torque = self.impedance.torque
-        self._lag = self.impedance.lag  # x_c − x of the last tick (a view, 6,)
+        a = cfg.adaptive
+        self._lag_lim = np.array([a.guide_lag_max, a.guide_lag_rot_max])  # the anti-windup's
+        self._corr = np.zeros(6)  # its correction of the last tick (work buffer)
         self._tick = 0
         self._q_phi = np.zeros(4)
         self._R_phi = np.zeros((3, 3))
         self._zero6 = np.zeros(6)
+        self._W = self._bind_workspace()
         self._ready = False
+
+    def _bind_workspace(self) -> Vec:
+        """The workspace of the compiled tick (``sim.kernels.control.W_FIELDS``): each listed
+        attribute of the controller's parts is copied into its slot and replaced by a view of
+        it, so the parts keep working on their arrays while the tick passes one. The parts
+        write these arrays in place, never rebind them (``tests/sim/control`` checks that every
+        slot still is its attribute after a run, a tare, a reset and a mode switch); views taken
+        of them (the filter's halves, the law's increment rows) are taken again here."""
+        W = np.zeros(W_SIZE)
+        o = 0
+        for _name, shape, attr in W_FIELDS:
+            owner_name, _, field = attr.rpartition(".")
+            owner = getattr(self, owner_name) if owner_name else self
+            value = np.asarray(getattr(owner, field), dtype=float)
+            n = math.prod(shape)
+            if value.shape != shape:
+                raise ValueError(f"workspace slot {attr}: shape {value.shape}, expected {shape}")
+            view = W[o : o + n].reshape(shape)
+            view[...] = value
+            setattr(owner, field, view)
+            o += n
+        self._lpf_E, self._lpf_C = self._ft_filter.y[:6], self._ft_filter.y[6:]
+        self.law._O_inc, self.law._O_prop = self.law._O[0], self.law._O[1]
+        return W
+
+    def workspace_bound(self) -> bool:
+        """Every workspace attribute still is a view of its slot (none was rebound)."""
+        o = 0
+        for _name, shape, attr in W_FIELDS:
+            owner_name, _, field = attr.rpartition(".")
+            owner = getattr(self, owner_name) if owner_name else self
+            a = getattr(owner, field)
+            n = math.prod(shape)
+            if not (isinstance(a, np.ndarray) and a.base is self._W and a.shape == shape):
+                return False
+            if a.__array_interface__["data"][0] != self._W[o:].__array_interface__["data"][0]:
+                return False
+            o += n
+        return True
 
     # ---- mode and reset --------------------------------------------------------------------
     @property
@@ -204,10 +264,10 @@ class ContactAdaptiveController:
         if not self._ready:
             self.reset(state)
         X_C, X_E = state.X_C, state.X_E
-        tool, obs = self.tool, self.observer
-        # 1. F_ext^E from the joint torques: y = τ_ext/K_O, mapped with J_E (at X_E, in X_B)
-        P = self._wmap_current(state.J_E)
-        # 2. F_ext^T from the F/T sensor (at X_E, in X_B) and moved to the bit tip X_C
+        tool, law, imp = self.tool, self.law, self.impedance
+        # the caches refreshed every N ticks: the wrench map (J_E J_Eᵀ)⁻¹J_E, the tool's points,
+        # the impedance's Λ, D_d and N
+        self._wmap_current(state.J_E)  # refreshes P in its workspace slot when due
         if self._tick % self._bind_every == 0:
             tool.bind_points(state.X_T, X_E.p, X_C.p)
         self._tick += 1
@@ -215,35 +275,21 @@ class ContactAdaptiveController:
             G, gv = tool.inertial_gravity(state.X_T, X_C, state.v_C)
         else:
             G, gv = tool.gravity_terms(state.X_T.R, None)
-        # 3. F_H = F_ext^E − F_ext^T, both about X_E                                  # Eq. (7)
-        F_E, F_T, F_H = np.empty(6), np.empty(6), np.empty(6)
-        estimate(
-            obs._y, obs._M_prev, obs._dq_prev, state.tau_J, state.M, state.dq, state.bias,
-            obs._c, self.dt, P, state.ft_T, tool.tare, tool._S12, G, gv, state.X_T.R,
-            tool._F12T, tool._F12B, self._ft_filter.y, self._ft_filter.alpha, self._est_mode,
-            F_E, F_T, F_H,
+        imp.refresh_if_due(state.M, state.J_C)
+        # steps 1-5 in one compiled call (sim.kernels.control.controller_step)
+        o = np.empty(OUT_SIZE)
+        adaptive = self._mode == "adaptive"
+        controller_step(
+            state.tau_J, state.M, state.dq, state.bias, state.ft_T, state.X_T.R, X_C.R, X_C.p,
+            state.v_C, state.q, state.J_C, state.gravity, self._W, self.dt, G, gv,
+            self._est_mode, adaptive, law._zero66 if kf_B is None else kf_B, kf_B is not None,
+            law.guide_scale, x_p.p, x_p.R, self._zero6 if v_p is None else v_p, imp._dtau, o,
         )  # fmt: skip
-        # 4. x_c = x_p + x_d + x_q,  ẋ_c = ẋ_p + ẋ_d + ẋ_q                      # Eqs. (5)-(8)
-        v_c: Vec | None
-        if self._mode == "adaptive":
-            law = self.law
-            x_d, x_q, E = self._law_update(F_H, self._lpf_C, kf_B)  # low-passed F_ext^T @ X_C
-            # anti-windup of the human term on the last tick's tracking lag x_c − x
-            corr = law.hold_human(self._lag)
-            if corr is not None:
-                x_d -= corr
-                E -= corr
-            p_c, R_c, v_c = np.empty(3), np.empty((3, 3)), np.empty(6)
-            command_pose(
-                x_p.p, x_p.R, E, law.v_offset, self._zero6 if v_p is None else v_p,
-                self._q_phi, self._R_phi, p_c, R_c, v_c,
-            )  # fmt: skip
-        else:
-            p_c, R_c = x_p.p.copy(), x_p.R.copy()
-            v_c = None if v_p is None else np.array(v_p, dtype=float)
-            x_d, x_q, E = np.zeros(6), np.zeros(6), np.zeros(6)
-        # 5. Cartesian impedance towards (x_c, ẋ_c)                                    # Eq. (4)
-        tau = self._torque(state, p_c, R_c, v_c)
+        x_d, x_q = o[OUT_X_D:OUT_X_Q], o[OUT_X_Q:OUT_E]
+        if adaptive:
+            law._x_d, law._x_q = x_d, x_q
         return ControlOutput(  # positional: the cheapest construction
-            tau, Pose(p_c, R_c), np.zeros(6) if v_c is None else v_c, x_d, x_q, E, F_E, F_T, F_H
-        )
+            o[OUT_TAU:OUT_P_C], Pose(o[OUT_P_C:OUT_R_C], o[OUT_R_C:OUT_V_C].reshape(3, 3)),
+            o[OUT_V_C:OUT_X_D], x_d, x_q, o[OUT_E:OUT_F_E], o[OUT_F_E:OUT_F_T],
+            o[OUT_F_T:OUT_F_H], o[OUT_F_H:OUT_SIZE],
+        )  # fmt: skip

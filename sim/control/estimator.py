@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.control.state import Pose
-from sim.kernels.estimator import lowpass, observer_step
+from sim.kernels.control import lowpass, observer_step
 
 Vec = NDArray[np.float64]
 
@@ -172,7 +172,7 @@ class WrenchMap:
         lam2 = (1.0 - (sv[-1] / eps) ** 2) * lam_max**2 if sv[-1] < eps else 0.0
         gain = sv / (sv * sv + lam2 + self.reg)
         P = (U * gain) @ Vt
-        self.P = P * self.scale
+        np.multiply(P, self.scale, out=self.P)  # in place: the controller's workspace slot
 
     def reset(self, J: Vec) -> None:
         self.refresh(J)

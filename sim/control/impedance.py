@@ -201,14 +201,18 @@ class CartesianImpedance:
         np.multiply(N.T, -cfg.D_ns, out=self._B[6 + n :])
 
     # ---- per tick --------------------------------------------------------------------------
+    def refresh_if_due(self, M: Vec, J: Vec) -> None:
+        """Once a tick, before the torque: :meth:`refresh` every ``refresh_every`` ticks."""
+        if self._tick % self._N_refresh == 0:
+            self.refresh(M, J)
+        self._tick += 1
+
     def torque(self, state: RobotState, p_c: Vec, R_c: Vec, v_c: Vec | None) -> Vec:
         """Joint torque (7,) [N·m] pulling X_C to the command (p_c (3,), R_c (3, 3), v_c (6,)).
 
         ``v_c`` None means a zero commanded twist. Returns a new array.
         """
-        if self._tick % self._N_refresh == 0:
-            self.refresh(state.M, state.J_C)
-        self._tick += 1
+        self.refresh_if_due(state.M, state.J_C)
         X = state.X_C
         tau = np.empty(N_JOINTS)
         impedance_torque(

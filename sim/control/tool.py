@@ -26,7 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim.control.estimator import FirstOrderFilter
 from sim.control.state import Pose
-from sim.kernels.estimator import tool_gravity_inertial, tool_two
+from sim.kernels.control import tool_two
+from sim.kernels.estimator import tool_gravity_inertial
 
 Vec = NDArray[np.float64]
 
@@ -103,7 +104,7 @@ class ToolCompensator:
         self._F12T = np.zeros(12)
         self._F12B = np.zeros(12)
         #: the sensor's zero offset found at start-up (X_T, 6,), taken off every reading
-        self.tare = np.zeros(6)
+        self._tare = np.zeros(6)
         self._ft_tared = np.zeros(6)
 
     def weight_wrench_T(self, R_T_B: Vec, a_com_B: Vec | None = None) -> Vec:
@@ -122,6 +123,17 @@ class ToolCompensator:
         """F_ext^T in X_T at X_T (6,): s·(ft_T − tare) − W_T."""
         ft = np.asarray(ft_T, dtype=float) - self.tare
         return self.sign * ft - self.weight_wrench_T(R_T_B, a_com_B)
+
+    @property
+    def tare(self) -> Vec:
+        """The sensor's zero offset (6,) [N, N·m] subtracted from each reading (a live view)."""
+        return self._tare
+
+    @tare.setter
+    def tare(self, value: Vec) -> None:
+        """Set in place: the array is a slot of the controller's workspace (its compiled tick
+        reads it there), so it is written, never replaced."""
+        self._tare[:] = value
 
     def tare_from(self, readings: Vec, R_T_B: Vec) -> Vec:
         """Tare the sensor as a cell does at start-up, robot still and nothing touching the

@@ -1,6 +1,12 @@
 """Compiled per-tick bodies of the controller (:mod:`sim.control`): the rotations it needs (as
-MuJoCo computes them), the Cartesian impedance of Eq. (4), the contact-adaptive law of
-Eqs. (7)-(8) and the command of Eqs. (5)-(6).
+MuJoCo computes them), the Cartesian impedance of Eq. (4), the estimators (momentum observer,
+wrench map, tool compensation, Eq. (7)'s F_H), the contact-adaptive law of Eqs. (7)-(8) and its
+anti-windup, the command of Eqs. (5)-(6), and :func:`controller_step`, which runs them all in
+the order of ``ContactAdaptiveController.update`` as one call a tick (a call into compiled code
+costs about as much as the arithmetic of one of these kernels). That call takes the controller's
+persistent arrays as one workspace (:data:`W_FIELDS`, views bound once by the controller):
+numba's dispatcher costs about 77 ns per argument, and some forty arrays as arguments cost more
+than the fusing saved.
 
 Rotations: ``mat2quat`` follows ``mju_mat2Quat`` (Shepperd's branch on the largest component,
 then normalised), ``quat2rotvec`` ``mju_quat2Vel`` with dt = 1 (axis·angle the short way round,
@@ -9,7 +15,8 @@ tests/sim/test_kernels.py checks each against MuJoCo's. R (3, 3) columns = axes;
 [w, x, y, z]. Frames: everything in X_B. Shapes: q, dq, τ (7,); J (6, 7).
 
 A kernel calls only kernels of its own module: numba's on-disk cache does not see a change in
-another module's function that a cached kernel inlined.
+another module's function that a cached kernel inlined. Hence one module for everything the
+fused tick calls, longer than the others.
 """
 
 from __future__ import annotations
@@ -179,6 +186,122 @@ def impedance_torque(
 
 
 # --------------------------------------------------------------------------------------------
+# estimators (sim.control.estimator, sim.control.tool)
+# --------------------------------------------------------------------------------------------
+
+
+@_jit
+def observer_step(
+    y: np.ndarray,
+    M_prev: np.ndarray,
+    dq_prev: np.ndarray,
+    tau_J: np.ndarray,
+    M: np.ndarray,
+    dq: np.ndarray,
+    bias: np.ndarray,
+    c: np.ndarray,
+    dt: float,
+) -> None:
+    """Momentum observer, one tick (MomentumObserver.step): y ← M_{k−1}(q̇_k − q̇_{k−1}) +
+    c ⊙ y − dt (τ_J − bias), y = τ_ext / K_O, c = 1 − K_O dt; then M_prev ← M, dq_prev ← q̇."""
+    n = y.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += M_prev[i, j] * (dq[j] - dq_prev[j])
+        y[i] = acc + c[i] * y[i] + (tau_J[i] - bias[i]) * -dt
+    for i in range(n):
+        dq_prev[i] = dq[i]
+        for j in range(n):
+            M_prev[i, j] = M[i, j]
+
+
+@_jit
+def tool_two(
+    ft_T: np.ndarray,
+    tare: np.ndarray,
+    S12: np.ndarray,
+    G: np.ndarray,
+    gv: np.ndarray,
+    R: np.ndarray,
+    F12T: np.ndarray,
+    F12B: np.ndarray,
+) -> None:
+    """ToolCompensator.external_two: F12T ← S12 (ft_T − tare) − G gv (12,) in X_T, then every
+    3-block rotated into X_B: F12B[3k:3k+3] ← R F12T[3k:3k+3]. (gv: R_TB[2] with G = Ad A g_z
+    for gravity along z, else R_TBᵀ (g − a) with G = Ad A.)"""
+    for i in range(12):
+        acc = 0.0
+        for j in range(6):
+            acc += S12[i, j] * (ft_T[j] - tare[j])
+        g = 0.0
+        for j in range(3):
+            g += G[i, j] * gv[j]
+        F12T[i] = acc - g
+    for k in range(4):
+        o = 3 * k
+        for i in range(3):
+            F12B[o + i] = R[i, 0] * F12T[o] + R[i, 1] * F12T[o + 1] + R[i, 2] * F12T[o + 2]
+
+
+@_jit
+def lowpass(y: np.ndarray, x: np.ndarray, alpha: np.ndarray) -> None:
+    """FirstOrderFilter.update: y ← y + α ⊙ (x − y)."""
+    for i in range(y.shape[0]):
+        y[i] += alpha[i] * (x[i] - y[i])
+
+
+@_jit
+def estimate(
+    y: np.ndarray,
+    M_prev: np.ndarray,
+    dq_prev: np.ndarray,
+    tau_J: np.ndarray,
+    M: np.ndarray,
+    dq: np.ndarray,
+    bias: np.ndarray,
+    c: np.ndarray,
+    dt: float,
+    P: np.ndarray,
+    ft_T: np.ndarray,
+    tare: np.ndarray,
+    S12: np.ndarray,
+    G: np.ndarray,
+    gv: np.ndarray,
+    R_T: np.ndarray,
+    F12T: np.ndarray,
+    F12B: np.ndarray,
+    lpf: np.ndarray,
+    alpha: np.ndarray,
+    mode: int,
+    F_E: np.ndarray,
+    F_T: np.ndarray,
+    F_H: np.ndarray,
+) -> None:
+    """Steps 1-3 of ContactAdaptiveController.update: the observer, F_ext^E = P y, F_ext^T
+    about X_E and X_C (F12B), its low-pass (lpf, 12,) and F_H = F_ext^E − F_T', Eq. (7).
+    mode 0: F_T' = F_ext^T unfiltered; 1: F_T' = LPF before this tick's sample (F/T one tick
+    ahead); 2: F_T' = LPF with this tick's sample (the default)."""
+    observer_step(y, M_prev, dq_prev, tau_J, M, dq, bias, c, dt)
+    for i in range(P.shape[0]):  # F_ext^E = P y
+        acc = 0.0
+        for j in range(P.shape[1]):
+            acc += P[i, j] * y[j]
+        F_E[i] = acc
+    tool_two(ft_T, tare, S12, G, gv, R_T, F12T, F12B)
+    for i in range(6):
+        F_T[i] = F12B[i]
+    if mode == 1:
+        for i in range(6):
+            F_H[i] = F_E[i] - lpf[i]
+        lowpass(lpf, F12B, alpha)
+    else:
+        lowpass(lpf, F12B, alpha)
+        for i in range(6):
+            F_H[i] = F_E[i] - (lpf[i] if mode == 2 else F12B[i])
+
+
+# --------------------------------------------------------------------------------------------
 # the contact-adaptive law (sim.control.adaptive)
 # --------------------------------------------------------------------------------------------
 
@@ -326,3 +449,188 @@ def command_pose(
                 )
     for i in range(6):
         v_c[i] = v_off[i] + v_p[i]
+
+
+@_jit
+def hold_human(
+    lag: np.ndarray,
+    inc: np.ndarray,
+    lag_lin: float,
+    lag_rot: float,
+    inv_dt: float,
+    xd_int: np.ndarray,
+    x_d: np.ndarray,
+    v_off: np.ndarray,
+    corr: np.ndarray,
+) -> bool:
+    """AdaptiveLaw.hold_human, the anti-windup: for the linear and the angular half of the
+    tracking lag x_c − x (``lag``, 6,) longer than its limit, the part of this tick's human
+    increment ``inc`` along the lag's direction u, (inc·u) u, when it grows the lag (inc·u > 0),
+    is the correction ``corr`` (6,; 0 elsewhere). It is taken off x_d_int and x_d, and
+    corr / dt off ẋ_d (``v_off``). Returns whether there was any."""
+    held = False
+    for h in range(2):
+        o = 3 * h
+        lim = lag_lin if h == 0 else lag_rot
+        e0, e1, e2 = lag[o], lag[o + 1], lag[o + 2]
+        n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        corr[o] = corr[o + 1] = corr[o + 2] = 0.0
+        if n <= lim:
+            continue
+        u0, u1, u2 = e0 / n, e1 / n, e2 / n
+        along = inc[o] * u0 + inc[o + 1] * u1 + inc[o + 2] * u2
+        if along > 0.0:
+            held = True
+            corr[o], corr[o + 1], corr[o + 2] = along * u0, along * u1, along * u2
+    if held:
+        for i in range(6):
+            xd_int[i] -= corr[i]
+            x_d[i] -= corr[i]
+            v_off[i] += corr[i] * -inv_dt
+    return held
+
+
+#: :func:`controller_step`'s output (one array a tick): where each ControlOutput field starts
+OUT_TAU, OUT_P_C, OUT_R_C, OUT_V_C, OUT_X_D, OUT_X_Q, OUT_E = 0, 7, 10, 19, 25, 31, 37
+OUT_F_E, OUT_F_T, OUT_F_H, OUT_SIZE = 43, 49, 55, 61
+
+#: The controller's workspace: every array its tick keeps from one tick to the next (state,
+#: caches refreshed every N ticks, gains, work buffers), float64 at fixed offsets in one array.
+#: sim.control.controller binds each of its parts' attributes to its slot (views), so the tick
+#: passes one array instead of some forty. (name, shape, whose attribute).
+W_FIELDS: tuple[tuple[str, tuple[int, ...], str], ...] = (
+    ("y", (7,), "observer._y"), ("M_prev", (7, 7), "observer._M_prev"),
+    ("dq_prev", (7,), "observer._dq_prev"), ("c", (7,), "observer._c"),
+    ("P", (6, 7), "wrench_map.P"),
+    ("tare", (6,), "tool._tare"), ("S12", (12, 6), "tool._S12"), ("F12T", (12,), "tool._F12T"),
+    ("F12B", (12,), "tool._F12B"),
+    ("lpf", (12,), "_ft_filter.y"), ("alpha", (12,), "_ft_filter.alpha"),
+    ("zero66", (6, 6), "law._zero66"), ("par", (23,), "law._par"),
+    ("xd_int", (6,), "law._xd_int"), ("xq_int", (6,), "law._xq_int"), ("O", (2, 6), "law._O"),
+    ("v_off", (6,), "law._v_offset"), ("kF", (6,), "law._kF"), ("sc", (4,), "law._sc"),
+    ("lag_lim", (2,), "_lag_lim"), ("corr", (6,), "_corr"), ("q_phi", (4,), "_q_phi"),
+    ("R_phi", (3, 3), "_R_phi"), ("zero6", (6,), "_zero6"),
+    ("KDn", (6, 12), "impedance._KDn"), ("eev", (12,), "impedance._eev"),
+    ("RRc", (3, 3), "impedance._RRc"), ("qerr", (4,), "impedance._qerr"),
+    ("lag", (6,), "impedance._lag"), ("F", (6,), "impedance._F"),
+    ("q_ns", (7,), "impedance._q_ns"), ("B", (20, 7), "impedance._B"),
+    ("u_last", (7,), "impedance._u_last"), ("tau_max", (7,), "impedance._tau_max"),
+)  # fmt: skip
+
+
+def _offsets() -> dict[str, int]:
+    out, o = {}, 0
+    for name, shape, _ in W_FIELDS:
+        out[name] = o
+        o += math.prod(shape)
+    out["size"] = o
+    return out
+
+
+_W = _offsets()
+W_SIZE = _W["size"]
+# one constant per slot: the kernel's slices are compiled in (this module's source is the
+# cache key, so a change of the layout recompiles it)
+(W_Y, W_M_PREV, W_DQ_PREV, W_C, W_P, W_TARE, W_S12, W_F12T, W_F12B, W_LPF, W_ALPHA, W_Z66,
+ W_PAR, W_XD, W_XQ, W_O, W_VOFF, W_KF, W_SC, W_LAGLIM, W_CORR, W_QPHI, W_RPHI, W_Z6, W_KDN,
+ W_EEV, W_RRC, W_QERR, W_LAG, W_F, W_QNS, W_B, W_ULAST, W_TAUMAX) = (
+    _W[name] for name, _, _ in W_FIELDS
+)  # fmt: skip
+
+
+@_jit
+def controller_step(
+    tau_J: np.ndarray,
+    M: np.ndarray,
+    dq: np.ndarray,
+    bias: np.ndarray,
+    ft_T: np.ndarray,
+    R_T: np.ndarray,
+    R: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    q: np.ndarray,
+    J_C: np.ndarray,
+    g: np.ndarray,
+    W: np.ndarray,
+    dt: float,
+    G: np.ndarray,
+    gv: np.ndarray,
+    est_mode: int,
+    adaptive: bool,
+    kf_B: np.ndarray,
+    has_kf: bool,
+    guide: float,
+    p_p: np.ndarray,
+    R_p: np.ndarray,
+    v_p: np.ndarray,
+    dtau: float,
+    out: np.ndarray,
+) -> None:
+    """One tick of ContactAdaptiveController.update, steps 1-5 (the controller's module
+    docstring gives them in full), into ``out`` (OUT_SIZE,) at the OUT_* offsets:
+
+    1-3. :func:`estimate`: the observer, F_ext^E, F_ext^T about X_E and X_C, their low-pass
+       ``lpf`` (12,) and F_H (Eq. (7));
+    4. ``adaptive``: :func:`adaptive_update` with F_H and the low-passed F_ext^T about X_C
+       (lpf[6:]), the anti-windup :func:`hold_human` on the last tick's lag when the human
+       term moved (also off E), :func:`command_pose`: x_c = x_p ⊕ E, ẋ_c = ẋ_p + ẋ_d + ẋ_q.
+       Not adaptive (the impedance baseline): x_c = x_p, ẋ_c = ẋ_p, x_d = x_q = E = 0;
+    5. :func:`impedance_torque` towards (x_c, ẋ_c), Eq. (4), which also sets ``lag`` ← x_c − x.
+
+    The measurement (τ_J … g) is the tick's RobotState; ``W`` (W_SIZE,) the controller's
+    workspace (:data:`W_FIELDS`); G, gv the tool's gravity terms of this tick; v_p the plan's
+    twist (zeros for none); kf_B (6, 6) K_f^B with ``has_kf`` False for K_f = 0."""
+    y, dq_prev, c = W[W_Y : W_Y + 7], W[W_DQ_PREV : W_DQ_PREV + 7], W[W_C : W_C + 7]
+    M_prev = W[W_M_PREV : W_M_PREV + 49].reshape((7, 7))
+    P = W[W_P : W_P + 42].reshape((6, 7))
+    tare, S12 = W[W_TARE : W_TARE + 6], W[W_S12 : W_S12 + 72].reshape((12, 6))
+    F12T, F12B = W[W_F12T : W_F12T + 12], W[W_F12B : W_F12B + 12]
+    lpf, alpha = W[W_LPF : W_LPF + 12], W[W_ALPHA : W_ALPHA + 12]
+    par, O = W[W_PAR : W_PAR + 23], W[W_O : W_O + 12].reshape((2, 6))
+    xd_int, xq_int = W[W_XD : W_XD + 6], W[W_XQ : W_XQ + 6]
+    v_off, kF, sc = W[W_VOFF : W_VOFF + 6], W[W_KF : W_KF + 6], W[W_SC : W_SC + 4]
+    lag_lim, corr = W[W_LAGLIM : W_LAGLIM + 2], W[W_CORR : W_CORR + 6]
+    q_phi, R_phi = W[W_QPHI : W_QPHI + 4], W[W_RPHI : W_RPHI + 9].reshape((3, 3))
+    KDn, eev = W[W_KDN : W_KDN + 72].reshape((6, 12)), W[W_EEV : W_EEV + 12]
+    RRc, qerr = W[W_RRC : W_RRC + 9].reshape((3, 3)), W[W_QERR : W_QERR + 4]
+    lag, F, q_ns = W[W_LAG : W_LAG + 6], W[W_F : W_F + 6], W[W_QNS : W_QNS + 7]
+    B, u_last = W[W_B : W_B + 140].reshape((20, 7)), W[W_ULAST : W_ULAST + 7]
+    tau_max = W[W_TAUMAX : W_TAUMAX + 7]
+    tau = out[OUT_TAU:OUT_P_C]
+    p_c = out[OUT_P_C:OUT_R_C]
+    R_c = out[OUT_R_C:OUT_V_C].reshape((3, 3))
+    v_c = out[OUT_V_C:OUT_X_D]
+    x_d = out[OUT_X_D:OUT_X_Q]
+    x_q = out[OUT_X_Q:OUT_E]
+    E = out[OUT_E:OUT_F_E]
+    F_E = out[OUT_F_E:OUT_F_T]
+    F_T = out[OUT_F_T:OUT_F_H]
+    F_H = out[OUT_F_H:OUT_SIZE]
+    estimate(
+        y, M_prev, dq_prev, tau_J, M, dq, bias, c, dt, P, ft_T, tare, S12, G, gv, R_T, F12T,
+        F12B, lpf, alpha, est_mode, F_E, F_T, F_H,
+    )  # fmt: skip
+    if adaptive:
+        adaptive_update(
+            F_H, lpf[6:12], kf_B, has_kf, guide, par, xd_int, xq_int, O, v_off, kF, sc, x_d,
+            x_q, E,
+        )  # fmt: skip
+        if sc[2] != 0.0 and hold_human(
+            lag, O[0], lag_lim[0], lag_lim[1], par[12], xd_int, x_d, v_off, corr
+        ):
+            for i in range(6):
+                E[i] -= corr[i]
+        command_pose(p_p, R_p, E, v_off, v_p, q_phi, R_phi, p_c, R_c, v_c)
+    else:
+        for i in range(3):
+            p_c[i] = p_p[i]
+            for j in range(3):
+                R_c[i, j] = R_p[i, j]
+        for i in range(6):
+            v_c[i] = v_p[i]
+            x_d[i] = x_q[i] = E[i] = 0.0
+    impedance_torque(
+        R, p, v, R_c, p_c, v_c, KDn, eev, RRc, qerr, lag, F, q_ns, q, dq, J_C, B, bias, g,
+        u_last, dtau, tau_max, tau,
+    )  # fmt: skip

@@ -1,12 +1,12 @@
-"""Compiled per-tick bodies of the estimators (:mod:`sim.control.estimator`,
-:mod:`sim.control.tool`): momentum observer, wrench map, tool compensation, low-pass and
-Eq. (7)'s F_H, as :meth:`sim.control.controller.ContactAdaptiveController.update` runs them.
+"""Compiled per-tick body of the tool's inertial compensation (:mod:`sim.control.tool`): the
+drill's COM acceleration and the gravity term with it, ``ToolCompensator.inertial_gravity``.
 
-Frames: everything in X_B; wrenches [force N; moment N·m], F_ext^E about X_E, F_ext^T about
-X_E and X_C (the 12-vector F12). Shapes: q, dq, τ (7,); M (7, 7); P (6, 7).
+The other estimators (momentum observer, wrench map, tool compensation, low-pass, F_H) are in
+:mod:`sim.kernels.control`: the controller's fused tick calls them, and a kernel calls only
+kernels of its own module (numba's on-disk cache does not see a change in another module's
+function that a cached kernel inlined). This one runs before that tick, from Python.
 
-A kernel calls only kernels of its own module: numba's on-disk cache does not see a change in
-another module's function that a cached kernel inlined.
+Frames: everything in X_B. Shapes: v_C (6,) [m/s; rad/s]; p (3,) [m]; R (3, 3) columns = axes.
 """
 
 from __future__ import annotations
@@ -14,121 +14,6 @@ from __future__ import annotations
 import numpy as np
 
 from sim.kernels import jit as _jit
-
-# --------------------------------------------------------------------------------------------
-# estimators (sim.control.estimator, sim.control.tool)
-# --------------------------------------------------------------------------------------------
-
-
-@_jit
-def observer_step(
-    y: np.ndarray,
-    M_prev: np.ndarray,
-    dq_prev: np.ndarray,
-    tau_J: np.ndarray,
-    M: np.ndarray,
-    dq: np.ndarray,
-    bias: np.ndarray,
-    c: np.ndarray,
-    dt: float,
-) -> None:
-    """Momentum observer, one tick (MomentumObserver.step): y ← M_{k−1}(q̇_k − q̇_{k−1}) +
-    c ⊙ y − dt (τ_J − bias), y = τ_ext / K_O, c = 1 − K_O dt; then M_prev ← M, dq_prev ← q̇."""
-    n = y.shape[0]
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += M_prev[i, j] * (dq[j] - dq_prev[j])
-        y[i] = acc + c[i] * y[i] + (tau_J[i] - bias[i]) * -dt
-    for i in range(n):
-        dq_prev[i] = dq[i]
-        for j in range(n):
-            M_prev[i, j] = M[i, j]
-
-
-@_jit
-def tool_two(
-    ft_T: np.ndarray,
-    tare: np.ndarray,
-    S12: np.ndarray,
-    G: np.ndarray,
-    gv: np.ndarray,
-    R: np.ndarray,
-    F12T: np.ndarray,
-    F12B: np.ndarray,
-) -> None:
-    """ToolCompensator.external_two: F12T ← S12 (ft_T − tare) − G gv (12,) in X_T, then every
-    3-block rotated into X_B: F12B[3k:3k+3] ← R F12T[3k:3k+3]. (gv: R_TB[2] with G = Ad A g_z
-    for gravity along z, else R_TBᵀ (g − a) with G = Ad A.)"""
-    for i in range(12):
-        acc = 0.0
-        for j in range(6):
-            acc += S12[i, j] * (ft_T[j] - tare[j])
-        g = 0.0
-        for j in range(3):
-            g += G[i, j] * gv[j]
-        F12T[i] = acc - g
-    for k in range(4):
-        o = 3 * k
-        for i in range(3):
-            F12B[o + i] = R[i, 0] * F12T[o] + R[i, 1] * F12T[o + 1] + R[i, 2] * F12T[o + 2]
-
-
-@_jit
-def lowpass(y: np.ndarray, x: np.ndarray, alpha: np.ndarray) -> None:
-    """FirstOrderFilter.update: y ← y + α ⊙ (x − y)."""
-    for i in range(y.shape[0]):
-        y[i] += alpha[i] * (x[i] - y[i])
-
-
-@_jit
-def estimate(
-    y: np.ndarray,
-    M_prev: np.ndarray,
-    dq_prev: np.ndarray,
-    tau_J: np.ndarray,
-    M: np.ndarray,
-    dq: np.ndarray,
-    bias: np.ndarray,
-    c: np.ndarray,
-    dt: float,
-    P: np.ndarray,
-    ft_T: np.ndarray,
-    tare: np.ndarray,
-    S12: np.ndarray,
-    G: np.ndarray,
-    gv: np.ndarray,
-    R_T: np.ndarray,
-    F12T: np.ndarray,
-    F12B: np.ndarray,
-    lpf: np.ndarray,
-    alpha: np.ndarray,
-    mode: int,
-    F_E: np.ndarray,
-    F_T: np.ndarray,
-    F_H: np.ndarray,
-) -> None:
-    """Steps 1-3 of ContactAdaptiveController.update: the observer, F_ext^E = P y, F_ext^T
-    about X_E and X_C (F12B), its low-pass (lpf, 12,) and F_H = F_ext^E − F_T', Eq. (7).
-    mode 0: F_T' = F_ext^T unfiltered; 1: F_T' = LPF before this tick's sample (F/T one tick
-    ahead); 2: F_T' = LPF with this tick's sample (the default)."""
-    observer_step(y, M_prev, dq_prev, tau_J, M, dq, bias, c, dt)
-    for i in range(P.shape[0]):  # F_ext^E = P y
-        acc = 0.0
-        for j in range(P.shape[1]):
-            acc += P[i, j] * y[j]
-        F_E[i] = acc
-    tool_two(ft_T, tare, S12, G, gv, R_T, F12T, F12B)
-    for i in range(6):
-        F_T[i] = F12B[i]
-    if mode == 1:
-        for i in range(6):
-            F_H[i] = F_E[i] - lpf[i]
-        lowpass(lpf, F12B, alpha)
-    else:
-        lowpass(lpf, F12B, alpha)
-        for i in range(6):
-            F_H[i] = F_E[i] - (lpf[i] if mode == 2 else F12B[i])
 
 
 @_jit

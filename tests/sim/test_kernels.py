@@ -22,8 +22,14 @@ from sim.kernels.cell import (
     screw_constraint_rows,
     thread_friction,
 )
-from sim.kernels.control import impedance_torque, mat2quat, quat2rotvec, rotvec2mat
-from sim.kernels.estimator import lowpass, observer_step
+from sim.kernels.control import (
+    impedance_torque,
+    lowpass,
+    mat2quat,
+    observer_step,
+    quat2rotvec,
+    rotvec2mat,
+)
 from sim.kernels.safety import guide_scale, joint_limit_torque
 
 

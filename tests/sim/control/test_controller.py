@@ -283,3 +283,40 @@ def test_controller_config_validation() -> None:
     with pytest.raises(ValidationError):
         ControllerConfig(ft_reading="upside_down")  # type: ignore[arg-type]
     assert math.isclose(ControllerConfig().adaptive.K_f1_trans, 1e5)
+
+
+def test_the_compiled_tick_and_the_parts_share_one_workspace() -> None:
+    """The controller's parts keep their arrays in the compiled tick's workspace (views of its
+    slots, sim.kernels.control.W_FIELDS): after a run with a push, a tare set from outside (as
+    the twin does on a gain change), a reset and a mode switch back and forth, every slot still
+    is its attribute, so what a part writes the tick reads; a live gain change (a new
+    controller) binds its own; a part that rebinds an array is caught."""
+    from sim.config import apply_overrides, load_config
+    from sim.kernels.control import W_FIELDS
+    from sim.twin import Twin
+
+    tw = Twin(apply_overrides(load_config(), {"vision.enabled": False}))
+    c = tw.controller
+    assert c.workspace_bound()
+    tw.push("tool", [0.0, 20.0, 0.0], duration_s=0.2)
+    tw.advance(600)
+    c.tool.tare = np.arange(6.0)
+    c.reset(tw.world.robot_state())
+    c.mode = "impedance"
+    tw.advance(50)
+    c.mode = "adaptive"
+    tw.advance(50)
+    assert c.workspace_bound()
+    offsets, off = {}, 0
+    for _name, shape, attr in W_FIELDS:
+        offsets[attr] = off
+        off += math.prod(shape)
+    assert off == c._W.size
+    t0 = offsets["tool._tare"]
+    np.testing.assert_array_equal(c._W[t0 : t0 + 6], np.arange(6.0))  # written in its slot
+    tw.set_gains({"adaptive.guide_force_max": 0.5 * c.config.adaptive.guide_force_max})
+    assert tw.controller is not c and tw.controller.workspace_bound()
+    tw.advance(50)
+    assert tw.controller.workspace_bound()
+    c.observer._y = np.zeros(7)  # rebound, not written: the tick would no longer see it
+    assert not c.workspace_bound()
