@@ -2,7 +2,7 @@
 
 Headless: the full loop of the twin (physics + estimator + contact-adaptive controller + planner
 + FSM, vision off) at 1 kHz, against bare ``mj_step`` of the same model in the same run, one core
-(CPU time, the least of 5 runs: :func:`bench.stages.cpu_us_per_call`).
+(CPU time, alternating windows of each, the least of each: :func:`headless`).
 ``tick_stages_us``: µs per tick by named stage; ``tick_us_by_holes`` (and
 ``bare_step_us_by_holes``): a cell with 1, 6 and 24 holes, an idle screw in each;
 ``rtf_two_screws_vision`` and ``detection_ms`` (p50, max): ``cotwin run two-screws`` with vision
@@ -22,11 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 
 import mujoco
 
 from bench.stages import (
-    cpu_us_per_call,
     detection_figures,
     stage_profile,
     tick_us_by_holes,
@@ -36,13 +36,28 @@ from sim.config import apply_overrides, load_config
 from sim.twin import Twin
 
 
-def headless(ticks: int = 5000) -> dict[str, float]:
+def headless(ticks: int = 5000, rounds: int = 10) -> dict[str, float]:
+    """The full loop against bare ``mj_step`` of the same model, in alternating windows of
+    ``ticks // rounds`` each (CPU time; each figure the least of its windows): a change of the
+    machine's load between the two measurements would otherwise skew their ratio. The bare
+    steps run on a copy of the twin's state, taken before each window (the twin's own data is
+    not stepped without its controller)."""
     cfg = apply_overrides(load_config(), {"vision.enabled": False})
     tw = Twin(cfg)
     tw.advance(200)  # warm-up
-    full = cpu_us_per_call(tw.advance, ticks) * 1e-6  # CPU time, least of 5 runs
     m, d = tw.world.model, tw.world.data
-    bare = cpu_us_per_call(lambda: mujoco.mj_step(m, d), ticks) * 1e-6
+    bare_d = mujoco.MjData(m)
+    n = max(1, ticks // rounds)
+    full = bare = float("inf")
+    for _ in range(rounds):
+        t0 = time.process_time()
+        tw.advance(n)
+        full = min(full, (time.process_time() - t0) / n)
+        mujoco.mj_copyData(bare_d, m, d)
+        t0 = time.process_time()
+        for _ in range(n):
+            mujoco.mj_step(m, bare_d)
+        bare = min(bare, (time.process_time() - t0) / n)
     dt = tw.dt
     return {
         "rtf_headless": dt / full,
@@ -50,7 +65,7 @@ def headless(ticks: int = 5000) -> dict[str, float]:
         "ratio_headless_to_bare": bare / full,
         "us_per_tick": full * 1e6,
         "us_per_bare_step": bare * 1e6,
-        "ticks": float(ticks),
+        "ticks": float(n * rounds),
     }
 
 
