@@ -434,8 +434,11 @@ class World:
 
     def cell_contact(self) -> CellContact:
         """The hardest robot/tool-on-cell contact now (:func:`sim.collisions.robot_on_cell`)."""
-        if self.data.ncon == 0:
+        n = self.data.ncon
+        if n == 0:
             return NO_CONTACT  # (most ticks away from the plate)
+        if n > self._cell_hits.shape[0]:  # room for every contact: the scan never overflows
+            self._cell_hits = np.zeros(n, dtype=np.int64)
         return robot_on_cell(
             self.model, self.data, self._robot_geom, self._cell_geom, self._cforce, self._cell_hits
         )

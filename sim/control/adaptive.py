@@ -275,6 +275,7 @@ class AdaptiveLaw:
             return None  # inside the deadband: no increment to take back
         corr = np.zeros(6)
         lag = np.ascontiguousarray(lag, dtype=float)
+        self._x_d = self._x_d.copy()  # the kernel corrects it in place: not the array handed out
         held = hold_human(
             lag, self._O_inc, self._lag_lin, self._lag_rot, self._inv_dt, self._xd_int,
             self._x_d, self._v_offset, corr,

@@ -192,7 +192,8 @@ class ContactAdaptiveController:
         return W
 
     def workspace_bound(self) -> bool:
-        """Every workspace attribute still is a view of its slot (none was rebound)."""
+        """Every workspace attribute still is a view of its slot (none was rebound), in C
+        order; and the views taken of them (the filter's halves, the law's rows) are theirs."""
         o = 0
         for _name, shape, attr in W_FIELDS:
             owner_name, _, field = attr.rpartition(".")
@@ -201,10 +202,17 @@ class ContactAdaptiveController:
             n = math.prod(shape)
             if not (isinstance(a, np.ndarray) and a.base is self._W and a.shape == shape):
                 return False
+            if not a.flags.c_contiguous:  # a transposed slot starts where it should, reads wrong
+                return False
             if a.__array_interface__["data"][0] != self._W[o:].__array_interface__["data"][0]:
                 return False
             o += n
-        return True
+        law, y = self.law, self._ft_filter.y
+        views = (
+            (self._lpf_E, y[:6]), (self._lpf_C, y[6:]), (law._O_inc, law._O[0]),
+            (law._O_prop, law._O[1]),
+        )  # fmt: skip
+        return all(np.shares_memory(a, b) and a.shape == b.shape for a, b in views)
 
     # ---- mode and reset --------------------------------------------------------------------
     @property

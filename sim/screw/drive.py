@@ -174,6 +174,8 @@ class ScrewDrive:
         self.wrench.set_flags(index, reset=True)
         data.eq_active[s.eq] = 0
         self.any_placed = any(x.placed for x in self.screws)
+        if not self.any_placed:  # no screw left to hold a hex lock's reaction on the housing
+            self.wrench.release_housing()
         data.qpos[s.depth_q] = 0.0
         data.qpos[s.turn_q] = 0.0
         self._set_visible(index, False)

@@ -120,6 +120,12 @@ class BitScrewWrench:
             self._housing_set = True
         self.peak_torque = max(self.peak_torque, peak)
 
+    def release_housing(self) -> None:
+        """No hex lock holds: the reaction on the housing is 0 (the last screw was removed,
+        e.g. by a reset, before a step read the rows again)."""
+        self.housing_torque[:] = 0.0
+        self._housing_set = False
+
     @property
     def idle(self) -> bool:
         """Nothing to read or to clear: no screw was touched at the last call and no hex-lock

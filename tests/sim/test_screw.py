@@ -332,8 +332,10 @@ def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -
         clamped += s.clamp > 0.0
     assert s.engaged and rig.state.seated and rig.drive.clutch_slipping
     assert clamped > 200 and s.clamp > 100.0 and s.torque > 1.0  # seated, clamped, slipping
+    assert np.abs(rig.drive.wrench.housing_torque).max() > 1.0  # the lock's reaction
     rig.drive.on = False
     rig.drive.remove(rig.data, 0)
+    assert not rig.drive.wrench.housing_torque.any()  # no screw left: nothing on the housing
     _arrays_follow_slots(rig)
     rig.place()
     assert (s.torque, s.clamp, s.axial, s.engaged) == (0.0, 0.0, 0.0, False)

@@ -189,6 +189,20 @@ def test_human_push_moves_the_robot_and_it_stays() -> None:
     assert np.linalg.norm(log_imp[-1][1].X_C.p - P0) < 1e-3
 
 
+def test_the_anti_windup_called_after_a_tick_leaves_its_output_alone() -> None:
+    """AdaptiveLaw.hold_human corrects x_d, but not the x_d that the last ControlOutput
+    handed out (a fresh array, never touched again): during a push, with a lag along the
+    push beyond its limit, the correction is made and the output keeps its value."""
+    ctrl = ContactAdaptiveController(dt=DT)
+    out = simulate(ctrl, 0.6, rest, hand=push_y)[-1][2]
+    law = ctrl.law
+    u = law._O_inc[:3] / np.linalg.norm(law._O_inc[:3])  # the push's increment, along y
+    x_d = out.x_d.copy()
+    corr = law.hold_human(np.r_[u, 0.0, 0.0, 0.0])  # 1 m of lag: far beyond the limit
+    assert corr is not None and corr[1] > 0.0
+    np.testing.assert_array_equal(out.x_d, x_d)
+
+
 # ---- behaviour 3: force on the tool ------------------------------------------------------------
 
 
@@ -262,7 +276,7 @@ def test_outputs_are_fresh_arrays_and_mode_switch() -> None:
         assert not np.shares_memory(getattr(a, name), getattr(b, name)), name
     assert not np.shares_memory(a.x_c.p, b.x_c.p)
     np.testing.assert_allclose(a.v_c, 0.01)  # ẋ_p is passed through (Eq. (6))
-    with pytest.raises(Exception):  # noqa: B017 - frozen dataclass
+    with pytest.raises(AttributeError):  # immutable (a NamedTuple)
         a.tau = np.zeros(7)  # type: ignore[misc]
     ctrl.law.x_d_int = np.ones(6)
     ctrl.mode = "impedance"
@@ -320,3 +334,6 @@ def test_the_compiled_tick_and_the_parts_share_one_workspace() -> None:
     assert tw.controller.workspace_bound()
     c.observer._y = np.zeros(7)  # rebound, not written: the tick would no longer see it
     assert not c.workspace_bound()
+    d = tw.controller
+    d.impedance._RRc = d.impedance._RRc.T  # its slot's start, but read in the wrong order
+    assert not d.workspace_bound()
