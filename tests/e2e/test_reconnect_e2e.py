@@ -170,8 +170,28 @@ def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
         assert cmd_id
         server.start()
         expect(pill).to_have_text("live", timeout=MS)
-        # no screw was ever detected: the FSM ignored that GO, wherever it ran (at most once)
-        expect(fb).to_have_attribute("data-outcome", "refused", timeout=MS)
+        # Its real outcome, one of two. Either the GO reached a server (the old one before it
+        # stopped, or the new one on the page's one retry): no screw was ever detected, so the
+        # FSM ignored it, wherever it ran (at most once). Or it reached neither: the page's
+        # retry went to the old server in its last moments (the page reconnects with back-off
+        # while the old server shuts down) and was dropped unanswered there, so the new server
+        # does not know it either: the page says "not sent", and no record anywhere has it.
+        page.wait_for_function(
+            "() => ['refused', 'unsent'].includes(document.querySelector("
+            "'[data-testid=button-confirm]').dataset.outcome)",
+            timeout=MS,
+        )
+        runs.append(_run_id(server))
+        if fb.get_attribute("data-outcome") == "unsent":
+            assert "the server never got it" in fb.inner_text()
+            r = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+            assert r.status_code == 404, r.text
+            ran = [
+                e for run in runs for e in _events(server, run)
+                if (e.get("data") or {}).get("cmd_id") == cmd_id
+            ]  # fmt: skip
+            assert ran == [], ran
+            return
         expect(fb).to_contain_text("no screw detected")
         expect(fb).to_contain_text("after reconnecting")
         retried = "sent again" in fb.inner_text()
@@ -185,7 +205,6 @@ def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
         # gone to the old server too, before it stopped, and be answered from its record)
         assert retried or out["previous_server"]
         # wherever it went, the FSM decided that GO exactly once (one ignored event, both runs)
-        runs.append(_run_id(server))
         decided = [
             e for run in runs for e in _events(server, run)
             if e["kind"] == "ignored" and (e.get("data") or {}).get("cmd_id") == cmd_id
