@@ -172,10 +172,10 @@ def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
         expect(pill).to_have_text("live", timeout=MS)
         # Its real outcome, one of two. Either the GO reached a server (the old one before it
         # stopped, or the new one on the page's one retry): no screw was ever detected, so the
-        # FSM ignored it, wherever it ran (at most once). Or it reached neither: the page's
-        # retry went to the old server in its last moments (the page reconnects with back-off
-        # while the old server shuts down) and was dropped unanswered there, so the new server
-        # does not know it either: the page says "not sent", and no record anywhere has it.
+        # FSM ignored it, wherever it ran (at most once). Or it reached neither (seen once in
+        # CI: neither run recorded it; the likely way, the page's one retry went to the old
+        # server while it shut down, the page reconnecting with back-off, and was dropped
+        # unanswered): the page says "not sent", and no record anywhere has it.
         page.wait_for_function(
             "() => ['refused', 'unsent'].includes(document.querySelector("
             "'[data-testid=button-confirm]').dataset.outcome)",
