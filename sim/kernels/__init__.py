@@ -4,10 +4,10 @@ Each function here is the body of a per-tick method elsewhere in :mod:`sim` (the
 the state and the configuration, call these with their buffers, and own the docstrings that
 give the equations in full):
 
-* :mod:`sim.kernels.estimator`: the momentum observer, the wrench map, the tool compensation
-  and its low-pass, F_H (``sim.control.estimator``, ``sim.control.tool``);
-* :mod:`sim.kernels.control`: rotations, the Cartesian impedance, the contact-adaptive law and
-  the command (``sim.control``);
+* :mod:`sim.kernels.estimator`: the tool's inertial gravity term (``sim.control.tool``);
+* :mod:`sim.kernels.control`: rotations, the Cartesian impedance, the estimators (momentum
+  observer, wrench map, tool compensation and its low-pass, F_H), the contact-adaptive law, the
+  command, and the controller's whole tick as one call over its workspace (``sim.control``);
 * :mod:`sim.kernels.safety`: the reflex checks, the soft joint limits (``sim.safety``);
 * :mod:`sim.kernels.cell`: the world's per-tick reads (``sim.world``, ``sim.screw``).
 
