@@ -8,6 +8,7 @@ what a button press or a push *does* is decided by the Twin.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import contextvars
 import math
 from collections.abc import Awaitable, Callable
@@ -360,4 +361,7 @@ async def execute(
     except Exception as exc:
         raise errors.from_exception(exc, prefix, where=f"command {name!r}") from exc
     finally:
-        CURRENT_CMD_ID.reset(token)
+        # closed unfinished from another context (a discarded coroutine's GeneratorExit, e.g. at
+        # shutdown): reset refuses a token of another context; its own is gone, nothing to undo
+        with contextlib.suppress(ValueError):
+            CURRENT_CMD_ID.reset(token)
