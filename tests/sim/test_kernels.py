@@ -328,6 +328,8 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     new = {k: sorted(set(after[k]) - set(warm[k])) for k in after if set(after[k]) - set(warm[k])}
     assert new == {}, new
     # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
-    # inlined helpers, called only from other kernels)
-    assert warm["sim.kernels.cell.gather_state"] and warm["sim.kernels.control.command_pose"]
+    # helpers called only from other kernels, e.g. the controller's parts from controller_step)
+    for name in ("cell.gather_state", "cell.hold_still", "cell.geom_pair_contacts",
+                 "control.controller_step", "estimator.tool_gravity_inertial"):  # fmt: skip
+        assert warm[f"sim.kernels.{name}"], name
     assert sum(1 for s in warm.values() if s) >= 18
