@@ -22,23 +22,18 @@ def robot_on_cell(
     robot_geom: NDArray[np.bool_],
     cell_geom: NDArray[np.bool_],
     buf: NDArray[np.float64],
-    idx: NDArray[np.int64] | None = None,
+    idx: NDArray[np.int64],
 ) -> CellContact:
     """``buf``: a (6,) scratch array for ``mj_contactForce``; ``idx``: an int64 scratch array
-    for the indices of the robot-on-cell contacts (one compiled scan,
-    :func:`sim.kernels.cell.geom_pair_contacts`; a larger one is made when it is short)."""
-    if d.ncon == 0:
-        return NO_CONTACT
+    of at least ncon entries for the indices of the robot-on-cell contacts (one compiled scan,
+    :func:`sim.kernels.cell.geom_pair_contacts`)."""
     con = d.contact
     g1, g2 = con.geom1, con.geom2  # (ncon,): MuJoCo's binding sizes them by ncon
-    if idx is None:
-        idx = np.zeros(8, dtype=np.int64)
+    if idx.shape[0] < g1.shape[0]:
+        raise ValueError(f"idx holds {idx.shape[0]} contacts, ncon is {g1.shape[0]}")
     n = geom_pair_contacts(g1, g2, robot_geom, cell_geom, idx)
     if n == 0:
         return NO_CONTACT
-    if n > idx.shape[0]:
-        idx = np.zeros(n, dtype=np.int64)
-        geom_pair_contacts(g1, g2, robot_geom, cell_geom, idx)
     best, depth, pair = 0.0, 0.0, (0, 0)
     for i in idx[:n].tolist():
         mujoco.mj_contactForce(m, d, i, buf)

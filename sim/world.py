@@ -437,7 +437,7 @@ class World:
         n = self.data.ncon
         if n == 0:
             return NO_CONTACT  # (most ticks away from the plate)
-        if n > self._cell_hits.shape[0]:  # room for every contact: the scan never overflows
+        if n > self._cell_hits.shape[0]:  # room for every contact (robot_on_cell's contract)
             self._cell_hits = np.zeros(n, dtype=np.int64)
         return robot_on_cell(
             self.model, self.data, self._robot_geom, self._cell_geom, self._cforce, self._cell_hits

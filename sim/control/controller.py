@@ -40,7 +40,8 @@ write them in place, never rebind them.
 from __future__ import annotations
 
 import math
-from typing import Literal, NamedTuple
+from collections.abc import Iterator
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,6 +65,7 @@ from sim.kernels.control import (
     OUT_X_D,
     OUT_X_Q,
     W_FIELDS,
+    W_OFFSETS,
     W_SIZE,
     controller_step,
 )
@@ -167,6 +169,12 @@ class ContactAdaptiveController:
         self._W = self._bind_workspace()
         self._ready = False
 
+    def _slots(self) -> Iterator[tuple[Any, str, tuple[int, ...], int]]:
+        """Each workspace slot as (owner, attribute name, shape, start in the workspace)."""
+        for name, shape, attr in W_FIELDS:
+            owner_name, _, field = attr.rpartition(".")
+            yield getattr(self, owner_name) if owner_name else self, field, shape, W_OFFSETS[name]
+
     def _bind_workspace(self) -> Vec:
         """The workspace of the compiled tick (``sim.kernels.control.W_FIELDS``): each listed
         attribute of the controller's parts is copied into its slot and replaced by a view of
@@ -175,18 +183,13 @@ class ContactAdaptiveController:
         slot still is its attribute after a run, a tare, a reset and a mode switch); views taken
         of them (the filter's halves, the law's increment rows) are taken again here."""
         W = np.zeros(W_SIZE)
-        o = 0
-        for _name, shape, attr in W_FIELDS:
-            owner_name, _, field = attr.rpartition(".")
-            owner = getattr(self, owner_name) if owner_name else self
+        for owner, field, shape, start in self._slots():
             value = np.asarray(getattr(owner, field), dtype=float)
-            n = math.prod(shape)
             if value.shape != shape:
-                raise ValueError(f"workspace slot {attr}: shape {value.shape}, expected {shape}")
-            view = W[o : o + n].reshape(shape)
+                raise ValueError(f"workspace slot {field}: shape {value.shape}, expected {shape}")
+            view = W[start : start + math.prod(shape)].reshape(shape)
             view[...] = value
             setattr(owner, field, view)
-            o += n
         self._lpf_E, self._lpf_C = self._ft_filter.y[:6], self._ft_filter.y[6:]
         self.law._O_inc, self.law._O_prop = self.law._O[0], self.law._O[1]
         return W
@@ -194,19 +197,14 @@ class ContactAdaptiveController:
     def workspace_bound(self) -> bool:
         """Every workspace attribute still is a view of its slot (none was rebound), in C
         order; and the views taken of them (the filter's halves, the law's rows) are theirs."""
-        o = 0
-        for _name, shape, attr in W_FIELDS:
-            owner_name, _, field = attr.rpartition(".")
-            owner = getattr(self, owner_name) if owner_name else self
+        W = self._W
+        for owner, field, shape, start in self._slots():
             a = getattr(owner, field)
-            n = math.prod(shape)
-            if not (isinstance(a, np.ndarray) and a.base is self._W and a.shape == shape):
+            if not (isinstance(a, np.ndarray) and a.base is W and a.shape == shape):
                 return False
-            if not a.flags.c_contiguous:  # a transposed slot starts where it should, reads wrong
+            # a transposed slot starts where it should but reads in the wrong order
+            if not a.flags.c_contiguous or a.ctypes.data != W.ctypes.data + start * W.itemsize:
                 return False
-            if a.__array_interface__["data"][0] != self._W[o:].__array_interface__["data"][0]:
-                return False
-            o += n
         law, y = self.law, self._ft_filter.y
         views = (
             (self._lpf_E, y[:6]), (self._lpf_C, y[6:]), (law._O_inc, law._O[0]),

@@ -505,11 +505,11 @@ W_FIELDS: tuple[tuple[str, tuple[int, ...], str], ...] = (
     ("tare", (6,), "tool._tare"), ("S12", (12, 6), "tool._S12"), ("F12T", (12,), "tool._F12T"),
     ("F12B", (12,), "tool._F12B"),
     ("lpf", (12,), "_ft_filter.y"), ("alpha", (12,), "_ft_filter.alpha"),
-    ("zero66", (6, 6), "law._zero66"), ("par", (23,), "law._par"),
+    ("par", (23,), "law._par"),
     ("xd_int", (6,), "law._xd_int"), ("xq_int", (6,), "law._xq_int"), ("O", (2, 6), "law._O"),
     ("v_off", (6,), "law._v_offset"), ("kF", (6,), "law._kF"), ("sc", (4,), "law._sc"),
     ("lag_lim", (2,), "_lag_lim"), ("corr", (6,), "_corr"), ("q_phi", (4,), "_q_phi"),
-    ("R_phi", (3, 3), "_R_phi"), ("zero6", (6,), "_zero6"),
+    ("R_phi", (3, 3), "_R_phi"),
     ("KDn", (6, 12), "impedance._KDn"), ("eev", (12,), "impedance._eev"),
     ("RRc", (3, 3), "impedance._RRc"), ("qerr", (4,), "impedance._qerr"),
     ("lag", (6,), "impedance._lag"), ("F", (6,), "impedance._F"),
@@ -527,15 +527,19 @@ def _offsets() -> dict[str, int]:
     return out
 
 
-_W = _offsets()
-W_SIZE = _W["size"]
-# one constant per slot: the kernel's slices are compiled in (this module's source is the
-# cache key, so a change of the layout recompiles it)
-(W_Y, W_M_PREV, W_DQ_PREV, W_C, W_P, W_TARE, W_S12, W_F12T, W_F12B, W_LPF, W_ALPHA, W_Z66,
- W_PAR, W_XD, W_XQ, W_O, W_VOFF, W_KF, W_SC, W_LAGLIM, W_CORR, W_QPHI, W_RPHI, W_Z6, W_KDN,
- W_EEV, W_RRC, W_QERR, W_LAG, W_F, W_QNS, W_B, W_ULAST, W_TAUMAX) = (
-    _W[name] for name, _, _ in W_FIELDS
-)  # fmt: skip
+#: where each W_FIELDS slot starts in the workspace, by name ("size": its length)
+W_OFFSETS = _offsets()
+W_SIZE = W_OFFSETS["size"]
+# one constant per slot, each by its name: the kernel's slices are compiled in (this module's
+# source is the cache key, so a change of the layout recompiles it)
+_o = W_OFFSETS
+W_Y, W_M_PREV, W_DQ_PREV, W_C = _o["y"], _o["M_prev"], _o["dq_prev"], _o["c"]
+W_P, W_TARE, W_S12, W_F12T, W_F12B = _o["P"], _o["tare"], _o["S12"], _o["F12T"], _o["F12B"]
+W_LPF, W_ALPHA, W_PAR, W_XD, W_XQ = _o["lpf"], _o["alpha"], _o["par"], _o["xd_int"], _o["xq_int"]
+W_O, W_VOFF, W_KF, W_SC = _o["O"], _o["v_off"], _o["kF"], _o["sc"]
+W_LAGLIM, W_CORR, W_QPHI, W_RPHI = _o["lag_lim"], _o["corr"], _o["q_phi"], _o["R_phi"]
+W_KDN, W_EEV, W_RRC, W_QERR, W_LAG = _o["KDn"], _o["eev"], _o["RRc"], _o["qerr"], _o["lag"]
+W_F, W_QNS, W_B, W_ULAST, W_TAUMAX = _o["F"], _o["q_ns"], _o["B"], _o["u_last"], _o["tau_max"]
 
 
 @_jit

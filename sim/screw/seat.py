@@ -24,10 +24,11 @@ class SeatDetector:
         self.window = max(2, round(window_s / dt))
         self.stall_m = stall_m
         self.min_advance_m = 5e-4
+        self._fresh = False
         self.reset()
 
     def reset(self) -> None:
-        if getattr(self, "_fresh", False):
+        if self._fresh:
             return  # nothing fed since the last reset (every tick outside S2 driving)
         self._fresh = True
         self._slip = 0

@@ -93,8 +93,7 @@ class BitScrewWrench:
         the slots with a non-zero value now or at the last call are written (the others keep
         their 0), so idle screws cost nothing here."""
         if self._housing_set:
-            self.housing_torque[:] = 0.0
-            self._housing_set = False
+            self.release_housing()  # this step's rows decide it again
         if not any_placed:
             return  # no screw: no row to read (the common case between screws)
         lo, hi = self._depth_inside
