@@ -35,7 +35,15 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from sim.kernels.safety import PEAK_FIELDS, REFLEX_CODES, reflex_scan
+from sim.kernels.safety import (
+    G_FIELDS,
+    G_OFFSETS,
+    G_SIZE,
+    PEAK_FIELDS,
+    REFLEX_CODES,
+    arm_guard,
+    reflex_scan,
+)
 from sim.kernels.safety import guide_scale as _guide_scale
 from sim.kernels.safety import joint_limit_torque as _joint_limit_torque
 
@@ -172,23 +180,44 @@ class ReflexMonitor:
     def __init__(
         self, cfg: ReflexConfig, q_min: Vec, q_max: Vec, tau_max: Vec, ft_range: Vec, dt: float
     ):
-        """``ft_range``: the F/T sensor's calibrated range (6,) (sim.ft_sensor owns it)."""
+        """``ft_range``: the F/T sensor's calibrated range (6,) (sim.ft_sensor owns it).
+
+        The thresholds, the allowances and the peaks live in one workspace (:data:`G_FIELDS`)
+        that :meth:`guard` passes to its compiled call; the attributes below are views of its
+        slots, written in place, never rebound."""
         self.cfg = cfg
-        self.q_min = np.asarray(q_min, float)
-        self.q_max = np.asarray(q_max, float)
-        self.tau_max = np.asarray(tau_max, float)
         self.dq_max = np.asarray(cfg.dq_max, float)
+        self._G = np.zeros(G_SIZE)
+        G, off = self._G, G_OFFSETS
+
+        def slot(name: str) -> Vec:
+            n = dict(G_FIELDS)[name]
+            return G[off[name] : off[name] + n]
+
+        self.q_min, self.q_max, self.tau_max = slot("q_min"), slot("q_max"), slot("tau_max")
+        self.q_min[:], self.q_max[:], self.tau_max[:] = q_min, q_max, tau_max
         self.ft_range = np.asarray(ft_range, float)
         self._sat_ticks = max(1, round(cfg.tau_saturated_s / dt))
         self._sat_count = np.zeros(7, dtype=np.int64)
-        self._q_allow = np.zeros(7)
-        self._inv_om = 1.0 / cfg.brake_omega
-        self._inv_dq_max = 1.0 / self.dq_max
-        self._inv_ft_range = 1.0 / self.ft_range
-        self._tau_trip = self.tau_max * 0.999
-        self._limits = np.array([cfg.v_C_max, cfg.v_E_max, cfg.collision_force_n])
+        self._q_allow = slot("q_allow")
+        self._inv_dq_max = slot("inv_dq_max")
+        self._inv_dq_max[:] = 1.0 / self.dq_max
+        self._inv_ft_range = slot("inv_ft_range")
+        self._inv_ft_range[:] = 1.0 / self.ft_range
+        self._tau_trip = slot("tau_trip")
+        self._tau_trip[:] = self.tau_max * 0.999
+        self._limits = slot("limits")
+        self._limits[:] = (cfg.v_C_max, cfg.v_E_max, cfg.collision_force_n)
         # the closest approaches (PEAK_FIELDS), kept by the compiled check
-        self._peaks = np.array([math.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+        self._peaks = slot("peaks")
+        self._peaks[:] = (math.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0)
+        #: [margin, K_limit, D_limit, min(q_allow) (reset), 1/ω_brake, sat_ticks, enabled]
+        self._scal = slot("scal")
+        self._scal[:] = (
+            cfg.q_soft_margin_rad, cfg.K_limit, cfg.D_limit, 0.0, 1.0 / cfg.brake_omega,
+            self._sat_ticks, 1.0 if cfg.enabled else 0.0,
+        )  # fmt: skip
+        self._rep = np.zeros(7)  # guard's soft joint-limit torque
         self.reset()
 
     @property
@@ -206,7 +235,7 @@ class ReflexMonitor:
         if q is not None:
             over = np.maximum(self.q_min - q, q - self.q_max)
             np.maximum(self._q_allow, over + 0.005, out=self._q_allow)
-        self._allow_min = float(self._q_allow.min())  # for the position test's fast path
+        self._scal[3] = self._q_allow.min()  # min(q_allow): the position test's fast path
 
     def margins(self) -> dict[str, float | str]:
         """How close the run came to each threshold (see :class:`Peaks`), as numbers."""
@@ -244,12 +273,46 @@ class ReflexMonitor:
             return None
         code, j, lim = reflex_scan(
             q, dq, tau_cmd, ft, ft_saturated, v_C, v_E, contact.force_n, self.q_min, self.q_max,
-            self._q_allow, self._allow_min, self._inv_om, self._inv_dq_max, self._tau_trip,
+            self._q_allow, self._scal[3], self._scal[4], self._inv_dq_max, self._tau_trip,
             self._sat_count, self._sat_ticks, self._inv_ft_range, self._limits, self._peaks,
         )  # fmt: skip
         if code == 0:
             return None
         return self._reflex(REFLEX_CODES[code], j, lim, t, q, dq, tau_cmd, v_C, v_E, contact)
+
+    def guard(
+        self,
+        t: float,
+        q: Vec,
+        dq: Vec,
+        tau: Vec,
+        N: Vec,
+        J_E: Vec,
+        v_C: Vec,
+        ft: Vec,
+        ft_saturated: bool,
+        contact: CellContact,
+        tau_cmd: Vec,
+    ) -> Reflex | None:
+        """Everything between the controller's torque and the motors, one tick: the soft
+        joint-limit torque (:func:`joint_limit_torque`) projected through the task's nullspace
+        N (7, 7) and added to ``tau``, the sum clipped to ±tau_max into ``tau_cmd`` (7,), then
+        :meth:`check` on it with the speeds of X_C (from ``v_C`` (6,)) and X_E (J_E q̇). One
+        compiled call (:func:`sim.kernels.safety.arm_guard`); a second, after the projection,
+        only while a joint is inside its soft zone. ``tau`` is not written."""
+        G, sat, rep = self._G, self._sat_count, self._rep
+        code, j, lim, vc, ve = arm_guard(
+            q, dq, tau, rep, True, J_E, v_C, ft, ft_saturated, contact.force_n, G, sat, tau_cmd
+        )
+        if code < 0:  # a joint inside its soft zone: τ + N rep
+            tau = tau + N @ rep
+            code, j, lim, vc, ve = arm_guard(
+                q, dq, tau, rep, False, J_E, v_C, ft, ft_saturated, contact.force_n, G, sat,
+                tau_cmd,
+            )  # fmt: skip
+        if code == 0:
+            return None
+        return self._reflex(REFLEX_CODES[code], j, lim, t, q, dq, tau_cmd, vc, ve, contact)
 
     def _reflex(
         self,

@@ -53,12 +53,11 @@ from sim.fsm import (
     ScrewSeated,
     TrajectoryDone,
 )
-from sim.kernels.cell import point_speeds
 from sim.operator import Operator
 from sim.outcome import DriveMonitor
 from sim.perception import Perception
 from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
-from sim.safety import Reflex, ReflexMonitor, guide_scale, joint_limit_torque
+from sim.safety import Reflex, ReflexMonitor, guide_scale
 from sim.screw import SeatDetector
 from sim.screw_results import ScrewResults
 from sim.snapshot import (
@@ -250,15 +249,10 @@ class TwinCore:
         self.controller.law.guide_scale = guide_scale(state.dq, self.reflexes.dq_max)
         out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
         self.last_output = out
-        tau = out.tau
-        rep = joint_limit_torque(state.q, state.dq, w.q_min, w.q_max, self.reflexes.cfg)
-        if rep is not None:  # soft joint limits, in the nullspace of the task
-            tau = tau + self.controller.impedance.N @ rep
-        w.set_arm_torque(tau)
-        v_C, v_E = point_speeds(state.J_E, state.dq, state.v_C)  # bit tip, flange [m/s]
-        reflex = self.reflexes.check(
-            t, state.q, state.dq, w.tau_cmd, v_C, v_E, state.ft_saturated, state.ft_T,
-            w.cell_contact(),
+        # soft joint limits in the task's nullspace, the torque limits, the reflexes
+        reflex = self.reflexes.guard(
+            t, state.q, state.dq, out.tau, self.controller.impedance.N, state.J_E, state.v_C,
+            state.ft_T, state.ft_saturated, w.cell_contact(), w.tau_cmd,
         )  # fmt: skip
         if reflex is not None:
             self._trip(reflex)

@@ -46,13 +46,13 @@ from sim.kernels.cell import (
     S_X_T,
     STATE_SIZE,
     all_finite,
-    clip_torque,
     gather_state,
     hold_still,
     joint_drive,
     joint_torque_sensors,
     move_again,
 )
+from sim.kernels.safety import clip_torque
 from sim.safety import NO_CONTACT, CellContact
 from sim.screw import (
     DrillState,
@@ -225,7 +225,7 @@ class World:
         self.human = {}
         self._tau_cmd[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
-        self._tau_cmd[:] = self.data.qfrc_bias[self.vs]
+        self.set_arm_torque(self.data.qfrc_bias[self.vs])  # hold against gravity
         self._tau_J[:] = self._tau_cmd
         mujoco.mj_step1(self.model, self.data)
 

@@ -197,31 +197,6 @@ def joint_torque_sensors(
 
 
 @_jit
-def clip_torque(tau: np.ndarray, tau_max: np.ndarray, out: np.ndarray) -> None:
-    """out ← τ clipped to ±tau_max [N·m] (a NaN stays NaN: the reflexes report it)."""
-    for i in range(tau.shape[0]):
-        t = tau[i]
-        if t > tau_max[i]:
-            t = tau_max[i]
-        elif t < -tau_max[i]:
-            t = -tau_max[i]
-        out[i] = t
-
-
-@_jit
-def point_speeds(J_E: np.ndarray, dq: np.ndarray, v_C: np.ndarray) -> tuple[float, float]:
-    """(|v_C,lin|, |J_E,lin q̇|): the speeds of the bit tip and of the flange [m/s]."""
-    vc = math.sqrt(v_C[0] * v_C[0] + v_C[1] * v_C[1] + v_C[2] * v_C[2])
-    ve = 0.0
-    for i in range(3):
-        acc = 0.0
-        for j in range(dq.shape[0]):
-            acc += J_E[i, j] * dq[j]
-        ve += acc * acc
-    return vc, math.sqrt(ve)
-
-
-@_jit
 def screw_constraint_rows(
     efc_type: np.ndarray,
     efc_id: np.ndarray,

@@ -1,5 +1,8 @@
-"""Compiled per-tick checks of :mod:`sim.safety`: the reflex scan, the hand-guiding scale
-and the soft joint-limit torque. Joint vectors (7,) [rad, rad/s, N·m]; F/T (6,) [N, N·m].
+"""Compiled per-tick checks of :mod:`sim.safety`: the reflex scan, the hand-guiding scale,
+the soft joint-limit torque, the torque clip and the speeds of X_C and X_E, and
+:func:`arm_guard`, which runs the last four as one call a tick over the monitor's workspace
+(:data:`G_FIELDS`). Joint vectors (7,) [rad, rad/s, N·m]; F/T (6,) [N, N·m]; J_E (6, 7)
+[linear; angular] in X_B.
 """
 
 from __future__ import annotations
@@ -169,3 +172,103 @@ def joint_limit_torque(
             t -= D * max(dq[i], 0.0)
         tau[i] = t
     return True
+
+
+@_jit
+def clip_torque(tau: np.ndarray, tau_max: np.ndarray, out: np.ndarray) -> None:
+    """out ← τ clipped to ±tau_max [N·m] (a NaN stays NaN: the reflexes report it)."""
+    for i in range(tau.shape[0]):
+        t = tau[i]
+        if t > tau_max[i]:
+            t = tau_max[i]
+        elif t < -tau_max[i]:
+            t = -tau_max[i]
+        out[i] = t
+
+
+@_jit
+def point_speeds(J_E: np.ndarray, dq: np.ndarray, v_C: np.ndarray) -> tuple[float, float]:
+    """(|v_C,lin|, |J_E,lin q̇|): the speeds of the bit tip and of the flange [m/s]."""
+    vc = math.sqrt(v_C[0] * v_C[0] + v_C[1] * v_C[1] + v_C[2] * v_C[2])
+    ve = 0.0
+    for i in range(3):
+        acc = 0.0
+        for j in range(dq.shape[0]):
+            acc += J_E[i, j] * dq[j]
+        ve += acc * acc
+    return vc, math.sqrt(ve)
+
+
+#: the reflex monitor's workspace (one float64 array, ``ReflexMonitor``): name, length. ``scal``
+#: = [q_soft_margin_rad, K_limit, D_limit, min(q_allow), 1/brake_omega, sat_ticks, enabled]
+G_FIELDS: tuple[tuple[str, int], ...] = (
+    ("q_min", 7), ("q_max", 7), ("q_allow", 7), ("inv_dq_max", 7), ("tau_trip", 7),
+    ("tau_max", 7), ("inv_ft_range", 6), ("limits", 3), ("peaks", len(PEAK_FIELDS)),
+    ("scal", 7),
+)  # fmt: skip
+
+
+def _offsets() -> dict[str, int]:
+    out, o = {}, 0
+    for name, n in G_FIELDS:
+        out[name] = o
+        o += n
+    out["size"] = o
+    return out
+
+
+#: where each G_FIELDS slot starts in the workspace, by name ("size": its length)
+G_OFFSETS = _offsets()
+G_SIZE = G_OFFSETS["size"]
+# one constant per slot, by name: compiled into arm_guard's slices
+_QMIN, _QMAX, _QALLOW = G_OFFSETS["q_min"], G_OFFSETS["q_max"], G_OFFSETS["q_allow"]
+_INVDQ, _TRIP, _TMAX = G_OFFSETS["inv_dq_max"], G_OFFSETS["tau_trip"], G_OFFSETS["tau_max"]
+_INVFT, _LIM, _PEAKS = G_OFFSETS["inv_ft_range"], G_OFFSETS["limits"], G_OFFSETS["peaks"]
+_SCAL = G_OFFSETS["scal"]
+_NPEAK = len(PEAK_FIELDS)
+
+
+@_jit
+def arm_guard(
+    q: np.ndarray,
+    dq: np.ndarray,
+    tau: np.ndarray,
+    rep: np.ndarray,
+    with_rep: bool,
+    J_E: np.ndarray,
+    v_C: np.ndarray,
+    ft: np.ndarray,
+    ft_saturated: bool,
+    contact_n: float,
+    G: np.ndarray,
+    sat_count: np.ndarray,
+    tau_cmd: np.ndarray,
+) -> tuple[int, int, float, float, float]:
+    """ReflexMonitor.guard, one tick, from the controller's τ to the reflexes' verdict:
+
+    1. ``with_rep``: :func:`joint_limit_torque` into ``rep``; when a joint is inside its soft
+       zone it returns (-1, 0, 0, 0, 0) at once, having done nothing else: the caller adds the
+       nullspace projection N·rep to τ (with numpy, as the rest of the tick's matrix products)
+       and calls again with ``with_rep`` False;
+    2. :func:`clip_torque`: tau_cmd ← τ within ±tau_max;
+    3. :func:`point_speeds` of X_C and X_E;
+    4. when enabled, :func:`reflex_scan` on q, q̇, tau_cmd, the F/T reading and the contact.
+
+    Returns (code, index, value) as :func:`reflex_scan` (0 when nothing trips or the reflexes
+    are off) and the two speeds [m/s]. ``G`` (G_SIZE,) the monitor's workspace
+    (:data:`G_FIELDS`), ``sat_count`` (7,) int64 its torque timers."""
+    q_min, q_max = G[_QMIN : _QMIN + 7], G[_QMAX : _QMAX + 7]
+    sc = G[_SCAL : _SCAL + 7]
+    if with_rep and joint_limit_torque(q, dq, q_min, q_max, sc[0], sc[1], sc[2], rep):
+        return -1, 0, 0.0, 0.0, 0.0
+    clip_torque(tau, G[_TMAX : _TMAX + 7], tau_cmd)
+    vc, ve = point_speeds(J_E, dq, v_C)
+    if sc[6] == 0.0:
+        return 0, 0, 0.0, vc, ve
+    code, j, lim = reflex_scan(
+        q, dq, tau_cmd, ft, ft_saturated, vc, ve, contact_n, q_min, q_max,
+        G[_QALLOW : _QALLOW + 7], sc[3], sc[4], G[_INVDQ : _INVDQ + 7], G[_TRIP : _TRIP + 7],
+        sat_count, int(sc[5]), G[_INVFT : _INVFT + 6], G[_LIM : _LIM + 3],
+        G[_PEAKS : _PEAKS + _NPEAK],
+    )  # fmt: skip
+    return code, j, lim, vc, ve

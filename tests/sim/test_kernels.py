@@ -14,11 +14,9 @@ from scipy.spatial.transform import Rotation
 from sim.kernels.cell import (
     add_contact_wrench,
     bit_screw_contacts,
-    clip_torque,
     ft_sample,
     geom_pair_contacts,
     heads_along,
-    point_speeds,
     screw_constraint_rows,
     thread_friction,
 )
@@ -30,7 +28,7 @@ from sim.kernels.control import (
     quat2rotvec,
     rotvec2mat,
 )
-from sim.kernels.safety import guide_scale, joint_limit_torque
+from sim.kernels.safety import clip_torque, guide_scale, joint_limit_torque, point_speeds
 
 
 def _rotations(n: int, seed: int = 3) -> list[np.ndarray]:
@@ -330,6 +328,7 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
     # helpers called only from other kernels, e.g. the controller's parts from controller_step)
     for name in ("cell.gather_state", "cell.hold_still", "cell.geom_pair_contacts",
-                 "control.controller_step", "estimator.tool_gravity_inertial"):  # fmt: skip
+                 "control.controller_step", "estimator.tool_gravity_inertial",
+                 "safety.arm_guard"):  # fmt: skip
         assert warm[f"sim.kernels.{name}"], name
-    assert sum(1 for s in warm.values() if s) >= 18
+    assert sum(1 for s in warm.values() if s) >= 17

@@ -148,6 +148,43 @@ def test_soft_joint_limit_pushes_away_only_inside_the_margin() -> None:
     assert np.count_nonzero(tau) == 2
 
 
+def _guard(m: ReflexMonitor, q: np.ndarray, tau: np.ndarray, N: np.ndarray, **kw: object):  # type: ignore[no-untyped-def]
+    J_E = np.zeros((6, 7))
+    J_E[0, 0] = 1.0  # X_E moves at q̇_1 along x
+    args: dict[str, object] = {
+        "t": 1.0, "q": q, "dq": np.zeros(7), "tau": tau, "N": N, "J_E": J_E,
+        "v_C": np.zeros(6), "ft": np.zeros(6), "ft_saturated": False, "contact": NO_CONTACT,
+    }  # fmt: skip
+    args.update(kw)
+    tau_cmd = np.full(7, np.nan)
+    return m.guard(tau_cmd=tau_cmd, **args), tau_cmd  # type: ignore[arg-type]
+
+
+def test_guard_projects_the_soft_limit_clips_and_checks() -> None:
+    m = monitor(q_soft_margin_rad=0.1, K_limit=40.0, D_limit=0.0)
+    tau = np.array([100.0, 1.0, 0.0, 0.0, 0.0, 0.0, -30.0])
+    before = tau.copy()
+    # outside every soft zone: the torque clipped to the Panda's limits (87 / 12 N·m), nothing added
+    r, tau_cmd = _guard(m, Q_OK, tau, np.eye(7))
+    assert r is None and tau_cmd.tolist() == [87.0, 1.0, 0.0, 0.0, 0.0, 0.0, -12.0]
+    # joint 4 0.05 rad into its upper zone: -2 N·m there, through N (here half of it)
+    q = Q_OK.copy()
+    q[3] = Q_MAX[3] - 0.05
+    r, tau_cmd = _guard(m, q, tau, 0.5 * np.eye(7))
+    assert r is None
+    np.testing.assert_allclose(tau_cmd, [87.0, 1.0, 0.0, -1.0, 0.0, 0.0, -12.0], atol=1e-12)
+    assert (tau == before).all()  # the controller's torque is not written
+    # the flange's speed from J_E q̇: 1.8 m/s trips the Cartesian reflex, with its value
+    dq = np.zeros(7)
+    dq[0] = 1.8
+    r, _ = _guard(m, Q_OK, np.zeros(7), np.eye(7), dq=dq)
+    assert r is not None and r.cause == "cartesian_speed" and r.values["frame"] == "X_E"
+    assert r.values["speed_m_s"] == pytest.approx(1.8)
+    # disabled: still clipped, nothing trips
+    r, tau_cmd = _guard(monitor(enabled=False), Q_OK, tau, np.eye(7), dq=dq)
+    assert r is None and tau_cmd[0] == 87.0
+
+
 def test_config_refuses_speeds_above_the_datasheet() -> None:
     with pytest.raises(ValueError, match="dq_max"):
         ReflexConfig(dq_max=(3.0,) * 7)
