@@ -37,7 +37,6 @@ from typing import Any
 import mujoco
 import numpy as np
 
-import sim.twin_core
 from sim.config import apply_overrides, load_config
 from sim.planner import CartesianTrajectory
 from sim.twin import Twin
@@ -131,9 +130,7 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
         wrap(tw, name, "fsm")
     wrap(tw.operator, "update", "operator")
     wrap(tw.perception, "update", "vision")
-    wrap(tw.reflexes, "check", "reflexes")
-    for name in ("joint_limit_torque", "guide_scale"):
-        wrap(sim.twin_core, name, "reflexes")
+    wrap(tw.reflexes, "guard", "reflexes")
     for name in ("sample", "done"):
         wrap(CartesianTrajectory, name, "planner")
     tick = tm.wrap("rest", Twin._tick_once)

@@ -35,6 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from sim.kernels.control import GUIDE_START, GUIDE_STOP
+from sim.kernels.control import guide_scale as _guide_scale
 from sim.kernels.safety import (
     G_FIELDS,
     G_OFFSETS,
@@ -44,7 +46,6 @@ from sim.kernels.safety import (
     arm_guard,
     reflex_scan,
 )
-from sim.kernels.safety import guide_scale as _guide_scale
 from sim.kernels.safety import joint_limit_torque as _joint_limit_torque
 
 Vec = NDArray[np.float64]
@@ -136,11 +137,14 @@ class CellContact:
 NO_CONTACT = CellContact()
 
 
-def guide_scale(dq: Vec, dq_max: Vec, start: float = 0.5, stop: float = 0.9) -> float:
+def guide_scale(
+    dq: Vec, dq_max: Vec, start: float = GUIDE_START, stop: float = GUIDE_STOP
+) -> float:
     """How much of the human's motion the guiding may still add, in [0, 1]: 1 while every
     joint runs below ``start`` of its speed limit, falling linearly to 0 at ``stop``. Near a
     singularity or the workspace boundary a slow Cartesian motion needs fast joints; the human
-    term then stops pushing the command further instead of driving the arm into a reflex."""
+    term then stops pushing the command further instead of driving the arm into a reflex.
+    The controller's tick computes it (``ContactAdaptiveController.guide_dq_max``)."""
     return float(_guide_scale(dq, dq_max, start, stop))
 
 

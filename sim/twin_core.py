@@ -57,7 +57,7 @@ from sim.operator import Operator
 from sim.outcome import DriveMonitor
 from sim.perception import Perception
 from sim.planner import InteractionPlanner, Plan, PlannerConfig, PlanRequest, Target
-from sim.safety import Reflex, ReflexMonitor, guide_scale
+from sim.safety import Reflex, ReflexMonitor
 from sim.screw import SeatDetector
 from sim.screw_results import ScrewResults
 from sim.snapshot import (
@@ -133,6 +133,8 @@ class TwinCore:
         data = {**self.config.controller.model_dump(), "tool": self.tool.model_dump()}
         ctrl = ContactAdaptiveController(ControllerConfig.model_validate(data), dt=self.dt)
         ctrl.tool.tare = self._ft_tare.copy()  # the start-up tare survives gain changes
+        # hand guiding slows down as the joints near their speed limits (singularities)
+        ctrl.guide_dq_max[:] = self.config.safety.dq_max
         return ctrl
 
     def _make_planner(self) -> InteractionPlanner:
@@ -245,8 +247,6 @@ class TwinCore:
             if not self._plan_done_sent and plan.trajectory.done(t - self.plan_t0):
                 self._plan_done_sent = True
                 self._pending.append(TrajectoryDone(plan.seq))
-        # hand guiding slows down as the joints near their speed limits (singularities)
-        self.controller.law.guide_scale = guide_scale(state.dq, self.reflexes.dq_max)
         out = self.controller.update(state, self.x_p, self.v_p if plan is not None else None, kf_B)
         self.last_output = out
         # soft joint limits in the task's nullspace, the torque limits, the reflexes

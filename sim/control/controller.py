@@ -40,6 +40,7 @@ write them in place, never rebind them.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Iterator
 from typing import Any, Literal, NamedTuple
 
@@ -166,6 +167,9 @@ class ContactAdaptiveController:
         self._q_phi = np.zeros(4)
         self._R_phi = np.zeros((3, 3))
         self._zero6 = np.zeros(6)
+        #: joint speed limits the human term's guiding scales down against (sim.safety's
+        #: guide_scale; the twin sets its reflexes' dq_max) [rad/s]; inf: no scaling
+        self.guide_dq_max = np.full(7, np.inf)
         self._W = self._bind_workspace()
         self._ready = False
 
@@ -173,7 +177,8 @@ class ContactAdaptiveController:
         """Each workspace slot as (owner, attribute name, shape, start in the workspace)."""
         for name, shape, attr in W_FIELDS:
             owner_name, _, field = attr.rpartition(".")
-            yield getattr(self, owner_name) if owner_name else self, field, shape, W_OFFSETS[name]
+            owner = operator.attrgetter(owner_name)(self) if owner_name else self
+            yield owner, field, shape, W_OFFSETS[name]
 
     def _bind_workspace(self) -> Vec:
         """The workspace of the compiled tick (``sim.kernels.control.W_FIELDS``): each listed
@@ -277,20 +282,20 @@ class ContactAdaptiveController:
         if self._tick % self._bind_every == 0:
             tool.bind_points(state.X_T, X_E.p, X_C.p)
         self._tick += 1
-        if self._inertial:  # W_T with m (g − a_com)
-            G, gv = tool.inertial_gravity(state.X_T, X_C, state.v_C)
-        else:
-            G, gv = tool.gravity_terms(state.X_T.R, None)
+        inertial = self._inertial  # W_T with m (g − a_com): its gv comes from controller_step
+        G, gv = (tool._AdA, tool._gv) if inertial else tool.gravity_terms(state.X_T.R, None)
         imp.refresh_if_due(state.M, state.J_C)
         # steps 1-5 in one compiled call (sim.kernels.control.controller_step)
         o = np.empty(OUT_SIZE)
         adaptive = self._mode == "adaptive"
         controller_step(
             state.tau_J, state.M, state.dq, state.bias, state.ft_T, state.X_T.R, X_C.R, X_C.p,
-            state.v_C, state.q, state.J_C, state.gravity, self._W, self.dt, G, gv,
-            self._est_mode, adaptive, law._zero66 if kf_B is None else kf_B, kf_B is not None,
-            law.guide_scale, x_p.p, x_p.R, self._zero6 if v_p is None else v_p, imp._dtau, o,
+            state.v_C, state.q, state.J_C, state.gravity, self._W, self.dt, G, gv, state.X_T.p,
+            inertial, tool._started, self._est_mode, adaptive,
+            law._zero66 if kf_B is None else kf_B, kf_B is not None, law.guide_scale, x_p.p,
+            x_p.R, self._zero6 if v_p is None else v_p, imp._dtau, o,
         )  # fmt: skip
+        tool._started = True  # (only the inertial path reads it)
         x_d, x_q = o[OUT_X_D:OUT_X_Q], o[OUT_X_Q:OUT_E]
         if adaptive:
             law._x_d, law._x_q = x_d, x_q

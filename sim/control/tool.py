@@ -26,8 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim.control.estimator import FirstOrderFilter
 from sim.control.state import Pose
-from sim.kernels.control import tool_two
-from sim.kernels.estimator import tool_gravity_inertial
+from sim.kernels.control import tool_gravity_inertial, tool_two
 
 Vec = NDArray[np.float64]
 

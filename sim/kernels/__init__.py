@@ -4,11 +4,12 @@ Each function here is the body of a per-tick method elsewhere in :mod:`sim` (the
 the state and the configuration, call these with their buffers, and own the docstrings that
 give the equations in full):
 
-* :mod:`sim.kernels.estimator`: the tool's inertial gravity term (``sim.control.tool``);
 * :mod:`sim.kernels.control`: rotations, the Cartesian impedance, the estimators (momentum
-  observer, wrench map, tool compensation and its low-pass, F_H), the contact-adaptive law, the
-  command, and the controller's whole tick as one call over its workspace (``sim.control``);
-* :mod:`sim.kernels.safety`: the reflex checks, the soft joint limits (``sim.safety``);
+  observer, wrench map, tool compensation with its inertial term and its low-pass, F_H), the
+  contact-adaptive law with its guiding scale, the command, and the controller's whole tick as
+  one call over its workspace (``sim.control``);
+* :mod:`sim.kernels.safety`: the reflex checks, the soft joint limits, the torque clip, and
+  the monitor's whole tick as one call over its workspace (``sim.safety``);
 * :mod:`sim.kernels.cell`: the world's per-tick reads (``sim.world``, ``sim.screw``).
 
 Compiled because a 1 ms tick of small-vector numpy is dominated by the cost of each call

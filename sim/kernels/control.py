@@ -490,6 +490,65 @@ def hold_human(
     return held
 
 
+@_jit
+def tool_gravity_inertial(
+    v_C: np.ndarray,
+    p_T: np.ndarray,
+    R_T: np.ndarray,
+    com_T: np.ndarray,
+    p_C: np.ndarray,
+    v_prev: np.ndarray,
+    started: bool,
+    dt: float,
+    acc: np.ndarray,
+    alpha: np.ndarray,
+    g: np.ndarray,
+    gv: np.ndarray,
+) -> None:
+    """ToolCompensator.com_acceleration and the inertial gravity term, one tick:
+    v_com = v_C,lin + ω × (p_T + R_T com_T − p_C); acc ← LPF((v_com − v_prev) / dt) (acc stays
+    as it is on the first tick, ``started`` False); v_prev ← v_com; gv ← R_Tᵀ (g − acc)."""
+    r0 = p_T[0] + R_T[0, 0] * com_T[0] + R_T[0, 1] * com_T[1] + R_T[0, 2] * com_T[2] - p_C[0]
+    r1 = p_T[1] + R_T[1, 0] * com_T[0] + R_T[1, 1] * com_T[1] + R_T[1, 2] * com_T[2] - p_C[1]
+    r2 = p_T[2] + R_T[2, 0] * com_T[0] + R_T[2, 1] * com_T[1] + R_T[2, 2] * com_T[2] - p_C[2]
+    w0, w1, w2 = v_C[3], v_C[4], v_C[5]
+    v0 = v_C[0] + (w1 * r2 - w2 * r1)
+    v1 = v_C[1] + (w2 * r0 - w0 * r2)
+    v2 = v_C[2] + (w0 * r1 - w1 * r0)
+    if started:
+        a0 = (v0 - v_prev[0]) / dt
+        a1 = (v1 - v_prev[1]) / dt
+        a2 = (v2 - v_prev[2]) / dt
+        acc[0] += alpha[0] * (a0 - acc[0])
+        acc[1] += alpha[1] * (a1 - acc[1])
+        acc[2] += alpha[2] * (a2 - acc[2])
+    v_prev[0], v_prev[1], v_prev[2] = v0, v1, v2
+    for j in range(3):
+        gv[j] = (
+            R_T[0, j] * (g[0] - acc[0]) + R_T[1, j] * (g[1] - acc[1]) + R_T[2, j] * (g[2] - acc[2])
+        )
+
+
+#: :func:`guide_scale`'s band in the tick: full guiding below half of a joint's speed limit, none
+#: from 90 % of it
+GUIDE_START, GUIDE_STOP = 0.5, 0.9
+
+
+@_jit
+def guide_scale(dq: np.ndarray, dq_max: np.ndarray, start: float, stop: float) -> float:
+    """sim.safety.guide_scale: 1 while max_i |q̇_i|/dq_max_i ≤ start, falling linearly to 0 at
+    stop."""
+    r = 0.0
+    for i in range(dq.shape[0]):
+        x = abs(dq[i]) / dq_max[i]
+        if math.isnan(x):  # a NaN speed is the fastest: no guiding
+            return 0.0
+        r = max(r, x)
+    if r <= start:
+        return 1.0
+    return max(0.0, (stop - r) / (stop - start))
+
+
 #: :func:`controller_step`'s output (one array a tick): where each ControlOutput field starts
 OUT_TAU, OUT_P_C, OUT_R_C, OUT_V_C, OUT_X_D, OUT_X_Q, OUT_E = 0, 7, 10, 19, 25, 31, 37
 OUT_F_E, OUT_F_T, OUT_F_H, OUT_SIZE = 43, 49, 55, 61
@@ -515,6 +574,9 @@ W_FIELDS: tuple[tuple[str, tuple[int, ...], str], ...] = (
     ("lag", (6,), "impedance._lag"), ("F", (6,), "impedance._F"),
     ("q_ns", (7,), "impedance._q_ns"), ("B", (20, 7), "impedance._B"),
     ("u_last", (7,), "impedance._u_last"), ("tau_max", (7,), "impedance._tau_max"),
+    ("com", (3,), "tool._com"), ("v_prev", (3,), "tool._v_prev"), ("acc", (3,), "tool._acc.y"),
+    ("acc_alpha", (3,), "tool._acc.alpha"), ("grav", (3,), "tool.gravity"),
+    ("dq_guide", (7,), "guide_dq_max"),
 )  # fmt: skip
 
 
@@ -540,6 +602,14 @@ W_O, W_VOFF, W_KF, W_SC = _o["O"], _o["v_off"], _o["kF"], _o["sc"]
 W_LAGLIM, W_CORR, W_QPHI, W_RPHI = _o["lag_lim"], _o["corr"], _o["q_phi"], _o["R_phi"]
 W_KDN, W_EEV, W_RRC, W_QERR, W_LAG = _o["KDn"], _o["eev"], _o["RRc"], _o["qerr"], _o["lag"]
 W_F, W_QNS, W_B, W_ULAST, W_TAUMAX = _o["F"], _o["q_ns"], _o["B"], _o["u_last"], _o["tau_max"]
+W_COM, W_VPREV, W_ACC, W_ACCA, W_GRAV = (
+    _o["com"],
+    _o["v_prev"],
+    _o["acc"],
+    _o["acc_alpha"],
+    _o["grav"],
+)
+W_DQG = _o["dq_guide"]
 
 
 @_jit
@@ -560,6 +630,9 @@ def controller_step(
     dt: float,
     G: np.ndarray,
     gv: np.ndarray,
+    p_T: np.ndarray,
+    inertial: bool,
+    started: bool,
     est_mode: int,
     adaptive: bool,
     kf_B: np.ndarray,
@@ -583,8 +656,12 @@ def controller_step(
     5. :func:`impedance_torque` towards (x_c, ẋ_c), Eq. (4), which also sets ``lag`` ← x_c − x.
 
     The measurement (τ_J … g) is the tick's RobotState; ``W`` (W_SIZE,) the controller's
-    workspace (:data:`W_FIELDS`); G, gv the tool's gravity terms of this tick; v_p the plan's
-    twist (zeros for none); kf_B (6, 6) K_f^B with ``has_kf`` False for K_f = 0."""
+    workspace (:data:`W_FIELDS`); G, gv the tool's gravity terms: with ``inertial`` the kernel
+    writes gv itself first (:func:`tool_gravity_inertial` with the tool's COM, its last velocity
+    and its filtered acceleration from W, X_T's origin ``p_T``; ``started`` False on the first
+    tick after a reset), else the caller's; v_p the plan's twist (zeros for none); kf_B (6, 6)
+    K_f^B with ``has_kf`` False for K_f = 0. The human term's factor is ``guide`` times
+    :func:`guide_scale` of q̇ against the speed limits in W (``dq_guide``; inf: no scaling)."""
     y, dq_prev, c = W[W_Y : W_Y + 7], W[W_DQ_PREV : W_DQ_PREV + 7], W[W_C : W_C + 7]
     M_prev = W[W_M_PREV : W_M_PREV + 49].reshape((7, 7))
     P = W[W_P : W_P + 42].reshape((6, 7))
@@ -601,6 +678,9 @@ def controller_step(
     lag, F, q_ns = W[W_LAG : W_LAG + 6], W[W_F : W_F + 6], W[W_QNS : W_QNS + 7]
     B, u_last = W[W_B : W_B + 140].reshape((20, 7)), W[W_ULAST : W_ULAST + 7]
     tau_max = W[W_TAUMAX : W_TAUMAX + 7]
+    com, v_prev, acc = W[W_COM : W_COM + 3], W[W_VPREV : W_VPREV + 3], W[W_ACC : W_ACC + 3]
+    acc_alpha, grav = W[W_ACCA : W_ACCA + 3], W[W_GRAV : W_GRAV + 3]
+    dq_guide = W[W_DQG : W_DQG + 7]
     tau = out[OUT_TAU:OUT_P_C]
     p_c = out[OUT_P_C:OUT_R_C]
     R_c = out[OUT_R_C:OUT_V_C].reshape((3, 3))
@@ -611,13 +691,16 @@ def controller_step(
     F_E = out[OUT_F_E:OUT_F_T]
     F_T = out[OUT_F_T:OUT_F_H]
     F_H = out[OUT_F_H:OUT_SIZE]
+    if inertial:  # gv ← R_Tᵀ (g − a_com), the tool's COM acceleration of this tick
+        tool_gravity_inertial(v, p_T, R_T, com, p, v_prev, started, dt, acc, acc_alpha, grav, gv)
     estimate(
         y, M_prev, dq_prev, tau_J, M, dq, bias, c, dt, P, ft_T, tare, S12, G, gv, R_T, F12T,
         F12B, lpf, alpha, est_mode, F_E, F_T, F_H,
     )  # fmt: skip
     if adaptive:
+        g_scale = guide * guide_scale(dq, dq_guide, GUIDE_START, GUIDE_STOP)
         adaptive_update(
-            F_H, lpf[6:12], kf_B, has_kf, guide, par, xd_int, xq_int, O, v_off, kF, sc, x_d,
+            F_H, lpf[6:12], kf_B, has_kf, g_scale, par, xd_int, xq_int, O, v_off, kF, sc, x_d,
             x_q, E,
         )  # fmt: skip
         if sc[2] != 0.0 and hold_human(

@@ -1,8 +1,8 @@
-"""Compiled per-tick checks of :mod:`sim.safety`: the reflex scan, the hand-guiding scale,
-the soft joint-limit torque, the torque clip and the speeds of X_C and X_E, and
-:func:`arm_guard`, which runs the last four as one call a tick over the monitor's workspace
-(:data:`G_FIELDS`). Joint vectors (7,) [rad, rad/s, N·m]; F/T (6,) [N, N·m]; J_E (6, 7)
-[linear; angular] in X_B.
+"""Compiled per-tick checks of :mod:`sim.safety`: the reflex scan, the soft joint-limit
+torque, the torque clip and the speeds of X_C and X_E, and :func:`arm_guard`, which runs the
+four as one call a tick over the monitor's workspace (:data:`G_FIELDS`). Joint vectors (7,)
+[rad, rad/s, N·m]; F/T (6,) [N, N·m]; J_E (6, 7) [linear; angular] in X_B. The hand-guiding
+scale is in :mod:`sim.kernels.control` (the controller's tick computes it).
 """
 
 from __future__ import annotations
@@ -123,21 +123,6 @@ def reflex_scan(
     if ft_saturated or rf_max >= 1.0:
         return 9, k, 0.0
     return 0, 0, 0.0
-
-
-@_jit
-def guide_scale(dq: np.ndarray, dq_max: np.ndarray, start: float, stop: float) -> float:
-    """sim.safety.guide_scale: 1 while max_i |q̇_i|/dq_max_i ≤ start, falling linearly to 0 at
-    stop."""
-    r = 0.0
-    for i in range(dq.shape[0]):
-        x = abs(dq[i]) / dq_max[i]
-        if math.isnan(x):  # a NaN speed is the fastest: no guiding
-            return 0.0
-        r = max(r, x)
-    if r <= start:
-        return 1.0
-    return max(0.0, (stop - r) / (stop - start))
 
 
 @_jit

@@ -21,6 +21,7 @@ from sim.kernels.cell import (
     thread_friction,
 )
 from sim.kernels.control import (
+    guide_scale,
     impedance_torque,
     lowpass,
     mat2quat,
@@ -28,7 +29,7 @@ from sim.kernels.control import (
     quat2rotvec,
     rotvec2mat,
 )
-from sim.kernels.safety import clip_torque, guide_scale, joint_limit_torque, point_speeds
+from sim.kernels.safety import clip_torque, joint_limit_torque, point_speeds
 
 
 def _rotations(n: int, seed: int = 3) -> list[np.ndarray]:
@@ -293,7 +294,7 @@ _SIGNATURES = """
 import importlib, json, numba
 from sim.kernels import warm
 from sim.scenarios import abuse, two_screws
-names = ("cell", "control", "estimator", "safety")
+names = ("cell", "control", "safety")
 mods = [importlib.import_module("sim.kernels." + n) for n in names]
 def sigs():
     return {m.__name__ + "." + n: [str(s) for s in f.signatures] for m in mods
@@ -328,7 +329,6 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
     # helpers called only from other kernels, e.g. the controller's parts from controller_step)
     for name in ("cell.gather_state", "cell.hold_still", "cell.geom_pair_contacts",
-                 "control.controller_step", "estimator.tool_gravity_inertial",
-                 "safety.arm_guard"):  # fmt: skip
+                 "control.controller_step", "safety.arm_guard"):  # fmt: skip
         assert warm[f"sim.kernels.{name}"], name
-    assert sum(1 for s in warm.values() if s) >= 17
+    assert sum(1 for s in warm.values() if s) >= 15

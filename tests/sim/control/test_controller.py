@@ -189,6 +189,21 @@ def test_human_push_moves_the_robot_and_it_stays() -> None:
     assert np.linalg.norm(log_imp[-1][1].X_C.p - P0) < 1e-3
 
 
+def test_guiding_stops_as_the_joints_near_their_speed_limits() -> None:
+    """The human term's integration is scaled by sim.safety.guide_scale of q̇ against
+    ``guide_dq_max`` (the twin sets its reflexes' dq_max): with no limit (inf, the default) the
+    push of the test above goes in full; with limits so low that any motion is beyond 90 % of
+    them, x_d stops growing as soon as the arm moves."""
+    free = ContactAdaptiveController(dt=DT)
+    assert np.isinf(free.guide_dq_max).all()
+    x_free = simulate(free, 0.6, rest, hand=push_y)[-1][2].x_d[1]
+    capped = ContactAdaptiveController(dt=DT)
+    capped.guide_dq_max[:] = 1e-9  # rad/s
+    x_capped = simulate(capped, 0.6, rest, hand=push_y)[-1][2].x_d[1]
+    assert x_free > 0.02  # m
+    assert 0.0 <= x_capped < 0.1 * x_free  # (measured 0.05: it grows only until the arm moves)
+
+
 def test_the_anti_windup_called_after_a_tick_leaves_its_output_alone() -> None:
     """AdaptiveLaw.hold_human corrects x_d, but not the x_d that the last ControlOutput
     handed out (a fresh array, never touched again): during a push, with a lag along the
@@ -330,6 +345,8 @@ def test_the_compiled_tick_and_the_parts_share_one_workspace() -> None:
     np.testing.assert_array_equal(c._W[t0 : t0 + 6], np.arange(6.0))  # written in its slot
     tw.set_gains({"adaptive.guide_force_max": 0.5 * c.config.adaptive.guide_force_max})
     assert tw.controller is not c and tw.controller.workspace_bound()
+    # the new controller scales its guiding against the reflexes' speed limits too
+    np.testing.assert_array_equal(tw.controller.guide_dq_max, tw.reflexes.dq_max)
     tw.advance(50)
     assert tw.controller.workspace_bound()
     c.observer._y = np.zeros(7)  # rebound, not written: the tick would no longer see it
