@@ -18,8 +18,8 @@ passive damping − rotor inertia · q̈), as on the Panda, whose sensors sit af
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Final, Literal, cast
+from dataclasses import dataclass
+from typing import Literal, cast
 
 import mujoco
 import numpy as np
@@ -75,11 +75,6 @@ TouchPoint = Literal["flange", "tool"]
 _V = NDArray[np.float64]
 #: the RobotState fields q … ft_T as views of one measurement (World._views)
 StateViews = tuple[_V, _V, _V, _V, _V, _V, _V, Pose, Pose, Pose, _V, _V, _V, _V]
-#: where q̇, J_C and v_C sit in StateViews: RobotState's field order
-_DQ: Final = 1
-_J_C: Final = 11
-_V_C: Final = 12
-assert [fields(RobotState)[i].name for i in (_DQ, _J_C, _V_C)] == ["dq", "J_C", "v_C"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -277,11 +272,10 @@ class World:
         self._noise_k += 1
         return cast("NDArray[np.float64]", row)
 
-    def _measure(self, s: np.ndarray, views: StateViews) -> bool:
+    def _measure(self, s: np.ndarray) -> bool:
         """Fill ``s`` (STATE_SIZE,) with this tick's measurement at the S_* offsets
         (:func:`sim.kernels.cell.gather_state`, reading MuJoCo through views bound once,
-        :meth:`_bind_views`), v_C = J_C q̇ included (``views``: :meth:`_views` of ``s``);
-        returns the F/T saturation flag."""
+        :meth:`_bind_views`), v_C = J_C q̇ included; returns the F/T saturation flag."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
         # g(q): the bias at rest, mj_rne with q̇ and the bodies' velocities zeroed for one call
@@ -301,7 +295,6 @@ class World:
             self._v0, self._sensordata, self._ft_f0, self._ft_t0, ft_on, ft.bias,
             ft.next_noise() if ft_on else self._no_ft_noise, ft.range, s,
         )  # fmt: skip
-        np.dot(views[_J_C], views[_DQ], out=views[_V_C])  # v_C = J_C q̇
         self.ft_saturated = bool(sat)
         return self.ft_saturated
 
@@ -332,7 +325,7 @@ class World:
         kept): views of one new array that :meth:`_measure` fills."""
         s = np.empty(STATE_SIZE)
         views = self._views(s)
-        sat = self._measure(s, views)
+        sat = self._measure(s)
         return RobotState(*views, float(self.data.time), sat)
 
     def tick_state(self) -> RobotState:
@@ -343,7 +336,7 @@ class World:
         saves building the state's 14 views (16 slices, 7 reshapes, 3 Poses) and the frozen
         dataclass every tick. Anything that keeps a state calls :meth:`robot_state`."""
         st = self._tick_state
-        sat = self._measure(self._tick_s, self._tick_views)
+        sat = self._measure(self._tick_s)
         object.__setattr__(st, "t", float(self.data.time))  # frozen for its other users
         object.__setattr__(st, "ft_saturated", sat)
         return st

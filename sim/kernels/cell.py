@@ -108,8 +108,8 @@ def gather_state(
     :meth:`sim.world.World._measure` to view as a RobotState: q, q̇, τ_J (+ ``noise`` when
     ``noisy``), τ_cmd; the link-side M = (arm block of the full M) − diag(armature); bias, g;
     the poses of ``sites`` (X_E, X_T, X_C) from site_xpos (nsite, 3) / site_xmat (nsite, 9);
-    J_E and J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians [linear; angular].
-    v_C = J_C q̇ is left to the caller (a BLAS product).
+    J_E and J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians [linear; angular];
+    v_C = J_C q̇, the twist of X_C (6,) [m/s; rad/s].
 
     ft_T: the F/T reading, from MuJoCo's force and torque sensors at ``sensordata[ft_f:+3]``
     and ``[ft_t:+3]``, negated (MuJoCo gives the sensor's wrench on the tool, the sensor reads
@@ -136,6 +136,11 @@ def gather_state(
         for j in range(7):
             out[S_J_E + 7 * r + j] = J6_E[r, v0 + j]
             out[S_J_C + 7 * r + j] = J6_C[r, v0 + j]
+    for r in range(6):
+        acc = 0.0
+        for j in range(7):
+            acc += J6_C[r, v0 + j] * dq[j]
+        out[S_V_C + r] = acc
     y = out[S_FT : S_FT + 6]  # the wrench, then the reading in place (ft_sample reads each
     for i in range(3):  # element before it writes it)
         y[i] = -sensordata[ft_f + i]
