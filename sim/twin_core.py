@@ -229,7 +229,7 @@ class TwinCore:
         w = self.world
         t = w.t
         state = w.tick_state()
-        if self.fault is None and not w.is_finite():
+        if self.fault is None and not w.finite:  # (of the measurement: qpos, qvel)
             self._trip(Reflex("non_finite", "physics diverged (non-finite state)", t))
             state = w.tick_state()
         if self.fault is not None:

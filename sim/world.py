@@ -47,10 +47,8 @@ from sim.kernels.cell import (
     STATE_SIZE,
     all_finite,
     gather_state,
-    hold_still,
     joint_drive,
     joint_torque_sensors,
-    move_again,
 )
 from sim.kernels.safety import clip_torque
 from sim.safety import NO_CONTACT, CellContact
@@ -159,9 +157,12 @@ class World:
         self._M = np.zeros((m.nv, m.nv))
         self._tau_cmd = np.zeros(N_ARM)
         self._tau_J = np.zeros(N_ARM)
-        self._grav = np.zeros(m.nv)
-        self._qvel_buf = np.zeros(m.nv)
-        self._cvel_buf = np.zeros((m.nbody, 6))
+        # g(q): the robot's centre of mass, its Jacobian (3, nv) and mass [kg] (gather_state)
+        self._jac_com = np.zeros((3, m.nv))
+        self._link0 = link0
+        self._robot_mass = float(m.body_subtreemass[link0])
+        self._gravity = m.opt.gravity  # (3,) [m/s²], MjModel's own array
+        self.finite = True  # of the latest measurement (robot_state, tick_state): qpos, qvel
         self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True
         self._bind_views()
@@ -176,9 +177,7 @@ class World:
         self._v_dq = d.qvel[self.vs]
         self._v_qpos = d.qpos
         self._v_qvel = d.qvel
-        self._v_cvel = d.cvel  # (nbody, 6): spatial velocities, read by mj_rne
         self._v_bias = d.qfrc_bias[self.vs]
-        self._v_grav = self._grav[self.vs]
         self._v_M = self._M[self.vs, self.vs]
         self._v_ctrl = d.ctrl[self.acts]
         self._v_act = d.qfrc_actuator[self.vs]
@@ -275,28 +274,28 @@ class World:
     def _measure(self, s: np.ndarray) -> bool:
         """Fill ``s`` (STATE_SIZE,) with this tick's measurement at the S_* offsets
         (:func:`sim.kernels.cell.gather_state`, reading MuJoCo through views bound once,
-        :meth:`_bind_views`), v_C = J_C q̇ included; returns the F/T saturation flag."""
+        :meth:`_bind_views`), v_C = J_C q̇ included; returns the F/T saturation flag and keeps it
+        in :attr:`ft_saturated`, and whether qpos and qvel are all finite in :attr:`finite`."""
         m, d = self.model, self.data
         mujoco.mj_fullM(m, d, self._M)
-        # g(q): the bias at rest, mj_rne with q̇ and the bodies' velocities zeroed for one call
-        qvel, cvel, sq, sc = self._v_qvel, self._v_cvel, self._qvel_buf, self._cvel_buf
-        hold_still(qvel, cvel, sq, sc)
-        mujoco.mj_rne(m, d, 0, self._grav)
-        move_again(qvel, cvel, sq, sc)
+        mujoco.mj_jacSubtreeCom(m, d, self._jac_com, self._link0)  # for g(q)
         jEp, jEr, jCp, jCr = self._J6_halves
         mujoco.mj_jacSite(m, d, jEp, jEr, self.site_E)
         mujoco.mj_jacSite(m, d, jCp, jCr, self.site_C)
         ft, ft_on = self.ft_sensor, self._ft_on  # F/T: range, saturation, bias, noise
         noisy = self._noisy
-        sat = gather_state(
+        flags = gather_state(
             self._v_q, self._v_dq, self._tau_J, self._tau_noise() if noisy else self._no_noise,
-            noisy, self._tau_cmd, self._v_M, self.armature, self._v_bias, self._v_grav,
-            self._site_xpos, self._site_xmat, self._state_sites, self._J6_E, self._J6_C,
+            noisy, self._tau_cmd, self._v_M, self.armature, self._v_bias, self._jac_com,
+            self._robot_mass, self._gravity, self._site_xpos, self._site_xmat,
+            self._state_sites, self._J6_E, self._J6_C,
             self._v0, self._sensordata, self._ft_f0, self._ft_t0, ft_on, ft.bias,
-            ft.next_noise() if ft_on else self._no_ft_noise, ft.range, s,
+            ft.next_noise() if ft_on else self._no_ft_noise, ft.range, self._v_qpos,
+            self._v_qvel, s,
         )  # fmt: skip
-        self.ft_saturated = bool(sat)
-        return self.ft_saturated
+        self.finite = flags < 2
+        self.ft_saturated = sat = flags & 1 == 1
+        return sat
 
     @staticmethod
     def _views(s: np.ndarray) -> StateViews:

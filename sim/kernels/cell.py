@@ -88,7 +88,9 @@ def gather_state(
     M: np.ndarray,
     armature: np.ndarray,
     bias: np.ndarray,
-    grav: np.ndarray,
+    jac_com: np.ndarray,
+    mass: float,
+    gravity: np.ndarray,
     site_xpos: np.ndarray,
     site_xmat: np.ndarray,
     sites: np.ndarray,
@@ -102,11 +104,17 @@ def gather_state(
     ft_bias: np.ndarray,
     ft_noise: np.ndarray,
     ft_range: np.ndarray,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
     out: np.ndarray,
-) -> bool:
+) -> int:
     """One tick's measurement into ``out`` (STATE_SIZE,) at the S_* offsets, for
     :meth:`sim.world.World._measure` to view as a RobotState: q, q̇, τ_J (+ ``noise`` when
-    ``noisy``), τ_cmd; the link-side M = (arm block of the full M) − diag(armature); bias, g;
+    ``noisy``), τ_cmd; the link-side M = (arm block of the full M) − diag(armature); bias;
+    g(q) = −m Jᵀ g⃗ on the arm's dofs, from the Jacobian ``jac_com`` (3, nv) of the robot's
+    centre of mass (``mj_jacSubtreeCom`` of its root, mass ``mass`` [kg]) and MuJoCo's gravity
+    g⃗ (3,): the sum over the robot's bodies of J_bᵀ m_b g⃗ (no other body moves with an arm
+    joint), which is the bias with q̇ = 0, without the velocity terms;
     the poses of ``sites`` (X_E, X_T, X_C) from site_xpos (nsite, 3) / site_xmat (nsite, 9);
     J_E and J_C, the arm columns v0..v0+7 of the (6, nv) site Jacobians [linear; angular];
     v_C = J_C q̇, the twist of X_C (6,) [m/s; rad/s].
@@ -114,14 +122,20 @@ def gather_state(
     ft_T: the F/T reading, from MuJoCo's force and torque sensors at ``sensordata[ft_f:+3]``
     and ``[ft_t:+3]``, negated (MuJoCo gives the sensor's wrench on the tool, the sensor reads
     the tool's on it), then with ``ft_on`` :func:`ft_sample` (+ bias + noise, clipped to the
-    range); without, the wrench as it is. Returns the sample's saturation flag."""
+    range); without, the wrench as it is.
+
+    Returns flags: 1 the F/T sample is saturated, 2 an element of qpos or qvel (the whole
+    MjData's) is not finite (the physics diverged)."""
     for i in range(7):
         out[S_Q + i] = q[i]
         out[S_DQ + i] = dq[i]
         out[S_TAU_J + i] = tau_J[i] + noise[i] if noisy else tau_J[i]
         out[S_TAU_CMD + i] = tau_cmd[i]
         out[S_BIAS + i] = bias[i]
-        out[S_GRAV + i] = grav[i]
+        v = v0 + i
+        out[S_GRAV + i] = -mass * (
+            jac_com[0, v] * gravity[0] + jac_com[1, v] * gravity[1] + jac_com[2, v] * gravity[2]
+        )
         for j in range(7):
             out[S_M + 7 * i + j] = M[i, j] - armature[i] if i == j else M[i, j]
     o = S_X_E  # X_E, X_T, X_C follow one another
@@ -145,38 +159,10 @@ def gather_state(
     for i in range(3):  # element before it writes it)
         y[i] = -sensordata[ft_f + i]
         y[3 + i] = -sensordata[ft_t + i]
-    if not ft_on:
-        return False
-    return ft_sample(y, ft_bias, ft_noise, ft_range, y)
-
-
-@_jit
-def hold_still(
-    qvel: np.ndarray, cvel: np.ndarray, saved_qvel: np.ndarray, saved_cvel: np.ndarray
-) -> None:
-    """saved ← (q̇ (nv,), cvel (nbody, 6)), then both ← 0: MjData at rest for one ``mj_rne``
-    call, whose bias is then g(q) alone. MuJoCo's RNE reads the bodies' spatial velocities
-    cvel as well as q̇ (the gyroscopic cvel × I cvel), so zeroing q̇ alone is not enough.
-    :func:`move_again` puts both back."""
-    for i in range(qvel.shape[0]):
-        saved_qvel[i] = qvel[i]
-        qvel[i] = 0.0
-    for b in range(cvel.shape[0]):
-        for j in range(6):
-            saved_cvel[b, j] = cvel[b, j]
-            cvel[b, j] = 0.0
-
-
-@_jit
-def move_again(
-    qvel: np.ndarray, cvel: np.ndarray, saved_qvel: np.ndarray, saved_cvel: np.ndarray
-) -> None:
-    """(q̇, cvel) ← saved: undoes :func:`hold_still`."""
-    for i in range(qvel.shape[0]):
-        qvel[i] = saved_qvel[i]
-    for b in range(cvel.shape[0]):
-        for j in range(6):
-            cvel[b, j] = saved_cvel[b, j]
+    flags = 0 if all_finite(qpos, qvel) else 2
+    if ft_on and ft_sample(y, ft_bias, ft_noise, ft_range, y):
+        flags |= 1
+    return flags
 
 
 @_jit

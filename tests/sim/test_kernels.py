@@ -328,7 +328,7 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     assert new == {}, new
     # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
     # helpers called only from other kernels, e.g. the controller's parts from controller_step)
-    for name in ("cell.gather_state", "cell.hold_still", "cell.geom_pair_contacts",
+    for name in ("cell.gather_state", "cell.joint_drive", "cell.geom_pair_contacts",
                  "control.controller_step", "safety.arm_guard"):  # fmt: skip
         assert warm[f"sim.kernels.{name}"], name
-    assert sum(1 for s in warm.values() if s) >= 15
+    assert sum(1 for s in warm.values() if s) >= 13
