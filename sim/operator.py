@@ -226,6 +226,10 @@ class Operator:
 
     # ------------------------------------------------------------------ per tick
     def update(self, t: float, dt: float) -> None:
+        if not self.queue and not self.pushes:  # nothing to do (most ticks): the hand goes home
+            self.hand_target = HAND_HOME
+            self._move_hand(dt)
+            return
         act = self.queue[0] if self.queue else None
         done = False
         if isinstance(act, PlaceScrew):

@@ -19,7 +19,7 @@ passive damping − rotor inertia · q̈), as on the Panda, whose sensors sit af
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, cast
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -267,9 +267,9 @@ class World:
             z = self.tau_rng.standard_normal((self.NOISE_BLOCK, N_ARM))
             self._noise_block = z * self.config.torque_sensor_noise_nm
             self._noise_k = 0
-        row = self._noise_block[self._noise_k]
+        row: NDArray[np.float64] = self._noise_block[self._noise_k]
         self._noise_k += 1
-        return cast("NDArray[np.float64]", row)
+        return row
 
     def _measure(self, s: np.ndarray) -> bool:
         """Fill ``s`` (STATE_SIZE,) with this tick's measurement at the S_* offsets
