@@ -32,6 +32,7 @@ import numpy as np
 
 from sim.config import load_config
 from sim.fsm import FsmState, Phase
+from sim.kernels.cell import geom_pair_contacts
 from sim.scenarios.signals import FT_FILTER_HZ, FT_FILTER_NAME, lowpass_alpha
 from sim.twin import Twin
 
@@ -83,7 +84,14 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
     d = w.data
     tip = d.site_xpos[w.site_C]  # a view: the bit tip as MuJoCo moves it
     hole0 = w.hole_frame(HOLES[0])  # the plate does not move
+    p0, z0 = hole0.p, hole0.R[:, 2].copy()
     hole_of = {f"screw-{h}": h for h in HOLES}
+    # each screw's axis z of X_S: its joints slide along and turn about it, so it keeps the
+    # plate's orientation (taken once, at the first tick it is needed)
+    axis: dict[int, np.ndarray] = {}
+    z_none = np.array([0, 0, 1.0])
+    everything = np.ones(m.ngeom, dtype=bool)
+    no_idx = np.zeros(0, dtype=np.int64)  # geom_pair_contacts: count only
 
     op.place_screw(HOLES[0])
     n_max = int(TIME_LIMIT_S / dt)
@@ -96,7 +104,9 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
         # S2 force curve of the current screw
         out = tw.last_output
         if out is not None and fo.state is FsmState.S2 and fo.phase is Phase.DRIVING:
-            z = w.screw_frame(cur).R[:, 2] if cur is not None else np.array([0, 0, 1.0])
+            if cur is not None and cur not in axis:
+                axis[cur] = w.screw_frame(cur).R[:, 2].copy()
+            z = axis[cur] if cur is not None else z_none
             f_raw = float(out.F_ext_T[:3] @ z)
             f_filt += alpha * (f_raw - f_filt)
             if cur is not None:
@@ -105,12 +115,10 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
                     raw_peak[cur], raw_peak_i[cur] = f_raw, len(curves[cur]) - 1
         # clearance of the bit tip above the plate outside S2 (no collision on the way)
         if fo.state is not FsmState.S2:
-            min_clear = min(min_clear, float((tip - hole0.p) @ hole0.R[:, 2]))
-        n_con = d.ncon
-        if n_con:  # contacts of anything with the table or plate (robot, drill)
-            con = d.contact
-            g1, g2 = con.geom1[:n_con], con.geom2[:n_con]
-            collisions += int(np.count_nonzero(env_geom[g1] | env_geom[g2]))
+            min_clear = min(min_clear, float((tip - p0) @ z0))
+        if d.ncon:  # contacts of anything with the table or plate (robot, drill)
+            con = d.contact  # (geom1, geom2: MuJoCo's binding sizes them by ncon)
+            collisions += geom_pair_contacts(con.geom1, con.geom2, env_geom, everything, no_idx)
         if tw.fault:
             failure = f"reflex: {tw.fault.cause}: {tw.fault.message}"
             break
