@@ -277,25 +277,58 @@ def thread_friction(
 
 
 @_jit
-def bit_screw_contacts(
-    geom1: np.ndarray, geom2: np.ndarray, bit: int, screw_of_geom: np.ndarray, idx: np.ndarray
+def bit_screw_wrenches(
+    geom1: np.ndarray,
+    geom2: np.ndarray,
+    efc_address: np.ndarray,
+    dim: np.ndarray,
+    efc_force: np.ndarray,
+    frame: np.ndarray,
+    pos: np.ndarray,
+    site_xpos: np.ndarray,
+    bit: int,
+    screw_of_geom: np.ndarray,
+    head_sites: np.ndarray,
+    f6: np.ndarray,
+    wrench: np.ndarray,
+    in_contact: np.ndarray,
+    touched: np.ndarray,
 ) -> int:
-    """The contacts between the bit's geom and a screw's: idx[j] = [contact index, screw index,
-    1 if the screw is geom1 else 0] for j < the returned count (at most len(idx))."""
+    """Every contact between the bit's geom and a screw's (``screw_of_geom``: geom → screw
+    index, −1 none), in contact order: its force in the contact frame as ``mj_contactForce``
+    gives it for an elliptic cone (f6[:dim] ← efc_force[efc_address :][:dim], 0 for a contact
+    without a constraint row, efc_address < 0), added to the screw's row of ``wrench``
+    (nscrew, 6) by :func:`add_contact_wrench` about its head site; ``in_contact[k]`` set where
+    the normal force is > 0. Contact fields (geom1 … pos) as MjData's contact list holds them
+    (ncon,), frame (ncon, 9). touched[:n] ← the screws met, in the order first met; returns n.
+    Rows and flags of other screws are left as they are (the caller clears the last ones)."""
     n = 0
     for i in range(geom1.shape[0]):
-        if n >= idx.shape[0]:
-            break
         if geom1[i] == bit:
-            other, screw_first = geom2[i], 0
+            other, screw_first = geom2[i], False
         elif geom2[i] == bit:
-            other, screw_first = geom1[i], 1
+            other, screw_first = geom1[i], True
         else:
             continue
         k = screw_of_geom[other]
-        if k >= 0:
-            idx[n, 0], idx[n, 1], idx[n, 2] = i, k, screw_first
+        if k < 0:
+            continue
+        for j in range(6):
+            f6[j] = 0.0
+        a = efc_address[i]
+        if a >= 0:
+            for j in range(dim[i]):
+                f6[j] = efc_force[a + j]
+        add_contact_wrench(f6, frame[i], pos[i], site_xpos[head_sites[k]], screw_first, wrench[k])
+        seen = False
+        for j in range(n):
+            if touched[j] == k:
+                seen = True
+        if not seen:
+            touched[n] = k
             n += 1
+        if f6[0] > 0.0:
+            in_contact[k] = True
     return n
 
 

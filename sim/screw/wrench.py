@@ -1,7 +1,8 @@
 """What the bit does to each screw, measured from this step's MuJoCo constraint forces.
 
-- The net signed contact wrench of the bit on each screw (``mj_contactForce``, world axes,
-  torque about the head site [N, N m]) and its axial component [N] along the insertion axis
+- The net signed contact wrench of the bit on each screw (the contact forces as
+  ``mj_contactForce`` gives them, read from ``efc_force``; world axes, torque about the head
+  site [N, N m]) and its axial component [N] along the insertion axis
   (−z of X_S): the one force thread friction, engagement, cam-out and the figures use.
 - The torque each hex lock transmits [N m] (+ = tightening) and the clamp force of the seat
   limit [N], from the equality and joint-limit rows.
@@ -17,7 +18,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sim.kernels.cell import add_contact_wrench, bit_screw_contacts, screw_constraint_rows
+from sim.kernels.cell import bit_screw_wrenches, screw_constraint_rows
 from sim.screw.state import ScrewSlot
 
 _EQ = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
@@ -71,7 +72,17 @@ class BitScrewWrench:
         self.clamp = np.zeros(ns)
         self._nonzero = np.zeros(ns, dtype=np.int64)
         self._rows: list[int] = []  # screws whose slot holds a non-zero torque or clamp
-        self._contact_idx = np.zeros((64, 3), dtype=np.int64)  # bit-screw contacts of a step
+        if model.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:  # (models/cell.xml sets it)
+            raise ValueError("the bit-screw wrench reads contact forces of an elliptic cone")
+        # the slots' wrenches as rows of one array (the kernel writes them), their head sites,
+        # in-contact flags and the screws touched at a step
+        self._wrench = np.zeros((ns, 6))
+        for k, sl in enumerate(screws):
+            self._wrench[k] = sl.wrench
+            sl.wrench = self._wrench[k]
+        self._head_sites = np.array([sl.head_site for sl in screws], dtype=np.int64)
+        self._in_contact = np.zeros(ns, dtype=np.bool_)
+        self._touched_buf = np.zeros(ns, dtype=np.int64)
         self._f6 = np.zeros(6)
         self._work_nv: np.ndarray | None = None
         self.housing_torque = np.zeros(3)  # the hex locks' reaction put back (sim.screw.drive)
@@ -134,47 +145,39 @@ class BitScrewWrench:
     def contact_wrenches(self, data: mujoco.MjData) -> None:
         """Net signed wrench of the bit on each screw, from MuJoCo's contact forces.
 
-        For every contact between ``bit_tip`` and a screw geom, ``mj_contactForce`` gives the
-        force in the contact frame (rows of ``contact.frame``: normal from geom1 to geom2, then
-        two tangents, world axes); it is the force geom1 exerts on geom2, so it is rotated to
+        For every contact between ``bit_tip`` and a screw geom, the force in the contact frame
+        as ``mj_contactForce`` gives it (this step's ``efc_force`` rows, an elliptic cone; rows
+        of ``contact.frame``: normal from geom1 to geom2, then two tangents, world axes); it is
+        the force geom1 exerts on geom2, so it is rotated to
         world and taken with + when the screw is geom2, − when it is geom1, then summed. The
         result is the net force [N] and torque about the head site [N m] on the screw, in world
         (``ScrewSlot.wrench``), and the axial force [N] = net force along the screw's insertion
         axis (−z of X_S, into the hole): signed, > 0 pushing the screw in, < 0 pulling it out.
         Rim contacts that push sideways or upward cancel instead of adding (the axial force is
         *not* a sum of magnitudes). The axial force is set as each placed screw's slot
-        ``axial`` and in :attr:`axial` (0 where the bit does not touch). The bit-screw contacts
-        are found with one vectorised pass; the screws the bit touched at the last call are the
-        only others written (back to 0).
+        ``axial`` and in :attr:`axial` (0 where the bit does not touch). One compiled pass over
+        the contacts (:func:`sim.kernels.cell.bit_screw_wrenches`); the screws the bit touched at
+        the last call are the only others written (back to 0).
         """
-        f6 = self._f6
         screws, axial = self.screws, self.axial
         for k in self._touched:
             sl = screws[k]
             sl.wrench[:] = 0.0
             sl.in_contact = False
+            self._in_contact[k] = False
             sl.axial = axial[k] = 0.0
         touched: list[int] = []
-        n = data.ncon
-        if n:
-            con = data.contact
-            g1, g2 = con.geom1, con.geom2  # (ncon,): MuJoCo's binding sizes them by ncon
-            idx = self._contact_idx
-            found = bit_screw_contacts(g1, g2, self.bit_geom, self._screw_of_geom, idx)
-            while found == len(idx):  # full: there may be more (never seen; grow and rescan)
-                self._contact_idx = idx = np.zeros((2 * len(idx), 3), dtype=np.int64)
-                found = bit_screw_contacts(g1, g2, self.bit_geom, self._screw_of_geom, idx)
-            if found:
-                frames, pos, xpos = con.frame, con.pos, data.site_xpos
-                for i, k, screw_first in idx[:found].tolist():
-                    mujoco.mj_contactForce(self.m, data, i, f6)
-                    sl = screws[k]
-                    add_contact_wrench(f6, frames[i], pos[i], xpos[sl.head_site],
-                                       bool(screw_first), sl.wrench)  # fmt: skip
-                    if k not in touched:
-                        touched.append(k)
-                    if f6[0] > 0.0:
-                        sl.in_contact = True
+        if data.ncon:
+            con = data.contact  # its fields (ncon,): MuJoCo's binding sizes them by ncon
+            n = bit_screw_wrenches(
+                con.geom1, con.geom2, con.efc_address, con.dim, data.efc_force, con.frame,
+                con.pos, data.site_xpos, self.bit_geom, self._screw_of_geom, self._head_sites,
+                self._f6, self._wrench, self._in_contact, self._touched_buf,
+            )  # fmt: skip
+            if n:
+                touched = self._touched_buf[:n].tolist()
+                for k in touched:
+                    screws[k].in_contact = bool(self._in_contact[k])
         self._touched = touched
         for k in touched:
             sl = screws[k]

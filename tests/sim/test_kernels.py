@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from sim.kernels.cell import (
     add_contact_wrench,
-    bit_screw_contacts,
+    bit_screw_wrenches,
     ft_sample,
     geom_pair_contacts,
     heads_along,
@@ -154,18 +154,37 @@ def test_heads_along_is_the_height_over_each_head() -> None:
         assert along[j] == pytest.approx(float((tip - xpos[h]) @ z), abs=1e-14)
 
 
-def test_bit_screw_contacts_finds_both_orders_and_stops_when_full() -> None:
+def test_bit_screw_wrenches_reads_the_rows_in_both_orders() -> None:
+    """The bit (geom 7) on screw 0 (geom 11) and screw 1 (geom 12): each contact's force comes
+    from its efc_force rows (as many as its dim; none without a row), signed by which geom is
+    the screw, summed per screw with its moment about the head; the screws come out in the
+    order first met, only those; the other contacts are skipped."""
     bit = 7
     screw_of_geom = np.full(20, -1, dtype=np.int64)
     screw_of_geom[[11, 12]] = [0, 1]
     g1 = np.array([bit, 3, 12, bit, 5], dtype=np.int32)
-    g2 = np.array([11, bit, bit, 4, 6], dtype=np.int32)
-    idx = np.zeros((8, 3), dtype=np.int64)
-    n = bit_screw_contacts(g1, g2, bit, screw_of_geom, idx)
-    assert n == 2
-    assert idx[:n].tolist() == [[0, 0, 0], [2, 1, 1]]  # contact 2: the screw is geom1
-    small = np.zeros((1, 3), dtype=np.int64)
-    assert bit_screw_contacts(g1, g2, bit, screw_of_geom, small) == 1  # full: the caller grows
+    g2 = np.array([11, bit, bit, 11, 6], dtype=np.int32)
+    efc_address = np.array([0, 3, 4, -1, 5], dtype=np.int32)
+    dim = np.array([3, 1, 1, 3, 1], dtype=np.int32)
+    efc_force = np.array([2.0, 0.5, -1.0, 99.0, 4.0, 99.0])
+    frame = np.tile(np.eye(3).ravel(), (5, 1))  # rows: normal, tangents = world axes
+    pos = np.array([[0.0, 0.0, 0.01], [9, 9, 9], [0.002, 0.0, 0.0], [9, 9, 9], [9, 9, 9]])
+    site_xpos = np.zeros((3, 3))
+    head_sites = np.array([1, 2], dtype=np.int64)
+    wrench = np.zeros((3, 6))  # a third screw, never touched
+    in_contact = np.zeros(3, dtype=np.bool_)
+    touched = np.full(3, -1, dtype=np.int64)
+    n = bit_screw_wrenches(
+        g1, g2, efc_address, dim, efc_force, frame, pos, site_xpos, bit, screw_of_geom,
+        head_sites, np.zeros(6), wrench, in_contact, touched,
+    )  # fmt: skip
+    assert n == 2 and touched[:2].tolist() == [0, 1]
+    # screw 0: (2, 0.5, -1) at 1 cm above its head (the row-less contact adds nothing)
+    np.testing.assert_allclose(wrench[0], [2.0, 0.5, -1.0, -0.005, 0.02, 0.0], atol=1e-15)
+    # screw 1 is geom1: the force the bit exerts on it is the opposite of the row's
+    np.testing.assert_allclose(wrench[1], [-4.0, 0.0, 0.0, 0.0, 0.0, 0.0], atol=1e-15)
+    assert in_contact[:2].tolist() == [True, True] and not in_contact[2]
+    assert (wrench[2] == 0.0).all()
 
 
 def test_geom_pair_contacts_is_the_masked_search_and_counts_past_a_full_buffer() -> None:
@@ -331,4 +350,4 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     for name in ("cell.gather_state", "cell.joint_drive", "cell.geom_pair_contacts",
                  "control.controller_step", "safety.arm_guard"):  # fmt: skip
         assert warm[f"sim.kernels.{name}"], name
-    assert sum(1 for s in warm.values() if s) >= 13
+    assert sum(1 for s in warm.values() if s) >= 12
