@@ -73,7 +73,7 @@ def headless(ticks: int = 5000, rounds: int = 10) -> dict[str, float]:
 STAGES = {
     "world_measure": ("sim/world.py", "tick_state"),
     "controller": ("sim/control/controller.py", "update"),
-    "reflexes": ("sim/safety.py", "check"),
+    "reflexes": ("sim/safety.py", "guard"),
     "operator_vision_fsm": ("sim/twin_core.py", "_sense_and_decide"),
     "world_step": ("sim/world.py", "step"),
 }

@@ -9,13 +9,16 @@ FSM and the operator active). Stages:
   sensors) and the physics step (``World.step`` without the screw model);
 * ``screw``: the drill, bit and screw model (``ScrewDrive.apply`` / ``measure``);
 * ``estimator``: the estimators' caches refreshed every few ticks (the wrench map, the tool's
-  reference points) and the tool's gravity term;
+  reference points) and the tool's static gravity term (with ``tool_inertial``, the twin's
+  default, that term is computed inside the controller's compiled call);
 * ``controller``: one compiled call a tick (``sim.kernels.control.controller_step``: the
-  momentum observer, F_ext^E, F_ext^T, F_H, the adaptive law of Eqs. 5-9, the impedance of
-  Eq. 4), the impedance's cached Λ, D_d, N and the glue around it;
+  tool's inertial gravity term, the momentum observer, F_ext^E, F_ext^T, F_H, the adaptive law
+  of Eqs. 5-9 with its guiding scale, the impedance of Eq. 4), the impedance's cached Λ, D_d,
+  N and the glue around it;
 * ``planner``: sampling the active trajectory; ``fsm``: seat/outcome bookkeeping, FSM events;
 * ``operator``: the simulated human; ``vision``: :class:`sim.perception.Perception` (off here,
-  as in the headless figure); ``reflexes``: the safety checks, cell contacts, soft limits;
+  as in the headless figure); ``reflexes``: the cell contacts and ``ReflexMonitor.guard``
+  (soft joint limits, torque clip, the reflex checks: one compiled call);
 * ``rest``: what is left of the tick (the twin's own glue between the stages).
 
 Stage figures: each stage's least over 50 short windows (wall clock: a window that a preemption
