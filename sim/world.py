@@ -161,7 +161,9 @@ class World:
         self._jac_com = np.zeros((3, m.nv))
         self._link0 = link0
         self._robot_mass = float(m.body_subtreemass[link0])
-        self._gravity = m.opt.gravity  # (3,) [m/s²], MjModel's own array
+        # (3,) [m/s²]: MjModel's own array, or zeros where the model disables gravity
+        no_g = m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY
+        self._gravity = np.zeros(3) if no_g else m.opt.gravity
         self.finite = True  # of the latest measurement (robot_state, tick_state): qpos, qvel
         self.human: dict[TouchPoint, HumanWrench] = {}
         self._dirty_applied = True

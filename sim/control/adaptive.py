@@ -34,8 +34,10 @@ PAPER_NOTES: K_f1 acts as a damping read per control tick and K_f2 as a stiffnes
   Anti-windup (:meth:`AdaptiveLaw.hold_human`): when the robot cannot follow the command (a
   singularity, a joint limit, an obstacle) and the tracking error x_c − x exceeds
   ``guide_lag_max`` / ``guide_lag_rot_max``, the integral stops growing in the direction of that
-  error: the human pulls the robot, not an ever further command. ``guide_scale`` (set by the
-  twin from the joint speeds) scales the integral down near a singularity.
+  error: the human pulls the robot, not an ever further command. The controller's tick scales
+  the integral down near a singularity, by ``guide_scale`` (1 unless a caller sets it) times
+  sim.safety.guide_scale of the joint speeds against ``ContactAdaptiveController.guide_dq_max``
+  (the twin sets its reflexes' limits there).
 
 Tool term, Eq. (8), driven by F_ext^T (force ON the tool, so the screw pushing the bit back
 moves the command back), with K_f3 = kf3_scale·K_f and K_f4 = kf4_scale·K_f (the paper: both 1):
@@ -162,8 +164,8 @@ class AdaptiveLaw:
         self._cap_f = cfg.guide_speed_max * dt * cfg.K_f1_trans  # force at the speed cap
         self._cap_m = cfg.guide_rate_max * dt * cfg.K_f1_rot
         self._lag_lin, self._lag_rot = cfg.guide_lag_max, cfg.guide_lag_rot_max
-        #: factor on the integrated human term, set by the caller each tick (1: unrestricted;
-        #: the twin lowers it as the joints near their speed limits, sim.safety.guide_scale)
+        #: factor on the integrated human term (1: unrestricted); the controller's compiled
+        #: tick multiplies it by the joint-speed scale (sim.safety.guide_scale)
         self.guide_scale = 1.0
         self._human = cfg.human_enabled
         self._tool = cfg.tool_enabled

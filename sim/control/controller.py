@@ -295,7 +295,8 @@ class ContactAdaptiveController:
             law._zero66 if kf_B is None else kf_B, kf_B is not None, law.guide_scale, x_p.p,
             x_p.R, self._zero6 if v_p is None else v_p, imp._dtau, o,
         )  # fmt: skip
-        tool._started = True  # (only the inertial path reads it)
+        if inertial:
+            tool._started = True  # the inertial term has a last tick now
         x_d, x_q = o[OUT_X_D:OUT_X_Q], o[OUT_X_Q:OUT_E]
         if adaptive:
             law._x_d, law._x_q = x_d, x_q

@@ -103,6 +103,10 @@ def test_net_axial_force_matches_the_joint_reaction_static_and_running() -> None
             multi += 1
     assert multi > 0  # the check ran with rim contacts too
     assert rig.state.axial_force_n == pytest.approx(30.0, rel=0.1)
+    # the compiled pass writes the wrench rows the slots read (their arrays are those rows)
+    bsw = rig.drive.wrench
+    assert all(sl.wrench.base is bsw._wrench for sl in rig.drive.screws)
+    assert np.abs(rig.drive.screws[0].wrench).max() > 1.0  # (the bit pushes: non-zero)
 
 
 def test_net_axial_is_not_a_sum_of_magnitudes() -> None:

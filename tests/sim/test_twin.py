@@ -72,14 +72,20 @@ def test_a_second_screw_in_the_same_hole_is_a_conflict(twin: Twin) -> None:
     assert isinstance(exc.value, ConflictError)
 
 
-def test_divergence_stops_the_robot_safely_and_is_reported(twin: Twin) -> None:
+@pytest.mark.parametrize("where", ["arm", "drill"])
+def test_divergence_stops_the_robot_safely_and_is_reported(twin: Twin, where: str) -> None:
+    """NaN in the arm's velocities, or in a dof the arm's reflexes do not read (the drill's
+    rotor): the whole state is checked, the physics is reported as diverged."""
     twin.advance(150)
     q_before = twin.world.robot_state().q.copy()
-    twin.world.data.qvel[twin.world.vs] = np.nan  # the physics blows up
+    w = twin.world
+    dofs = w.vs if where == "arm" else w.drive.motor.rotor_v
+    w.data.qvel[dofs] = np.nan  # the physics blows up
     twin.advance(200)
     snap = twin.snapshot()
     assert snap.fault is not None and snap.fault.cause == "non_finite"
-    assert "non-finite" in snap.fault.message and snap.fsm.state == "FAULT"
+    assert snap.fault.message == "physics diverged (non-finite state)"
+    assert snap.fsm.state == "FAULT"
     assert [e.kind for e in snap.events].count("fault") == 1  # recorded once, not per tick
     assert twin.world.is_finite()
     assert not snap.drill.on
