@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.control.state import Pose
-from sim.kernels.control import lowpass, observer_step
+from sim.kernels.control import damped_wrench_map, lowpass, observer_step
 
 Vec = NDArray[np.float64]
 
@@ -166,13 +166,11 @@ class WrenchMap:
         Klein 1988): P = U diag(σ / (σ² + λ²)) Vᵀ from J = U Σ Vᵀ, with λ² = (1 − (σ_min/ε)²)
         λ_max² when σ_min < ε (ε = ``sv_threshold``), else 0. A wrench along a direction the
         joints cannot resolve is estimated small instead of blown up by 1/σ_min."""
-        U, sv, Vt = np.linalg.svd(J, full_matrices=False)
-        self.sigma_min = float(sv[-1])
-        eps, lam_max = self.sv_threshold, self.damping_max
-        lam2 = (1.0 - (sv[-1] / eps) ** 2) * lam_max**2 if sv[-1] < eps else 0.0
-        gain = sv / (sv * sv + lam2 + self.reg)
-        P = (U * gain) @ Vt
-        np.multiply(P, self.scale, out=self.P)  # in place: the controller's workspace slot
+        self.sigma_min = float(
+            damped_wrench_map(
+                J, self.reg, self.sv_threshold, self.damping_max, self.scale, self.P
+            )  # in place: the controller's workspace slot
+        )
 
     def reset(self, J: Vec) -> None:
         self.refresh(J)

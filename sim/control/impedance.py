@@ -36,10 +36,9 @@ from typing import cast
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from scipy.linalg import lapack
 
 from sim.control.state import RobotState
-from sim.kernels.control import impedance_torque
+from sim.kernels.control import impedance_refresh, impedance_torque
 
 Vec = NDArray[np.float64]
 
@@ -109,18 +108,6 @@ def damping_factorisation(Lam: Vec, k_diag: Vec, zeta: float) -> Vec:
     return cast("NDArray[np.float64]", zeta * (S * sk[None, :] + sk[:, None] * S))
 
 
-def _inv_and_sqrt_from_inverse(Li: Vec, reg: float) -> tuple[Vec, Vec]:
-    """Λ = Li⁻¹ and Λ^½ from one symmetric eigendecomposition of Li = J M⁻¹ Jᵀ.
-
-    Eigenvalues of Li below ``reg`` are raised to it (Λ stays bounded near singularities).
-    """
-    w, V, info = lapack.dsyevd(Li)
-    if info != 0:  # pragma: no cover - LAPACK failure on a non-finite input
-        w, V = np.linalg.eigh(Li)
-    w = np.maximum(w, reg)
-    return (V / w) @ V.T, (V / np.sqrt(w)) @ V.T
-
-
 # --------------------------------------------------------------------------------------------
 # controller
 # --------------------------------------------------------------------------------------------
@@ -140,7 +127,6 @@ class CartesianImpedance:
         self._tau_max = np.array(cfg.tau_max)
         self._dtau = cfg.dtau_max * dt
         self._q_ns = np.zeros(n) if cfg.q_ns is None else np.array(cfg.q_ns)
-        self._I = np.eye(n)
         # cached dynamics (refreshed every N ticks)
         self.Lambda = np.eye(6)
         self.D = np.eye(6)
@@ -184,21 +170,13 @@ class CartesianImpedance:
         self._q_ns[:] = q_ns
 
     def refresh(self, M: Vec, J: Vec) -> None:
-        """Recompute Λ, D_d (factorisation design) and the dynamically consistent projector N."""
+        """Recompute Λ, D_d (factorisation design) and the dynamically consistent projector N,
+        in place (one compiled call, :func:`sim.kernels.control.impedance_refresh`)."""
         cfg = self.config
-        _, X, info = lapack.dposv(M, J.T)  # X = M⁻¹ J_Cᵀ (7, 6)
-        if info != 0:
-            X = np.linalg.solve(M, J.T)
-        Li = _dot(J, X)  # symmetric; dsyevd reads one triangle
-        self.Lambda, S = Lam, S = _inv_and_sqrt_from_inverse(Li, cfg.lambda_reg)
-        T = S * self._zsk  # ζ Λ^½ K^½ ;  D = T + Tᵀ = ζ (Λ^½ K^½ + K^½ Λ^½)
-        self.D = D = T + T.T
-        np.negative(D, out=self._KDn[:, 6:])
-        JbarT = _dot(Lam, X.T)  # J̄ᵀ = Λ J M⁻¹  (6, 7)
-        self.N = N = self._I - _dot(J.T, JbarT)
-        n = N_JOINTS
-        np.multiply(N.T, cfg.K_ns, out=self._B[6 : 6 + n])
-        np.multiply(N.T, -cfg.D_ns, out=self._B[6 + n :])
+        impedance_refresh(
+            M, J, cfg.lambda_reg, self._zsk, float(cfg.K_ns), float(cfg.D_ns), self.Lambda,
+            self.D, self.N, self._KDn, self._B,
+        )  # fmt: skip
 
     # ---- per tick --------------------------------------------------------------------------
     def refresh_if_due(self, M: Vec, J: Vec) -> None:

@@ -549,6 +549,86 @@ def guide_scale(dq: np.ndarray, dq_max: np.ndarray, start: float, stop: float) -
     return max(0.0, (stop - r) / (stop - start))
 
 
+@_jit
+def damped_wrench_map(
+    J: np.ndarray,
+    reg: float,
+    eps: float,
+    lam_max: float,
+    scale: np.ndarray,
+    P: np.ndarray,
+) -> float:
+    """WrenchMap.refresh: P (6, 7) ← U diag(σ / (σ² + λ² + reg)) Vᵀ diag(scale) from the thin
+    SVD J (6, 7) = U Σ Vᵀ, λ² = (1 − (σ_min/eps)²) lam_max² when σ_min < eps, else 0 (the
+    damped least-squares inverse of Jᵀ, Maciejewski & Klein 1988). Returns σ_min."""
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    m = sv.shape[0]
+    s_min = sv[m - 1]
+    lam2 = (1.0 - (s_min / eps) ** 2) * lam_max * lam_max if s_min < eps else 0.0
+    for r in range(P.shape[0]):
+        for c in range(P.shape[1]):
+            acc = 0.0
+            for i in range(m):
+                acc += U[r, i] * (sv[i] / (sv[i] * sv[i] + lam2 + reg)) * Vt[i, c]
+            P[r, c] = acc * scale[c]
+    return float(s_min)
+
+
+@_jit
+def impedance_refresh(
+    M: np.ndarray,
+    J: np.ndarray,
+    reg: float,
+    zsk: np.ndarray,
+    K_ns: float,
+    D_ns: float,
+    Lam: np.ndarray,
+    D: np.ndarray,
+    N: np.ndarray,
+    KDn: np.ndarray,
+    B: np.ndarray,
+) -> None:
+    """CartesianImpedance.refresh, from M (7, 7) and J = J_C (6, 7): X = M⁻¹ Jᵀ; the task-space
+    inertia Λ = (J X)⁻¹ and Λ^½ from one symmetric eigendecomposition of J X (eigenvalues
+    below ``reg`` raised to it, so Λ stays bounded near singularities); D_d = T + Tᵀ with
+    T = Λ^½ diag(zsk), zsk = ζ K^½ (the damping factorisation); the dynamically consistent
+    nullspace projector N = I − Jᵀ Λ J M⁻¹ (7, 7). Writes Λ, D, N, KDn[:, 6:] = −D_d and
+    B[6:13] = K_ns Nᵀ, B[13:20] = −D_ns Nᵀ in place."""
+    X = np.linalg.solve(M, np.ascontiguousarray(J.T))
+    Li = J @ X
+    w, V = np.linalg.eigh(0.5 * (Li + Li.T))
+    n6 = w.shape[0]
+    for i in range(n6):
+        w[i] = max(w[i], reg)
+    for r in range(n6):
+        for c in range(n6):
+            a = 0.0
+            b = 0.0
+            for i in range(n6):
+                p = V[r, i] * V[c, i]
+                a += p / w[i]
+                b += p / math.sqrt(w[i])
+            Lam[r, c] = a
+            D[r, c] = b  # Λ^½ for now
+    for r in range(n6):
+        for c in range(r, n6):
+            d = D[r, c] * zsk[c] + D[c, r] * zsk[r]  # T + Tᵀ, T = Λ^½ diag(zsk)
+            KDn[r, 6 + c] = KDn[c, 6 + r] = -d
+    for r in range(n6):
+        for c in range(n6):
+            D[r, c] = -KDn[r, 6 + c]
+    JbarT = Lam @ X.T
+    JtJb = J.T @ JbarT
+    n = N.shape[0]
+    for r in range(n):
+        for c in range(n):
+            N[r, c] = (1.0 if r == c else 0.0) - JtJb[r, c]
+    for r in range(n):
+        for c in range(n):
+            B[6 + r, c] = N[c, r] * K_ns
+            B[6 + n + r, c] = N[c, r] * -D_ns
+
+
 #: :func:`controller_step`'s output (one array a tick): where each ControlOutput field starts
 OUT_TAU, OUT_P_C, OUT_R_C, OUT_V_C, OUT_X_D, OUT_X_Q, OUT_E = 0, 7, 10, 19, 25, 31, 37
 OUT_F_E, OUT_F_T, OUT_F_H, OUT_SIZE = 43, 49, 55, 61
