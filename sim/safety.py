@@ -192,11 +192,10 @@ class ReflexMonitor:
         self.cfg = cfg
         self.dq_max = np.asarray(cfg.dq_max, float)
         self._G = np.zeros(G_SIZE)
-        G, off = self._G, G_OFFSETS
+        G, off, length = self._G, G_OFFSETS, dict(G_FIELDS)
 
         def slot(name: str) -> Vec:
-            n = dict(G_FIELDS)[name]
-            return G[off[name] : off[name] + n]
+            return G[off[name] : off[name] + length[name]]
 
         self.q_min, self.q_max, self.tau_max = slot("q_min"), slot("q_max"), slot("tau_max")
         self.q_min[:], self.q_max[:], self.tau_max[:] = q_min, q_max, tau_max

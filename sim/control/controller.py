@@ -30,11 +30,12 @@ ControlOutput (all in X_B): tau (7,) N·m; x_c Pose of X_C; v_c (6,) = ẋ_c; x_
 (use :func:`~sim.control.estimator.shift_wrench` for another point; the forces do not change).
 Every array in a ControlOutput is a fresh array, never touched again by the controller.
 
-Steps 1-5 run as one compiled call (``sim.kernels.control.controller_step``); the caches refreshed
-every few ticks (the wrench map, the tool's points, the impedance's Λ, D_d, N) and the tool's
-gravity term are computed before it, in Python. The parts' persistent arrays are views of one
-workspace that the call takes (:meth:`ContactAdaptiveController.workspace_bound`): the parts
-write them in place, never rebind them.
+Steps 1-5 run as one compiled call (``sim.kernels.control.controller_step``), the tool's
+inertial gravity term (``tool_inertial``) and the guiding scale (``guide_dq_max``) with them;
+the caches refreshed every few ticks (the wrench map, the tool's points, the impedance's Λ, D_d,
+N) and the tool's static gravity term are computed before it. The parts' persistent arrays are
+views of one workspace that the call takes (:meth:`ContactAdaptiveController.workspace_bound`):
+the parts write them in place, never rebind them.
 """
 
 from __future__ import annotations

@@ -600,6 +600,7 @@ def impedance_refresh(
     n6 = w.shape[0]
     for i in range(n6):
         w[i] = max(w[i], reg)
+    S = np.empty((n6, n6))  # Λ^½
     for r in range(n6):
         for c in range(n6):
             a = 0.0
@@ -609,14 +610,11 @@ def impedance_refresh(
                 a += p / w[i]
                 b += p / math.sqrt(w[i])
             Lam[r, c] = a
-            D[r, c] = b  # Λ^½ for now
-    for r in range(n6):
-        for c in range(r, n6):
-            d = D[r, c] * zsk[c] + D[c, r] * zsk[r]  # T + Tᵀ, T = Λ^½ diag(zsk)
-            KDn[r, 6 + c] = KDn[c, 6 + r] = -d
+            S[r, c] = b
     for r in range(n6):
         for c in range(n6):
-            D[r, c] = -KDn[r, 6 + c]
+            D[r, c] = S[r, c] * zsk[c] + S[c, r] * zsk[r]  # T + Tᵀ, T = Λ^½ diag(zsk)
+            KDn[r, 6 + c] = -D[r, c]
     JbarT = Lam @ X.T
     JtJb = J.T @ JbarT
     n = N.shape[0]

@@ -92,7 +92,7 @@ class ScrewDrive:
         self.hex = HexEngagement(model, drill)
         #: substeps of a fast bit impact (the stepping loops run them; see sim.screw.impact)
         self.impact = ImpactSubsteps(model, self.screws, bit_geom, self.tcp)
-        self._head_sites = np.array([s.head_site for s in self.screws], dtype=np.int64)
+        self._head_sites = self.wrench.head_sites
         self._along = np.zeros(n_screws)  # the bit tip above each head [m] (apply)
         self._along_min = 0.0  # and the lowest of them
         self._turn_v = np.array([s.turn_v for s in self.screws], dtype=np.int64)

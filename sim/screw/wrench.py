@@ -80,7 +80,8 @@ class BitScrewWrench:
         for k, sl in enumerate(screws):
             self._wrench[k] = sl.wrench
             sl.wrench = self._wrench[k]
-        self._head_sites = np.array([sl.head_site for sl in screws], dtype=np.int64)
+        #: each screw's head site id (nscrew,) int64 (sim.screw.drive's passes read it too)
+        self.head_sites = np.array([sl.head_site for sl in screws], dtype=np.int64)
         self._in_contact = np.zeros(ns, dtype=np.bool_)
         self._touched_buf = np.zeros(ns, dtype=np.int64)
         self._f6 = np.zeros(6)
@@ -171,7 +172,7 @@ class BitScrewWrench:
             con = data.contact  # its fields (ncon,): MuJoCo's binding sizes them by ncon
             n = bit_screw_wrenches(
                 con.geom1, con.geom2, con.efc_address, con.dim, data.efc_force, con.frame,
-                con.pos, data.site_xpos, self.bit_geom, self._screw_of_geom, self._head_sites,
+                con.pos, data.site_xpos, self.bit_geom, self._screw_of_geom, self.head_sites,
                 self._f6, self._wrench, self._in_contact, self._touched_buf,
             )  # fmt: skip
             if n:
