@@ -34,12 +34,12 @@ from collections import deque
 import mujoco
 import numpy as np
 
-from sim.kernels.cell import heads_along, thread_friction
+from sim.kernels.screw import EV_SIZE, screw_apply
 from sim.screw.clutch import TWO_PI, DrillMotor
 from sim.screw.config import DrillConfig, ScrewConfig
 from sim.screw.engagement import HexEngagement
 from sim.screw.impact import ImpactSubsteps
-from sim.screw.state import CamOut, DrillState, ScrewSlot, ScrewState
+from sim.screw.state import CamOut, DrillState, ScrewSlot, ScrewState, ScrewTable
 from sim.screw.wrench import BitScrewWrench
 
 
@@ -67,12 +67,16 @@ class ScrewDrive:
         self.tcp = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
         bit_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "bit_tip")
         J = mujoco.mjtObj.mjOBJ_JOINT
+        #: every screw's drive state, one row each (the slots view it, the kernels write it)
+        self.table = ScrewTable(n_screws)
         self.screws: list[ScrewSlot] = []
         for i in range(n_screws):
             dj = mujoco.mj_name2id(model, J, f"s{i}_depth")
             tj = mujoco.mj_name2id(model, J, f"s{i}_turn")
             self.screws.append(
                 ScrewSlot(
+                    table=self.table,
+                    k=i,
                     body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"s{i}_body"),
                     head_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"s{i}_head_site"),
                     geoms=tuple(
@@ -88,17 +92,22 @@ class ScrewDrive:
                     eq=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"s{i}_hex_lock"),
                 )
             )
-        self.wrench = BitScrewWrench(model, self.screws, bit_geom, spindle_body)
-        self.hex = HexEngagement(model, drill)
+        self.wrench = BitScrewWrench(model, self.screws, self.table, bit_geom, spindle_body)
+        self.hex = HexEngagement(model, drill, screw)
         #: substeps of a fast bit impact (the stepping loops run them; see sim.screw.impact)
-        self.impact = ImpactSubsteps(model, self.screws, bit_geom, self.tcp)
-        self._head_sites = self.wrench.head_sites
+        self.impact = ImpactSubsteps(model, self.screws, self.table, bit_geom, self.tcp)
         self._along = np.zeros(n_screws)  # the bit tip above each head [m] (apply)
         self._along_min = 0.0  # and the lowest of them
-        self._turn_v = np.array([s.turn_v for s in self.screws], dtype=np.int64)
+        ids = np.array(
+            [(s.turn_q, s.turn_v, s.tendon, s.eq) for s in self.screws], dtype=np.int64
+        ).reshape(n_screws, 4)
+        self._turn_q, self._turn_v, self._tendon, self._eq = (ids[:, i].copy() for i in range(4))
         self._visit = np.zeros(n_screws, dtype=np.int64)  # screws the hex lock looks at (apply)
-        self._frictionloss = model.dof_frictionloss  # a view, bound once (its buffer stays)
-        self._visited: list[int] = []  # and those of the last apply
+        self._events = np.zeros((n_screws, EV_SIZE))  # apply's engagements and losses
+        # model arrays the kernel writes or reads, as views bound once (their buffers stay)
+        self._frictionloss = model.dof_frictionloss
+        self._tendon_length0 = model.tendon_length0
+        self._eq_data = model.eq_data
         # MuJoCo regularises a joint equality with the *sum* of the two dofs' inverse weights
         # at qpos0, ignoring the polynomial coefficient; the light hinge (1/I = 1.7e7 for the
         # real 6e-8 kg m^2) would then make the thread as soft as a rubber band. Its true share
@@ -160,9 +169,9 @@ class ScrewDrive:
         data.qpos[s.turn_q] = depth / self.c
         data.qvel[s.depth_v] = 0.0
         data.qvel[s.turn_v] = 0.0
-        s.placed, s.engaged, s.slipped, s.torque, s.clamp = True, False, False, 0.0, 0.0
-        s.axial, s.lateral = 0.0, math.nan  # lateral: computed when asked, until the bit nears
-        self.wrench.set_flags(index, reset=True)
+        s.placed, s.engaged, s.slipped = True, False, False
+        s.lateral = math.nan  # computed when asked, until the bit nears
+        self.wrench.clear(index)
         data.eq_active[s.eq] = 0
         self.any_placed = True
         self._set_visible(index, True)
@@ -170,8 +179,7 @@ class ScrewDrive:
     def remove(self, data: mujoco.MjData, index: int) -> None:
         s = self.screws[index]
         s.placed = s.engaged = False
-        s.torque = s.clamp = s.axial = 0.0
-        self.wrench.set_flags(index, reset=True)
+        self.wrench.clear(index)
         data.eq_active[s.eq] = 0
         self.any_placed = any(x.placed for x in self.screws)
         if not self.any_placed:  # no screw left to hold a hex lock's reaction on the housing
@@ -206,58 +214,41 @@ class ScrewDrive:
     def apply(self, data: mujoco.MjData, qfrc: np.ndarray) -> None:
         """Set this tick's trigger, thread friction and bit engagement (after mj_step1).
 
-        The hex lock's reaction torque on the housing goes into ``data.xfrc_applied`` (so
-        MuJoCo's force/torque sensors see it); ``qfrc`` (the caller's generalized forces, zeroed
-        before the tick) gets nothing today. The caller zeroes both before the tick.
+        With a screw placed, one compiled call (:func:`sim.kernels.screw.screw_apply`): the bit
+        tip's height above each head; every placed screw's thread friction, which grows with
+        the load on the flanks (the bit's push during run-down, the clamp force of the seated
+        head + head friction once seated); the hex lock (sim.screw.engagement) of the screws
+        the bit is within 1 mm of engaging (the margin dwarfs any rounding) or that are
+        engaged. The hex lock's reaction torque on the housing goes into
+        ``data.xfrc_applied`` (so MuJoCo's force/torque sensors see it); ``qfrc`` (the caller's
+        generalized forces, zeroed before the tick) gets nothing today. The caller zeroes both
+        before the tick.
         """
         del qfrc
-        dc, sc = self.drill_cfg, self.cfg
         self.motor.apply(data)
         if not self.any_placed:
             return
-        tip = data.site_xpos[self.tcp]
-        # The bit far above a screw's head can engage nothing there: one vectorised pass over
-        # the screws finds them (along = (tip − head)·z_out) and sets every placed screw's
-        # thread friction, which grows with the load on the flanks: the bit's push during
-        # run-down, the clamp force of the seated head (+ head friction) once seated. Only the
-        # others are treated one by one. The 1 mm margin dwarfs any rounding difference
-        # between the two passes.
-        self._along_min = heads_along(tip, data.site_xpos, data.site_xmat, self._head_sites,
-                                      self._along)  # fmt: skip
-        w = self.wrench
-        n = thread_friction(
-            self._turn_v, w.placed, w.engaged, w.axial, w.clamp, self._along,
-            dc.insert_engage_m + 1e-3, sc.rundown_torque_nm, sc.rundown_load_m,
-            sc.seat_friction_m, self._frictionloss, self._visit,
+        t, mo = self.table, self.motor
+        self._along_min, n = screw_apply(
+            data.site_xpos, data.site_xmat, self.tcp, data.qpos, mo.rotor_q, mo.spindle_q,
+            self.wrench.head_sites, self._turn_q, self._turn_v, self._tendon, self._eq,
+            t.placed, t.engaged, t.slipped, t.slip_ref, t.torque, t.axial, t.clamp, t.lateral,
+            self._along, self._visit, self.hex.kernel_cfg, mo.on, self._frictionloss,
+            data.ten_length, self._tendon_length0, data.eq_active, self._eq_data,
+            data.xfrc_applied, self.housing_body, self.wrench.housing_torque, self._events,
         )  # fmt: skip
-        visit = self._visit[:n].tolist() if n else []
-        for k in self._visited:
-            if k not in visit:  # now far: read-out only, screw_state computes it when asked
-                self.screws[k].lateral = math.nan
-        self._visited = visit
-        any_engaged = False
-        if visit:  # the bit near a screw: its axis and angle for the hex lock
-            bit_axis = data.site_xmat[self.tcp].reshape(3, 3)[:, 2]
-            spindle = self.spindle_angle(data)
-        for k in visit:
-            s = self.screws[k]
-            self.hex.update(data, k, s, tip, bit_axis, spindle, self.on)
-            w.set_flags(k)
-            any_engaged |= s.engaged
-        if any_engaged:
-            data.xfrc_applied[self.housing_body, 3:] += self.wrench.housing_torque
+        if n:
+            self.hex.record(self._events, n, float(data.time))
 
     def substeps(self, data: mujoco.MjData) -> int:
         """Physics substeps for this tick (sim.screw.impact), after mj_step1; 1 unless the bit
         approaches a placed screw fast. Looks only at screws whose head the bit was within
         2 cm of at the last ``apply`` (one tick old: 5 mm at 5 m/s)."""
         imp = self.impact
-        if imp.stiff:
-            return imp.plan(data, np.flatnonzero(self._along <= 0.02))
-        if not self.any_placed or self._along_min > 0.02:
+        if not imp.stiff and (not self.any_placed or self._along_min > 0.02):
             imp.changed = False
             return 1
-        return imp.plan(data, np.flatnonzero(self._along <= 0.02))
+        return imp.plan(data, self._along, 0.02)
 
     def measure(self, data: mujoco.MjData) -> None:
         """Read the bit-screw contact forces; call right after mj_step2, while ``efc_force``
@@ -266,8 +257,7 @@ class ScrewDrive:
         nothing to read: the common tick between screws skips both passes."""
         if not self.any_placed and self.wrench.idle:
             return
-        self.wrench.contact_wrenches(data)
-        self.wrench.constraint_forces(data, self.any_placed)
+        self.wrench.measure(data, self.any_placed)
 
     def joint_reaction_axial(self, data: mujoco.MjData, index: int) -> float:
         """The bit's axial force on screw ``index`` [N] from the screw's joint equation (checks);

@@ -15,7 +15,8 @@ flanks parallel to the axis: torque does not push it out, it rounds the socket a
 ``strip_torque_nm`` ("strip"). Less than ``full_engage_m`` deep it bears on the chamfered ends and
 holds ``cam_base_nm + cam_gain_m * F_axial`` ("shallow"). Tilted beyond ``angle_tol_deg``
 ("tilt") or drawn out of the socket ("lifted") under torque with the drill on, it cams out too.
-It can re-engage only after 60 deg of relative rotation (hex symmetry).
+It can re-engage only after 60 deg of relative rotation (hex symmetry). The per-tick logic is
+compiled (:func:`sim.kernels.screw.hex_engagement`); this module configures and records it.
 
 Units SI: lengths [m], angles [rad] (tolerance in deg), torques [N m], forces [N].
 """
@@ -28,9 +29,9 @@ from collections import deque
 import mujoco
 import numpy as np
 
-from sim.control.state import norm3
-from sim.screw.config import DrillConfig
-from sim.screw.state import CamOut, ScrewSlot
+from sim.kernels.screw import CAUSES, EV_CAM_OUT, EV_ENGAGED, HEX_FIELDS
+from sim.screw.config import DrillConfig, ScrewConfig
+from sim.screw.state import CamOut
 
 
 def add_hex_couplings(spec: mujoco.MjSpec, n_screws: int) -> None:
@@ -55,12 +56,24 @@ def add_hex_couplings(spec: mujoco.MjSpec, n_screws: int) -> None:
 
 
 class HexEngagement:
-    """Engages and releases the hex lock of each screw and records the cam-outs."""
+    """The hex lock's configuration for the compiled pass (:func:`sim.kernels.screw.
+    hex_engagement`, run by ``ScrewDrive.apply`` for the screws near the bit) and the record
+    of what it did: engagements, releases and cam-outs with their causes."""
 
-    def __init__(self, model: mujoco.MjModel, drill: DrillConfig) -> None:
+    def __init__(self, model: mujoco.MjModel, drill: DrillConfig, screw: ScrewConfig) -> None:
         self.m = model
         self.cfg = drill
         self.cos_tol = math.cos(math.radians(drill.angle_tol_deg))
+        values = {
+            "lateral_tol": drill.lateral_tol_m, "cos_tol": self.cos_tol,
+            "insert_engage": drill.insert_engage_m, "engage_force": drill.engage_force_n,
+            "full_engage": drill.full_engage_m, "cam_base": drill.cam_base_nm,
+            "cam_gain": drill.cam_gain_m, "strip": drill.strip_torque_nm,
+            "far": drill.insert_engage_m + 1e-3, "rundown": screw.rundown_torque_nm,
+            "rundown_load": screw.rundown_load_m, "seat_friction": screw.seat_friction_m,
+        }  # fmt: skip
+        #: the kernel's configuration, in HEX_FIELDS order
+        self.kernel_cfg = np.array([values[f] for f in HEX_FIELDS])
         self.cam_out_count = 0
         # (kind, screw index) of the latest engagements and cam-outs, for read-out; bounded, as
         # nothing drains it and a ratcheting bit adds one every few ms
@@ -68,74 +81,16 @@ class HexEngagement:
         #: every cam-out with its cause (bounded like ``events``)
         self.cam_outs: deque[CamOut] = deque(maxlen=256)
 
-    def update(
-        self,
-        data: mujoco.MjData,
-        k: int,
-        s: ScrewSlot,
-        tip: np.ndarray,
-        bit_axis: np.ndarray,
-        spindle: float,
-        drill_on: bool,
-    ) -> None:
-        """One tick of screw ``k``: engage, keep or lose the hex lock (``s.engaged``), from the
-        bit tip's position ``tip`` and axis ``bit_axis`` (world), the spindle angle [rad] and
-        the torque the lock transmitted last step (``s.torque``). Sets ``s.lateral``."""
-        dc = self.cfg
-        m = self.m
-        R = data.site_xmat[s.head_site].reshape(3, 3)
-        z_out = R[:, 2]
-        rel = tip - data.site_xpos[s.head_site]
-        along = float(rel @ z_out)
-        s.lateral = norm3(rel - along * z_out)
-        tilt_cos = float(-bit_axis @ z_out)
-        tilted = tilt_cos < self.cos_tol
-        aligned = s.lateral <= dc.lateral_tol_m and not tilted
-        insertion = -along  # how deep the bit tip is in the socket [m]
-        inserted = insertion >= dc.insert_engage_m
-        rel_angle = spindle - float(data.qpos[s.turn_q])
-        lost: str | None = None
-        if not s.engaged:
-            rearm = not s.slipped or abs(rel_angle - s.slip_ref) >= math.pi / 3.0
-            if aligned and inserted and s.axial >= dc.engage_force_n and rearm:
-                s.engaged, s.slipped = True, False
-                # lock rotor + spindle - turn at its present value
-                t = s.tendon
-                data.eq_active[s.eq] = 1
-                m.eq_data[s.eq, 0] = float(data.ten_length[t] - m.tendon_length0[t])
+    def record(self, rows: np.ndarray, n: int, t: float) -> None:
+        """The kernel's event rows rows[:n] (EV_SIZE each) at time t [s]: into ``events``,
+        and each cam-out into ``cam_outs`` and ``cam_out_count``."""
+        for r in rows[:n].tolist():
+            k, code = int(r[0]), int(r[1])
+            if code == EV_ENGAGED:
                 self.events.append(("engaged", k))
-        elif tilted:
-            lost = "tilt"
-        elif insertion < 0.5 * dc.insert_engage_m:
-            lost = "lifted"
-        if not s.engaged:
-            return
-        tau = s.torque  # transmitted last step (measure)
-        if lost is None:
-            # Hex flanks are parallel to the axis: a fully inserted key transmits torque
-            # without pushing itself out (it rounds the socket at the strip torque); a
-            # shallow one bears on the flanks' chamfered ends, which cam it out unless the
-            # axial force holds it in.
-            if insertion < dc.full_engage_m:
-                if abs(tau) > dc.cam_base_nm + dc.cam_gain_m * max(s.axial, 0.0):
-                    lost = "shallow"
-            elif abs(tau) > dc.strip_torque_nm:
-                lost = "strip"
-        if lost is None:
-            return
-        s.engaged = False
-        data.eq_active[s.eq] = 0
-        # a bit drawn off a screw with the drill off is a release, not a cam-out
-        camming = drill_on and abs(tau) > 0.5 * dc.cam_base_nm
-        if camming or lost in ("shallow", "strip"):
-            s.slipped, s.slip_ref = True, rel_angle
-            self.cam_out_count += 1
-            self.events.append(("cam_out", k))
-            self.cam_outs.append(
-                CamOut(
-                    float(data.time), k, lost, float(tau), float(s.axial),
-                    float(insertion), math.degrees(math.acos(min(1.0, tilt_cos))),
-                )
-            )  # fmt: skip
-        else:
-            self.events.append(("disengaged", k))
+            elif code == EV_CAM_OUT:
+                self.cam_out_count += 1
+                self.events.append(("cam_out", k))
+                self.cam_outs.append(CamOut(t, k, CAUSES[int(r[2])], r[3], r[4], r[5], r[6]))
+            else:
+                self.events.append(("disengaged", k))

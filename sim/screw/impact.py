@@ -39,7 +39,8 @@ import math
 import mujoco
 import numpy as np
 
-from sim.screw.state import ScrewSlot
+from sim.kernels.screw import approach_speed
+from sim.screw.state import ScrewSlot, ScrewTable
 
 _SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 
@@ -52,6 +53,7 @@ class ImpactSubsteps:
         self,
         model: mujoco.MjModel,
         screws: list[ScrewSlot],
+        table: ScrewTable,
         bit_geom: int,
         tcp_site: int,
         trigger_speed_m_s: float = 0.1,
@@ -61,6 +63,8 @@ class ImpactSubsteps:
     ) -> None:
         self.m = model
         self.screws = screws
+        self.table = table
+        self._heads = np.array([s.head_site for s in screws], dtype=np.int64)
         self.tcp = tcp_site
         self.trigger = trigger_speed_m_s
         self.release = release_speed_m_s
@@ -71,7 +75,8 @@ class ImpactSubsteps:
         # the seat (depth limit) takes the blow next: stiff with the contacts
         self._limits = np.array([s.depth_jnt for s in screws], dtype=np.int64)
         self._soft_limits = model.jnt_solref[self._limits].copy()
-        self._vel = np.zeros(6)
+        self._vel = np.zeros(6)  # the bit tip's [angular; linear] velocity (mj_objectVelocity)
+        self._vlin = self._vel[3:]
         self.n = 1  # substeps of the current tick
         self.stiff = False
         #: the contacts' solref changed in the latest plan: rebuild the constraint rows
@@ -80,14 +85,20 @@ class ImpactSubsteps:
         #: ticks stepped with substeps, since construction (a read-out for scenarios/tests)
         self.ticks = 0
 
-    def plan(self, data: mujoco.MjData, near: np.ndarray) -> int:
+    def plan(self, data: mujoco.MjData, along: np.ndarray, reach: float) -> int:
         """Substeps for this tick from the state after mj_step1 (positions and velocities of
-        the tick's start, ``model.opt.timestep`` = the tick), looking at the screws ``near``
-        (indices; sim.screw.drive passes those within 2 cm of the bit); switches the contacts'
-        solref and returns n (1: a normal tick). The caller steps n times with timestep / n,
-        after a fresh mj_step1 when n > 1 or ``changed``."""
+        the tick's start, ``model.opt.timestep`` = the tick), looking at the screws whose
+        head the bit tip is at most ``reach`` above (``along`` (nscrew,) [m], from
+        sim.screw.drive); switches the contacts' solref and returns n (1: a normal tick). The
+        caller steps n times with timestep / n, after a fresh mj_step1 when n > 1 or
+        ``changed``. The approach speed is :func:`sim.kernels.screw.approach_speed`'s."""
         dt = float(self.m.opt.timestep)
-        v = self._approach(data, dt, near) if len(near) else 0.0
+        args = (along, reach, self.table.placed, self.table.in_contact, self.stiff, self.tcp,
+                data.site_xpos, data.site_xmat, self._heads, self._vlin)  # fmt: skip
+        v = approach_speed(*args, False, dt)
+        if v < 0.0:  # a screw to look at: the bit's velocity, then the speed
+            mujoco.mj_objectVelocity(self.m, data, _SITE, self.tcp, self._vel, 0)
+            v = approach_speed(*args, True, dt)
         if self.stiff:
             want = v > self.release
         else:
@@ -104,27 +115,6 @@ class ImpactSubsteps:
             self.ticks += 1
         self.n = n
         return n
-
-    def _approach(self, data: mujoco.MjData, dt: float, near: np.ndarray) -> float:
-        """The fastest approach [m/s] of the bit along a screw's axis towards it, among the
-        placed screws in ``near`` it could reach within this tick (and, unless the stiff
-        contact is already on, does not touch); 0 when none."""
-        best = 0.0
-        vel = None
-        tip = data.site_xpos[self.tcp]
-        for k in near.tolist():
-            s = self.screws[k]
-            if not s.placed or (s.in_contact and not self.stiff):
-                continue
-            z_out = data.site_xmat[s.head_site].reshape(3, 3)[:, 2]
-            along = float((tip - data.site_xpos[s.head_site]) @ z_out)
-            if vel is None:
-                mujoco.mj_objectVelocity(self.m, data, _SITE, self.tcp, self._vel, 0)
-                vel = self._vel[3:]
-            v_in = -float(vel @ z_out)  # > 0: towards the screw, into the hole
-            if v_in > best and along < v_in * dt + 2e-3:
-                best = v_in
-        return best
 
     def restore(self) -> None:
         """The soft contacts and seat limits back (also when a run ends mid-impact)."""

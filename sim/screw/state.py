@@ -1,12 +1,12 @@
 """Per-tick read-outs of the screws and the drill, and the drive's per-screw slot.
 
 Units SI: depth [m] from first thread engagement, angles [rad], torques [N m], forces [N];
-``ScrewSlot.wrench`` in world axes, torque about the head site.
+wrenches in world axes, torque about the head site.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,10 +55,63 @@ class DrillState:
     cam_out_count: int
 
 
+class ScrewTable:
+    """The drive state of every screw, one row per screw k: what the compiled passes
+    (sim.kernels.screw) read and write, and what each :class:`ScrewSlot` views.
+
+    placed, engaged (the hex lock holds), slipped (cammed out, not re-armed yet), in_contact
+    (the bit presses the screw) (nscrew,) bool; slip_ref, the relative angle at the last
+    cam-out [rad]; torque, the lock's transmitted torque [N m]; axial, the bit's axial force
+    [N]; clamp, the seated head's clamp force [N]; lateral, the bit tip's distance from the
+    axis [m] (NaN: computed when asked) (nscrew,) float; wrench (nscrew, 6) the bit's net
+    wrench on each screw, world axes, torque about the head site [N, N m].
+    """
+
+    __slots__ = (
+        "axial", "clamp", "engaged", "in_contact", "lateral", "placed", "slip_ref", "slipped",
+        "torque", "wrench",
+    )  # fmt: skip
+
+    def __init__(self, n: int) -> None:
+        self.placed = np.zeros(n, dtype=np.bool_)
+        self.engaged = np.zeros(n, dtype=np.bool_)
+        self.slipped = np.zeros(n, dtype=np.bool_)
+        self.in_contact = np.zeros(n, dtype=np.bool_)
+        self.slip_ref = np.zeros(n)
+        self.torque = np.zeros(n)
+        self.axial = np.zeros(n)
+        self.clamp = np.zeros(n)
+        self.lateral = np.ones(n)
+        self.wrench = np.zeros((n, 6))
+
+
+def _flag(name: str) -> property:
+    def get(self: ScrewSlot) -> bool:
+        return bool(getattr(self.table, name)[self.k])
+
+    def put(self: ScrewSlot, value: bool) -> None:
+        getattr(self.table, name)[self.k] = value
+
+    return property(get, put, doc=f"row k of ScrewTable.{name}")
+
+
+def _value(name: str) -> property:
+    def get(self: ScrewSlot) -> float:
+        return float(getattr(self.table, name)[self.k])
+
+    def put(self: ScrewSlot, value: float) -> None:
+        getattr(self.table, name)[self.k] = value
+
+    return property(get, put, doc=f"row k of ScrewTable.{name}")
+
+
 @dataclass(slots=True)
 class ScrewSlot:
-    """MuJoCo addresses of one screw, resolved once, plus its mutable drive state."""
+    """MuJoCo addresses of one screw, resolved once, and a view of its row ``k`` of the
+    drive's :class:`ScrewTable` (the mutable state: reads and writes go to the table)."""
 
+    table: ScrewTable
+    k: int
     body: int
     head_site: int
     geoms: tuple[int, ...]  # collision geoms: socket floor and rim
@@ -69,14 +122,20 @@ class ScrewSlot:
     depth_jnt: int
     tendon: int  # rotor + spindle - turn [rad]
     eq: int  # the hex lock: tendon equality, active while engaged
-    placed: bool = False
-    engaged: bool = False
-    clamp: float = 0.0  # clamp force of the seated head on the plate [N]
-    slip_ref: float = 0.0  # relative angle at the last cam-out [rad]
-    slipped: bool = False
-    torque: float = 0.0
-    axial: float = 0.0
-    lateral: float = 1.0
-    in_contact: bool = False
-    #: net wrench of the bit on the screw, world axes, torque about the head site [N, N m]
-    wrench: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    placed = _flag("placed")
+    engaged = _flag("engaged")
+    slipped = _flag("slipped")
+    in_contact = _flag("in_contact")
+    clamp = _value("clamp")
+    slip_ref = _value("slip_ref")
+    torque = _value("torque")
+    axial = _value("axial")
+    lateral = _value("lateral")
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """Net wrench of the bit on the screw (6,), world axes, torque about the head site
+        [N, N m]: a view of the table's row."""
+        row: np.ndarray = self.table.wrench[self.k]
+        return row

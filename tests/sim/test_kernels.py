@@ -11,15 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sim.kernels.cell import (
-    add_contact_wrench,
-    bit_screw_wrenches,
-    ft_sample,
-    geom_pair_contacts,
-    heads_along,
-    screw_constraint_rows,
-    thread_friction,
-)
+from sim.kernels.cell import ft_sample, geom_pair_contacts
 from sim.kernels.control import (
     guide_scale,
     impedance_torque,
@@ -30,6 +22,13 @@ from sim.kernels.control import (
     rotvec2mat,
 )
 from sim.kernels.safety import clip_torque, joint_limit_torque, point_speeds
+from sim.kernels.screw import (
+    add_contact_wrench,
+    bit_screw_wrenches,
+    heads_along,
+    screw_constraint_rows,
+    thread_friction,
+)
 
 
 def _rotations(n: int, seed: int = 3) -> list[np.ndarray]:
@@ -313,7 +312,7 @@ _SIGNATURES = """
 import importlib, json, numba
 from sim.kernels import warm
 from sim.scenarios import abuse, two_screws
-names = ("cell", "control", "safety")
+names = ("cell", "control", "safety", "screw")
 mods = [importlib.import_module("sim.kernels." + n) for n in names]
 def sigs():
     return {m.__name__ + "." + n: [str(s) for s in f.signatures] for m in mods
@@ -348,6 +347,7 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
     # helpers called only from other kernels, e.g. the controller's parts from controller_step)
     for name in ("cell.gather_state", "cell.joint_drive", "cell.geom_pair_contacts",
-                 "control.controller_step", "safety.arm_guard"):  # fmt: skip
+                 "control.controller_step", "safety.arm_guard", "screw.screw_apply",
+                 "screw.screw_measure"):  # fmt: skip
         assert warm[f"sim.kernels.{name}"], name
     assert sum(1 for s in warm.values() if s) >= 12

@@ -103,9 +103,8 @@ def test_net_axial_force_matches_the_joint_reaction_static_and_running() -> None
             multi += 1
     assert multi > 0  # the check ran with rim contacts too
     assert rig.state.axial_force_n == pytest.approx(30.0, rel=0.1)
-    # the compiled pass writes the wrench rows the slots read (their arrays are those rows)
-    bsw = rig.drive.wrench
-    assert all(sl.wrench.base is bsw._wrench for sl in rig.drive.screws)
+    # the compiled pass writes the table's wrench rows, which the slots view
+    assert all(sl.wrench.base is rig.drive.table.wrench for sl in rig.drive.screws)
     assert np.abs(rig.drive.screws[0].wrench).max() > 1.0  # (the bit pushes: non-zero)
 
 
@@ -312,18 +311,20 @@ def test_the_clutch_slips_the_motor_keeps_turning() -> None:
     assert rig.state.torque_nm == pytest.approx(DrillConfig().clutch_torque_nm, rel=0.02)
 
 
-def _arrays_follow_slots(rig: ScrewRig) -> None:
-    """The drive's per-screw arrays (what its kernels read) hold what the slots hold."""
-    w = rig.drive.wrench
+def _table_matches_mujoco(rig: ScrewRig) -> None:
+    """The drive's table (what its kernels write and its slots view) agrees with MuJoCo: a hex
+    lock's equality is active exactly where the screw is engaged, and a screw that is not
+    placed is not engaged and carries no force."""
+    t = rig.drive.table
     for k, s in enumerate(rig.drive.screws):
-        assert (bool(w.placed[k]), bool(w.engaged[k])) == (s.placed, s.engaged)
-        if s.placed:
-            assert (w.axial[k], w.clamp[k]) == (s.axial, s.clamp)
+        assert bool(rig.data.eq_active[s.eq]) == bool(t.engaged[k]) == s.engaged
+        if not s.placed:
+            assert not s.engaged and (t.torque[k], t.clamp[k], t.axial[k]) == (0.0, 0.0, 0.0)
 
 
 def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -> None:
-    """Through engagement, run-down, seating (clamp force) and clutch slip the arrays the
-    kernels read follow the slots; removed and placed again, the screw carries no force over
+    """Through engagement, run-down, seating (clamp force) and clutch slip the drive's table
+    agrees with MuJoCo's hex-lock equalities; removed and placed again, the screw carries no force over
     (torque, clamp, axial 0; its thread friction back to the run-down torque after a step)."""
     rig = ScrewRig()
     rig.place()
@@ -332,7 +333,7 @@ def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -
     clamped = 0
     for _ in range(3300):
         rig.step()
-        _arrays_follow_slots(rig)
+        _table_matches_mujoco(rig)
         clamped += s.clamp > 0.0
     assert s.engaged and rig.state.seated and rig.drive.clutch_slipping
     assert clamped > 200 and s.clamp > 100.0 and s.torque > 1.0  # seated, clamped, slipping
@@ -340,14 +341,14 @@ def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -
     rig.drive.on = False
     rig.drive.remove(rig.data, 0)
     assert not rig.drive.wrench.housing_torque.any()  # no screw left: nothing on the housing
-    _arrays_follow_slots(rig)
+    _table_matches_mujoco(rig)
     rig.place()
     assert (s.torque, s.clamp, s.axial, s.engaged) == (0.0, 0.0, 0.0, False)
     assert math.isnan(s.lateral)  # computed when asked until the bit is next looked at
-    _arrays_follow_slots(rig)
+    _table_matches_mujoco(rig)
     rig.axial_force = 0.0
     rig.step()
-    _arrays_follow_slots(rig)
+    _table_matches_mujoco(rig)
     fl = rig.model.dof_frictionloss[s.turn_v]
     assert fl == pytest.approx(ScrewConfig().rundown_torque_nm, abs=1e-12)  # no seat term
 
@@ -364,5 +365,5 @@ def test_a_screw_let_go_mid_run_down_reads_no_torque() -> None:
     rig.drive.on = False
     rig.axial_force = -20.0
     rig.step(300)
-    _arrays_follow_slots(rig)
+    _table_matches_mujoco(rig)
     assert not s.engaged and (s.torque, s.clamp, s.axial) == (0.0, 0.0, 0.0)
