@@ -67,6 +67,8 @@ def drag_spring_force(target: np.ndarray, flange: np.ndarray) -> np.ndarray:
     return cast("NDArray[np.float64]", f)
 
 
+_PALM_OVER = np.array([0.0, 0.0, 0.02])  # the palm's reference point over a marker [m]
+_BESIDE_FLANGE = np.array([0.1, 0.0, 0.0])  # where the coupling hand rests, from the flange [m]
 FACING = np.array([-1.0, 0.0, 0.0])  # the operator stands at +x and faces the robot
 PALM_DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -275,7 +277,7 @@ class Operator:
         if rest is not None and rest[0] is self.hand and rest[1] is self.hand_target and shown:
             return  # at rest on the same target (most ticks): no arithmetic at all
         d = self.hand_target - self.hand
-        n = math.sqrt(float(d @ d))
+        n = math.sqrt(float(d.dot(d)))
         if n == 0.0 and shown:
             self._rest = (self.hand, self.hand_target)
             return  # nothing moved: the mocap body is where it was
@@ -300,10 +302,10 @@ class Operator:
 
     # ------------------------------------------------------------------ actions
     def _place(self, a: PlaceScrew, t: float) -> bool:
-        hole = self.world.hole_frame(a.hole)
-        over = hole.p + hole.R[:, 2] * 0.04
+        w = self.world
+        d, hs = w.data, w.hole_sites[a.hole]
         if a.phase == "reach":
-            self.hand_target = over
+            self.hand_target = d.site_xpos[hs] + d.site_xmat[hs, 2::3] * 0.04  # 4 cm over the hole
             self.hand_open = 0.0  # the screw between thumb and index
             if self.hand_at_target():
                 self.world.place_screw(a.hole)
@@ -311,10 +313,10 @@ class Operator:
                 a.phase, a.t0 = "hold", t
                 self.detection_ack = False
         elif a.phase == "hold":
-            head = self.world.screw_frame(a.hole).p
+            head = d.site_xpos[w.screw_sites[a.hole]]
             # thumb and index on the head's sides; a little tremor, like a real hand held still
             tremor = self.rng.normal(0.0, self.cfg.hold_tremor_m / 4.0, 3)
-            self.hand_target = head - hole.R[:, 2] * 0.003 + tremor
+            self.hand_target = head - d.site_xmat[hs, 2::3] * 0.003 + tremor
             self.hand = self.hand_target.copy()
             self._show_hand()  # set, not moved there: _move_hand sees nothing left to move
             if self.detection_ack or t - a.t0 > self.cfg.hold_timeout_s:
@@ -329,7 +331,7 @@ class Operator:
     def _press(self, a: PressButton, t: float) -> bool:
         marker = self.markers[a.button]
         if a.phase == "reach":
-            self.hand_target = marker + np.array([0.0, 0.0, 0.02])  # palm flat on the marker
+            self.hand_target = marker + _PALM_OVER  # palm flat on the marker
             if self.hand_at_target():
                 a.phase, a.t0 = "dwell", t
         elif a.phase == "dwell":
@@ -347,16 +349,16 @@ class Operator:
         if a.t0 < 0:
             a.t0 = t
             a.start_tip = w.pose(w.site_C).p.copy()
-        X_S = w.screw_frame(a.hole)
-        tip = w.pose(w.site_C).p
-        z = X_S.R[:, 2]
-        rel = tip - X_S.p
-        along = float(rel @ z)
+        d, head = w.data, w.screw_sites[a.hole]
+        tip = d.site_xpos[w.site_C]  # views: nothing steps the physics in here
+        z = d.site_xmat[head, 2::3]  # the screw's axis (z of X_S)
+        rel = tip - d.site_xpos[head]
+        along = float(rel.dot(z))
         lateral = rel - along * z
-        lat_err = float(np.linalg.norm(lateral))
-        state = w.drive.screw_state(w.data, a.hole)
-        self.hand_target = w.pose(w.touch_site["flange"]).p + np.array([0.1, 0.0, 0.0])
-        in_socket = lat_err < c.couple_tolerance_m and state.engaged
+        lat_err = norm3(lateral)
+        engaged = w.drive.screws[a.hole].engaged
+        self.hand_target = d.site_xpos[w.touch_site["flange"]] + _BESIDE_FLANGE
+        in_socket = lat_err < c.couple_tolerance_m and engaged
         if a.phase == "push" and in_socket:
             # the bit is in: hold the robot still there until the controller's human term has
             # taken the push over (F_H falls below its deadband), then let go (no spring-back)
@@ -365,7 +367,7 @@ class Operator:
             assert a.hold_p is not None
             v = w.robot_state().v_C[:3]
             force = c.couple_stiffness_n_m * 4 * (a.hold_p - tip) - 40.0 * v - c.couple_press_n * z
-            n = float(np.linalg.norm(force))
+            n = norm3(force)
             if n > c.max_force_n:
                 force *= c.max_force_n / n
             w.set_human_wrench("flange", force)
@@ -373,7 +375,7 @@ class Operator:
                 return False
         if a.phase == "settle" or t - a.t0 > c.couple_timeout_s:
             w.clear_human_wrench("flange")
-            ok = a.phase == "settle" and state.engaged
+            ok = a.phase == "settle" and engaged
             if not ok:
                 self.log.couple_failures.append(a.hole)
             assert a.start_tip is not None
@@ -383,16 +385,16 @@ class Operator:
         # Lateral: spring toward the axis with a minimum effort; axial: down to the head, then
         # a gentle press so the bit seats in the socket.
         f_lat = -c.couple_stiffness_n_m * lateral
-        n = float(np.linalg.norm(f_lat))
+        n = norm3(f_lat)
         if lat_err > c.couple_tolerance_m / 2 and n < c.couple_min_force_n:
             f_lat *= c.couple_min_force_n / max(n, 1e-9)
         if lat_err > 0.002:
             f_ax = -c.couple_stiffness_n_m * (along - 0.004)  # hover 4 mm above while aligning
         else:
             f_ax = -c.couple_stiffness_n_m * along - c.couple_press_n
-        f_ax = float(np.clip(f_ax, -c.max_force_n, c.max_force_n))
+        f_ax = min(max(f_ax, -c.max_force_n), c.max_force_n)
         force = f_lat + f_ax * z
-        n = float(np.linalg.norm(force))
+        n = norm3(force)
         if n > c.max_force_n:
             force *= c.max_force_n / n
         w.set_human_wrench("flange", force)

@@ -28,9 +28,9 @@ def cross3(a: Vec, b: Vec) -> Vec:
 
 
 def norm3(v: Vec) -> float:
-    """‖v‖ of a 3-vector: numpy.linalg.norm's arithmetic (the square root of v·v), without its
-    per-call overhead."""
-    return math.sqrt(float(v @ v))
+    """‖v‖ of a 3-vector (an ndarray): numpy.linalg.norm's arithmetic (the square root of v·v),
+    without its per-call overhead (``ndarray.dot``: the same bits as ``@``, half its cost)."""
+    return math.sqrt(float(v.dot(v)))
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,11 @@ give the equations in full):
   one call over its workspace (``sim.control``);
 * :mod:`sim.kernels.safety`: the reflex checks, the soft joint limits, the torque clip, and
   the monitor's whole tick as one call over its workspace (``sim.safety``);
-* :mod:`sim.kernels.cell`: the world's per-tick reads (``sim.world``, ``sim.screw``).
+* :mod:`sim.kernels.cell`: the world's per-tick reads (``sim.world``, the F/T sample, contact
+  scans);
+* :mod:`sim.kernels.screw`: the screws and the drill (``sim.screw``): thread friction, the hex
+  lock's engagement and cam-out, the bit-screw wrenches and constraint forces, the impact
+  check, as one call after ``mj_step1`` and one after ``mj_step2`` over the drive's table.
 
 Compiled because a 1 ms tick of small-vector numpy is dominated by the cost of each call
 (≈ 0.5 µs per ufunc on 6- and 7-vectors), not by the arithmetic: ``make bench``

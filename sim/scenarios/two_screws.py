@@ -107,7 +107,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
             if cur is not None and cur not in axis:
                 axis[cur] = w.screw_frame(cur).R[:, 2].copy()
             z = axis[cur] if cur is not None else z_none
-            f_raw = float(out.F_ext_T[:3] @ z)
+            f_raw = float(out.F_ext_T[:3].dot(z))
             f_filt += alpha * (f_raw - f_filt)
             if cur is not None:
                 curves[cur].append(f_filt)
@@ -115,7 +115,7 @@ def run(overrides: dict[str, str] | None = None, seed: int = 0) -> dict[str, Any
                     raw_peak[cur], raw_peak_i[cur] = f_raw, len(curves[cur]) - 1
         # clearance of the bit tip above the plate outside S2 (no collision on the way)
         if fo.state is not FsmState.S2:
-            min_clear = min(min_clear, float((tip - p0) @ z0))
+            min_clear = min(min_clear, float((tip - p0).dot(z0)))
         if d.ncon:  # contacts of anything with the table or plate (robot, drill)
             con = d.contact  # (geom1, geom2: MuJoCo's binding sizes them by ncon)
             collisions += geom_pair_contacts(con.geom1, con.geom2, env_geom, everything, no_idx)
