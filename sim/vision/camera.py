@@ -16,7 +16,8 @@ Frames and conventions
   length), shape (H, W), float64; 0 = invalid (no return, out of range or dropped out).
 
 Rays are precomputed in X_O with z = 1, so the distance ``mj_multiRay`` returns (in units of the
-ray vector) is the z-depth itself. One ``mj_multiRay`` call per frame.
+ray vector) is the z-depth itself. One ``mj_multiRay`` call per frame, or per burst of frames
+of a still scene (:meth:`DepthCamera.capture_burst`).
 
 Noise model of an active stereo camera (depth RMS error grows with z²):
 σ(z) = c·z² (``noise_coeff`` c [1/m]; the D435i spec "< 2 % at 2 m" means c < 0.01; the default
@@ -300,6 +301,23 @@ class DepthCamera:
 
         ``t`` defaults to ``data.time``; ``colour=False`` skips the colour image (left black).
         """
+        return self.capture_burst(data, 1, t, window, colour)[0]
+
+    def capture_burst(
+        self,
+        data: mujoco.MjData,
+        n: int,
+        t: float | None = None,
+        window: tuple[int, int, int, int] | None = None,
+        colour: bool = True,
+    ) -> list[DepthFrame]:
+        """``n`` frames of the scene as ``data`` holds it, as ``n`` calls of :meth:`capture`
+        give them: each with its own sensor noise, drawn in the same order, from one ray cast
+        (the scene does not move between them, so the rays hit the same geometry). The frames
+        share their geom ids, colour image, intrinsics and pose (read them, never write them).
+        """
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
         cfg = self.config
         if window is None:
             u0, v0, w, h = 0, 0, self.intrinsics.width, self.intrinsics.height
@@ -316,13 +334,13 @@ class DepthCamera:
             norms = np.linalg.norm(rays_O, axis=1)
         X = self.pose(data)
         vec = np.ascontiguousarray(rays_O @ X.R.T)
-        n = rays_O.shape[0]
-        geom_id = np.empty(n, dtype=np.int32)
-        dist = np.empty(n, dtype=np.float64)
-        normal = np.empty((n, 3), dtype=np.float64) if colour else None
+        nray = rays_O.shape[0]
+        geom_id = np.empty(nray, dtype=np.int32)
+        dist = np.empty(nray, dtype=np.float64)
+        normal = np.empty((nray, 3), dtype=np.float64) if colour else None
         mujoco.mj_multiRay(
             self.model, data, X.p, vec.reshape(-1), self._groups, 1, self._exclude_body,
-            geom_id, dist, None if normal is None else normal.reshape(-1), n, self._cutoff,
+            geom_id, dist, None if normal is None else normal.reshape(-1), nray, self._cutoff,
         )  # fmt: skip
         hit = (geom_id >= 0) & (dist >= cfg.min_depth) & (dist <= cfg.max_depth)
         depth = np.where(hit, dist, 0.0).reshape(h, w)
@@ -332,10 +350,10 @@ class DepthCamera:
             rgb = self._shade(geom_id, cos).reshape(h, w, 3)
         else:
             rgb = np.zeros((h, w, 3), dtype=np.uint8)
-        depth = self._noisy(depth)
         K = self.intrinsics if window is None else self.intrinsics.crop(u0, v0, w, h)
         ids = geom_id.reshape(h, w)
-        return DepthFrame(depth, ids, rgb, K, X, float(data.time if t is None else t))
+        t_f = float(data.time if t is None else t)
+        return [DepthFrame(self._noisy(depth), ids, rgb, K, X, t_f) for _ in range(n)]
 
     def _shade(self, geom_id: NDArray[np.int32], cos: Vec) -> NDArray[np.uint8]:
         """Lambert shading with the light at the camera: I = a + (1 − a)·|n·d̂|, (N,) → (N, 3)."""

@@ -379,10 +379,11 @@ def locate_screw(
     n_frames: int = 5,
 ) -> ScrewDetection:
     """Capture ``n_frames`` windows around ``estimate`` with ``camera`` (the data must be
-    forwarded; the frames are averaged: the scene is static) and detect the screw."""
+    forwarded; the frames are averaged: the scene is static, so one ray cast serves them all,
+    each with its own noise) and detect the screw."""
     det = detector or ScrewDetector()
     window = camera.window_around(data, estimate, det.config.crop_radius)
     if window is None:
         raise ScrewNotFoundError("the estimate is outside the camera's view")
-    frames = [camera.capture(data, window=window, colour=False) for _ in range(n_frames)]
+    frames = camera.capture_burst(data, n_frames, window=window, colour=False)
     return det.detect(frames, estimate)

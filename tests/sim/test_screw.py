@@ -324,8 +324,9 @@ def _table_matches_mujoco(rig: ScrewRig) -> None:
 
 def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -> None:
     """Through engagement, run-down, seating (clamp force) and clutch slip the drive's table
-    agrees with MuJoCo's hex-lock equalities; removed and placed again, the screw carries no force over
-    (torque, clamp, axial 0; its thread friction back to the run-down torque after a step)."""
+    agrees with MuJoCo's hex-lock equalities; removed and placed again, the screw carries no
+    force over (torque, clamp, axial 0; its thread friction back to the run-down torque after a
+    step)."""
     rig = ScrewRig()
     rig.place()
     _run_down(rig, 30.0, 0)

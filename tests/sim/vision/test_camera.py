@@ -206,6 +206,28 @@ def test_window_capture_matches_the_full_frame_and_temporal_mean_averages() -> N
     assert mean == pytest.approx(one / 4, rel=0.25)
 
 
+def test_a_burst_is_the_frames_one_capture_at_a_time_gives_from_one_ray_cast(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """capture_burst(n): the n frames n captures give (the same noise draws, in order: every
+    noise stage on), with one mj_multiRay call instead of n."""
+    model, data = _load(DOWN_XML)
+    cfg = CameraConfig(dropout_rate=0.05, edge_dropout=0.5, seed=7)
+    win = DepthCamera(model, "d435i", cfg).window_around(data, np.array([0.3, 0.0, 0.1]), 0.1)
+    one_by_one = DepthCamera(model, "d435i", cfg)
+    singles = [one_by_one.capture(data, window=win, colour=False) for _ in range(4)]
+    calls = []
+    real = mujoco.mj_multiRay
+    monkeypatch.setattr(mujoco, "mj_multiRay", lambda *a: calls.append(1) or real(*a))
+    burst = DepthCamera(model, "d435i", cfg).capture_burst(data, 4, window=win, colour=False)
+    assert len(calls) == 1 and len(burst) == 4
+    for a, b in zip(singles, burst, strict=True):
+        assert np.array_equal(a.depth, b.depth) and np.array_equal(a.geom_id, b.geom_id)
+    assert not np.array_equal(burst[0].depth, burst[1].depth)  # each its own noise
+    with pytest.raises(ValueError, match="n must be"):
+        DepthCamera(model, "d435i", cfg).capture_burst(data, 0)
+
+
 def test_frame_rate_helper() -> None:
     model, _ = _load(DOWN_XML)
     cam = DepthCamera(model, "d435i", CameraConfig(fps=15))
