@@ -365,7 +365,7 @@ class Operator:
             a.phase, a.hold_p, a.t_hold = "settle", tip.copy(), t
         if a.phase == "settle":
             assert a.hold_p is not None
-            v = w.robot_state().v_C[:3]
+            v = w.site_velocity(w.site_C)  # felt, not measured: no sensor noise drawn
             force = c.couple_stiffness_n_m * 4 * (a.hold_p - tip) - 40.0 * v - c.couple_press_n * z
             n = norm3(force)
             if n > c.max_force_n:

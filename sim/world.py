@@ -245,6 +245,14 @@ class World:
         d = self.data
         return Pose(d.site_xpos[site_id].copy(), d.site_xmat[site_id].reshape(3, 3).copy())
 
+    def site_velocity(self, site_id: int) -> np.ndarray:
+        """Linear velocity (3,) [m/s] in X_B of a site now (``mj_objectVelocity``, every dof
+        that moves it): the true motion, e.g. what a hand on the robot feels. Reads the state
+        only; unlike :meth:`robot_state` it draws no sensor noise (the run stays the same)."""
+        v6 = np.empty(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, site_id, v6, 0)
+        return v6[3:]
+
     def site_id(self, name: str) -> int:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
         if i < 0:

@@ -63,3 +63,38 @@ def test_a_hand_at_rest_moves_the_tick_its_target_changes() -> None:
     assert float(np.linalg.norm(w.data.mocap_pos[w.hand_mocap] - body)) > 0.5 * step
     with pytest.raises(ValueError, match="read-only"):
         HAND_HOME[0] = 0.0
+
+
+def test_coupling_feels_the_robot_without_drawing_its_sensor_noise(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Through a whole coupling (push, then holding the robot still: the hand feels its
+    velocity) the robot's sensors are sampled once a tick, by the tick itself: the simulated
+    human reads the true motion and leaves the noise streams of the sensors alone, so a run's
+    sensor noise does not depend on what the operator does."""
+    from sim.fsm_types import FsmState, Phase
+    from sim.world import World
+
+    tw = Twin(apply_overrides(load_config(), {"vision.enabled": False}))
+    op = tw.operator
+    tw.advance(200)
+    tw.world.place_screw(1)
+    tw.register_detection(1, tw.world.screw_frame(1), {"source": "truth"})
+    tw.press("GO")
+    for _ in range(400):
+        tw.advance(50)
+        if (tw.fsm.state, tw.fsm.phase) == (FsmState.S1, Phase.COUPLING):
+            break
+    assert (tw.fsm.state, tw.fsm.phase) == (FsmState.S1, Phase.COUPLING)
+    samples = []
+    measure = World._measure
+    monkeypatch.setattr(World, "_measure", lambda w, s: samples.append(1) or measure(w, s))
+    op.couple(1)
+    ticks = settled = 0
+    while op.busy and ticks < 10_000:
+        tw.advance()
+        ticks += 1
+        settled += getattr(op.current, "phase", None) == "settle"
+    assert settled > 100 and not op.busy  # it held the robot still, then let go
+    assert len(samples) == ticks
+    assert tw.world.drive.screws[1].engaged and op.log.couple_failures == []
