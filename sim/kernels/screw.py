@@ -80,7 +80,7 @@ def screw_constraint_rows(
     clamp: np.ndarray,
     nonzero: np.ndarray,
 ) -> tuple[float, float, int]:
-    """sim.screw.wrench.BitScrewWrench.constraint_forces, the row scan: per screw k, the
+    """:func:`screw_measure`'s scan of the constraint rows: per screw k, the
     torque its engaged hex lock transmits (torque[k] = −f of its equality row, + = tightening)
     and the clamp force of its seat limit (clamp[k] = |f| of its joint-limit row) [N·m, N];
     returns (Σ f over the engaged locks' rows, max |f|, n) with nonzero[:n] the placed screws
@@ -133,7 +133,7 @@ def thread_friction(
     frictionloss: np.ndarray,
     visit: np.ndarray,
 ) -> int:
-    """sim.screw.drive.ScrewDrive.apply, the pass over the placed screws k: the thread's
+    """:func:`screw_apply`'s pass over the placed screws k: the thread's
     friction torque on the turn hinge, frictionloss[turn_v[k]] ← rundown_nm + load_m·max(axial[k],
     0) + seat_m·clamp[k] [N·m] (the bit's push [N] during run-down, the seated head's clamp
     force [N] after); returns n with visit[:n] (ascending) the screws the hex lock must look
@@ -464,7 +464,7 @@ def screw_measure(
         k = touched[j]
         if placed[k]:
             h = head_sites[k]
-            axial[k] = -(
+            axial[k] = 0.0 - (  # (0 − x: +0 for a zero force, as the sum it replaces)
                 wrench[k, 0] * site_xmat[h, 2]
                 + wrench[k, 1] * site_xmat[h, 5]
                 + wrench[k, 2] * site_xmat[h, 8]
@@ -481,7 +481,7 @@ def screw_measure(
         # the spindle receives +f about its axis; the hinges put −f on the housing, which the
         # housing must not feel (the screw, not the housing, resists the bit)
         for i in range(3):
-            housing_torque[i] = fsum * xmat[spindle_body, 3 * i + 2]
+            housing_torque[i] = 0.0 + fsum * xmat[spindle_body, 3 * i + 2]
     return n, peak, fsum != 0.0
 
 

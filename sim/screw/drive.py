@@ -179,6 +179,7 @@ class ScrewDrive:
     def remove(self, data: mujoco.MjData, index: int) -> None:
         s = self.screws[index]
         s.placed = s.engaged = False
+        s.lateral = math.nan  # no bit on it now: computed from the geometry when asked
         self.wrench.clear(index)
         data.eq_active[s.eq] = 0
         self.any_placed = any(x.placed for x in self.screws)

@@ -149,7 +149,7 @@ class BitScrewWrench:
         """The axial force of the bit on screw ``index`` [N] inferred from the screw's own joint
         equation instead of the contacts: along the depth slide (= insertion axis),
         ``(M q̈ + bias − applied)[depth] − (J^T f)[depth]`` over every constraint row that is not
-        a contact (the thread equality, the seating limit). Equals :meth:`contact_wrenches`'s
+        a contact (the thread equality, the seating limit). Equals :meth:`measure`'s
         axial force when that one is right (sign, frame, summing). Call after mj_step2.
         """
         m = self.m

@@ -27,6 +27,7 @@ from sim.kernels.screw import (
     bit_screw_wrenches,
     heads_along,
     screw_constraint_rows,
+    screw_measure,
     thread_friction,
 )
 
@@ -306,6 +307,55 @@ def test_screw_constraint_rows_names_the_screws_with_a_force() -> None:
     assert torque[:3].tolist() == [0.0, 0.8, 0.0] and clamp[:3].tolist() == [0.0, 0.0, 300.0]
     assert torque[3] == clamp[3] == 9.0  # unplaced: left alone
     assert nonzero[:n].tolist() == [1, 2]
+
+
+def test_screw_measure_clears_the_last_touched_and_reads_the_new_step() -> None:
+    """Screw 1 was touched last step (its wrench, contact flag, axial force are cleared); now
+    the bit presses screw 0 with 30 N into its hole (−z of its head site) and touches screw 2
+    with no force (axial +0, not −0); screw 0's hex lock transmits 0.5 N m (f = −0.5 on its
+    equality row), so the housing gets Σf along the spindle's z (here world x)."""
+    bit, eq_t, lim_t = 7, 3, 5
+    screw_of_geom = np.full(20, -1, dtype=np.int64)
+    screw_of_geom[[11, 12, 13]] = [0, 1, 2]
+    g1 = np.array([bit, 13], dtype=np.int32)
+    g2 = np.array([11, bit], dtype=np.int32)
+    adr, dim = np.array([0, 3], dtype=np.int32), np.array([3, 1], dtype=np.int32)
+    frame = np.tile([0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], (2, 1))  # normal: −z
+    pos = np.zeros((2, 3))
+    efc_type = np.array([4, 4, 4, 4, eq_t], dtype=np.int32)  # 4: contact rows (not read)
+    efc_id = np.array([0, 0, 0, 1, 0], dtype=np.int32)
+    efc_force = np.array([30.0, 0.0, 0.0, 0.0, -0.5])  # 30 N along the normal onto screw 0
+    site_xpos, site_xmat = np.zeros((3, 3)), np.tile(np.eye(3).ravel(), (3, 1))  # z_out = +z
+    xmat = np.zeros((2, 9))
+    xmat[1, [2, 5, 8]] = [1.0, 0.0, 0.0]  # the spindle body's z axis = world x
+    placed, engaged = np.ones(3, dtype=np.bool_), np.array([True, False, False])
+    in_contact = np.array([False, True, False])
+    torque, axial, clamp = np.zeros(3), np.array([0.0, 7.0, 0.0]), np.zeros(3)
+    wrench = np.zeros((3, 6))
+    wrench[1] = 5.0
+    touched = np.array([1, 0, 0], dtype=np.int64)
+    housing = np.zeros(3)
+    n, peak, held = screw_measure(
+        g1, g2, adr, dim, frame, pos, efc_type, efc_id, efc_force, site_xpos, site_xmat, xmat,
+        np.zeros(3), bit, 1, screw_of_geom, np.array([0]), np.full(3, -1), np.arange(3),
+        np.arange(3), eq_t, lim_t, -1.0, 1.0, placed, engaged, in_contact, torque, axial, clamp,
+        wrench, touched, 1, np.zeros(3, dtype=np.int64), np.zeros(6), housing, True,
+    )  # fmt: skip
+    assert n == 2 and touched[:2].tolist() == [0, 2]
+    assert (wrench[1] == 0.0).all() and not in_contact[1] and axial[1] == 0.0  # cleared
+    assert wrench[0, :3].tolist() == [0.0, 0.0, -30.0] and in_contact[0] is np.True_
+    assert axial[0] == 30.0  # pushing the screw in: > 0
+    assert axial[2] == 0.0 and not np.signbit(axial[2]) and not in_contact[2]
+    assert (torque[0], peak, held) == (0.5, 0.5, True)
+    assert housing.tolist() == [-0.5, 0.0, 0.0]
+    # no screw placed: the contacts are still read, no row is, nothing is held on the housing
+    n, peak, held = screw_measure(
+        g1, g2, adr, dim, frame, pos, efc_type, efc_id, efc_force, site_xpos, site_xmat, xmat,
+        np.zeros(3), bit, 1, screw_of_geom, np.array([0]), np.full(3, -1), np.arange(3),
+        np.arange(3), eq_t, lim_t, -1.0, 1.0, placed, engaged, in_contact, torque, axial, clamp,
+        wrench, touched, n, np.zeros(3, dtype=np.int64), np.zeros(6), housing, False,
+    )  # fmt: skip
+    assert (n, peak, held) == (2, 0.0, False) and not housing.any()
 
 
 _SIGNATURES = """

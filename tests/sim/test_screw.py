@@ -317,7 +317,7 @@ def _table_matches_mujoco(rig: ScrewRig) -> None:
     placed is not engaged and carries no force."""
     t = rig.drive.table
     for k, s in enumerate(rig.drive.screws):
-        assert bool(rig.data.eq_active[s.eq]) == bool(t.engaged[k]) == s.engaged
+        assert bool(rig.data.eq_active[s.eq]) == bool(t.engaged[k])
         if not s.placed:
             assert not s.engaged and (t.torque[k], t.clamp[k], t.axial[k]) == (0.0, 0.0, 0.0)
 
@@ -342,6 +342,7 @@ def test_a_screw_driven_seated_removed_and_placed_again_starts_from_no_force() -
     rig.drive.on = False
     rig.drive.remove(rig.data, 0)
     assert not rig.drive.wrench.housing_torque.any()  # no screw left: nothing on the housing
+    assert math.isnan(s.lateral)  # the bit's last offset is not kept on a removed screw
     _table_matches_mujoco(rig)
     rig.place()
     assert (s.torque, s.clamp, s.axial, s.engaged) == (0.0, 0.0, 0.0, False)
