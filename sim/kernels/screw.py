@@ -2,8 +2,9 @@
 head, the thread friction, the hex lock's engagement and cam-out, and the bit-on-screw
 measurement from this step's contacts and constraint rows.
 
-:func:`screw_apply` (after ``mj_step1``) and :func:`screw_measure` (after ``mj_step2``) are the
-drive's whole tick, each one call over the drive's per-screw arrays (:class:`sim.screw.state.
+:func:`screw_heads` then, with the bit near a screw, :func:`screw_hex` (after ``mj_step1``), and
+:func:`screw_measure`, or :func:`screw_rows` with no bit-screw contact (after ``mj_step2``), are
+the drive's whole tick, each one call over the drive's per-screw arrays (:class:`sim.screw.state.
 ScrewTable`, one row per screw k); the smaller kernels are their parts. Positions [m] and
 forces [N] in world (X_B) axes, torques [N·m], angles [rad]; site_xpos (nsite, 3), site_xmat
 (nsite, 9) and the other MjData/MjModel arrays as MuJoCo holds them.
@@ -133,7 +134,7 @@ def thread_friction(
     frictionloss: np.ndarray,
     visit: np.ndarray,
 ) -> int:
-    """:func:`screw_apply`'s pass over the placed screws k: the thread's
+    """:func:`screw_heads`' pass over the placed screws k: the thread's
     friction torque on the turn hinge, frictionloss[turn_v[k]] ← rundown_nm + load_m·max(axial[k],
     0) + seat_m·clamp[k] [N·m] (the bit's push [N] during run-down, the seated head's clamp
     force [N] after); returns n with visit[:n] (ascending) the screws the hex lock must look
@@ -317,7 +318,38 @@ def hex_engagement(
 
 
 @_jit
-def screw_apply(
+def screw_heads(
+    site_xpos: np.ndarray,
+    site_xmat: np.ndarray,
+    tcp: int,
+    head_sites: np.ndarray,
+    turn_v: np.ndarray,
+    placed: np.ndarray,
+    engaged: np.ndarray,
+    axial: np.ndarray,
+    clamp: np.ndarray,
+    along: np.ndarray,
+    cfg: np.ndarray,
+    frictionloss: np.ndarray,
+    visit: np.ndarray,
+) -> tuple[float, int]:
+    """sim.screw.drive.ScrewDrive.apply with a screw placed, its first pass (all a tick needs
+    while the bit is away from every screw): along[k] ← the bit tip's (site ``tcp``) height
+    above each head (:func:`heads_along`) and the placed screws' thread friction into
+    ``frictionloss`` (:func:`thread_friction`). Returns (the lowest along, n) with visit[:n]
+    the screws :func:`screw_hex` must look at."""
+    low = heads_along(site_xpos[tcp], site_xpos, site_xmat, head_sites, along)
+    n = thread_friction(
+        turn_v, placed, engaged, axial, clamp, along, cfg[_FAR], cfg[_RUN], cfg[_LOAD],
+        cfg[_SEAT], frictionloss, visit,
+    )  # fmt: skip
+    return low, n
+
+
+@_jit
+def screw_hex(
+    visit: np.ndarray,
+    n: int,
     site_xpos: np.ndarray,
     site_xmat: np.ndarray,
     tcp: int,
@@ -326,7 +358,6 @@ def screw_apply(
     spindle_q: int,
     head_sites: np.ndarray,
     turn_q: np.ndarray,
-    turn_v: np.ndarray,
     tendon: np.ndarray,
     eq: np.ndarray,
     placed: np.ndarray,
@@ -335,13 +366,9 @@ def screw_apply(
     slip_ref: np.ndarray,
     torque: np.ndarray,
     axial: np.ndarray,
-    clamp: np.ndarray,
     lateral: np.ndarray,
-    along: np.ndarray,
-    visit: np.ndarray,
     cfg: np.ndarray,
     drill_on: bool,
-    frictionloss: np.ndarray,
     ten_length: np.ndarray,
     tendon_length0: np.ndarray,
     eq_active: np.ndarray,
@@ -350,21 +377,14 @@ def screw_apply(
     housing_body: int,
     housing_torque: np.ndarray,
     events: np.ndarray,
-) -> tuple[float, int]:
-    """sim.screw.drive.ScrewDrive.apply with a screw placed: along[k] ← the bit tip's
-    (site ``tcp``) height above each head (:func:`heads_along`); the placed screws' thread
-    friction into ``frictionloss`` (:func:`thread_friction`); :func:`hex_engagement` for the
-    screws it names (engaged, or the bit within cfg "far" of the head), lateral[k] ← NaN for
-    the other placed ones (computed when asked); and, while a lock holds, the locks' reaction
+) -> int:
+    """sim.screw.drive.ScrewDrive.apply's second pass, for the screws visit[:n] (ascending,
+    from :func:`screw_heads`): :func:`hex_engagement` for each, lateral[k] ← NaN for the other
+    placed ones (computed when asked); and, while a lock holds, the locks' reaction
     ``housing_torque`` (3,) added to the housing's torque in ``xfrc_applied``. The bit's angle
     relative to the housing is qpos[rotor_q] + qpos[spindle_q] (rotor + clutch slip). Returns
-    (the lowest along, n) with events[:n] (nscrew, EV_SIZE) this tick's engagements and
-    losses, in screw order."""
-    low = heads_along(site_xpos[tcp], site_xpos, site_xmat, head_sites, along)
-    n = thread_friction(
-        turn_v, placed, engaged, axial, clamp, along, cfg[_FAR], cfg[_RUN], cfg[_LOAD],
-        cfg[_SEAT], frictionloss, visit,
-    )  # fmt: skip
+    n_ev with events[:n_ev] (nscrew, EV_SIZE) this tick's engagements and losses, in screw
+    order."""
     j = 0
     for k in range(placed.shape[0]):  # visit[:n] ascending
         if j < n and visit[j] == k:
@@ -393,7 +413,46 @@ def screw_apply(
     if any_engaged:
         for i in range(3):
             xfrc_applied[housing_body, 3 + i] += housing_torque[i]
-    return low, n_ev
+    return n_ev
+
+
+@_jit
+def screw_rows(
+    efc_type: np.ndarray,
+    efc_id: np.ndarray,
+    efc_force: np.ndarray,
+    eq_type: int,
+    lim_type: int,
+    screw_of_eq: np.ndarray,
+    screw_of_jnt: np.ndarray,
+    engaged: np.ndarray,
+    placed: np.ndarray,
+    depth_q: np.ndarray,
+    qpos: np.ndarray,
+    lo: float,
+    hi: float,
+    torque: np.ndarray,
+    clamp: np.ndarray,
+    nonzero: np.ndarray,
+    xmat: np.ndarray,
+    spindle_body: int,
+    housing_torque: np.ndarray,
+) -> tuple[float, bool]:
+    """The constraint-row half of :func:`screw_measure` (all a step needs with no bit-screw
+    contact now or at the last call), with a screw placed: the hex locks' torques and the
+    seats' clamp forces (:func:`screw_constraint_rows`) and the locks' reaction to put back on
+    the housing, housing_torque ← Σ f · z of the spindle body (``xmat`` (nbody, 9)), 0 when no
+    lock holds. Returns (the largest |torque| of a lock now, whether housing_torque is not
+    0)."""
+    fsum, peak, _ = screw_constraint_rows(
+        efc_type, efc_id, efc_force, eq_type, lim_type, screw_of_eq, screw_of_jnt, engaged,
+        placed, depth_q, qpos, lo, hi, torque, clamp, nonzero,
+    )  # fmt: skip
+    # the spindle receives +f about its axis; the hinges put −f on the housing, which the
+    # housing must not feel (the screw, not the housing, resists the bit)
+    for i in range(3):
+        housing_torque[i] = 0.0 + fsum * xmat[spindle_body, 3 * i + 2] if fsum != 0.0 else 0.0
+    return peak, fsum != 0.0
 
 
 @_jit
@@ -469,20 +528,16 @@ def screw_measure(
                 + wrench[k, 1] * site_xmat[h, 5]
                 + wrench[k, 2] * site_xmat[h, 8]
             )
-    for i in range(3):
-        housing_torque[i] = 0.0  # this step's rows decide it again
     if not any_placed:
-        return n, 0.0, False
-    fsum, peak, _ = screw_constraint_rows(
-        efc_type, efc_id, efc_force, eq_type, lim_type, screw_of_eq, screw_of_jnt, engaged,
-        placed, depth_q, qpos, lo, hi, torque, clamp, nonzero,
-    )  # fmt: skip
-    if fsum != 0.0:
-        # the spindle receives +f about its axis; the hinges put −f on the housing, which the
-        # housing must not feel (the screw, not the housing, resists the bit)
         for i in range(3):
-            housing_torque[i] = 0.0 + fsum * xmat[spindle_body, 3 * i + 2]
-    return n, peak, fsum != 0.0
+            housing_torque[i] = 0.0  # no lock can hold
+        return n, 0.0, False
+    peak, held = screw_rows(
+        efc_type, efc_id, efc_force, eq_type, lim_type, screw_of_eq, screw_of_jnt, engaged,
+        placed, depth_q, qpos, lo, hi, torque, clamp, nonzero, xmat, spindle_body,
+        housing_torque,
+    )  # fmt: skip
+    return n, peak, held
 
 
 @_jit

@@ -34,7 +34,7 @@ from collections import deque
 import mujoco
 import numpy as np
 
-from sim.kernels.screw import EV_SIZE, screw_apply
+from sim.kernels.screw import EV_SIZE, screw_heads, screw_hex
 from sim.screw.clutch import TWO_PI, DrillMotor
 from sim.screw.config import DrillConfig, ScrewConfig
 from sim.screw.engagement import HexEngagement
@@ -104,6 +104,7 @@ class ScrewDrive:
         self._turn_q, self._turn_v, self._tendon, self._eq = (ids[:, i].copy() for i in range(4))
         self._visit = np.zeros(n_screws, dtype=np.int64)  # screws the hex lock looks at (apply)
         self._events = np.zeros((n_screws, EV_SIZE))  # apply's engagements and losses
+        self._near = False  # the bit was near a screw at the last apply (its hex lock looked)
         # model arrays the kernel writes or reads, as views bound once (their buffers stay)
         self._frictionloss = model.dof_frictionloss
         self._tendon_length0 = model.tendon_length0
@@ -215,31 +216,42 @@ class ScrewDrive:
     def apply(self, data: mujoco.MjData, qfrc: np.ndarray) -> None:
         """Set this tick's trigger, thread friction and bit engagement (after mj_step1).
 
-        With a screw placed, one compiled call (:func:`sim.kernels.screw.screw_apply`): the bit
-        tip's height above each head; every placed screw's thread friction, which grows with
-        the load on the flanks (the bit's push during run-down, the clamp force of the seated
-        head + head friction once seated); the hex lock (sim.screw.engagement) of the screws
-        the bit is within 1 mm of engaging (the margin dwarfs any rounding) or that are
-        engaged. The hex lock's reaction torque on the housing goes into
-        ``data.xfrc_applied`` (so MuJoCo's force/torque sensors see it); ``qfrc`` (the caller's
-        generalized forces, zeroed before the tick) gets nothing today. The caller zeroes both
-        before the tick.
+        With a screw placed, compiled (sim.kernels.screw): the bit tip's height above each
+        head and every placed screw's thread friction, which grows with the load on the flanks
+        (the bit's push during run-down, the clamp force of the seated head + head friction
+        once seated) (:func:`~sim.kernels.screw.screw_heads`); then, only while the bit is
+        within 1 mm of engaging a screw (the margin dwarfs any rounding) or one is engaged,
+        the hex lock (sim.screw.engagement) of those (:func:`~sim.kernels.screw.screw_hex`).
+        The hex lock's reaction torque on the housing goes into ``data.xfrc_applied`` (so
+        MuJoCo's force/torque sensors see it); ``qfrc`` (the caller's generalized forces,
+        zeroed before the tick) gets nothing today. The caller zeroes both before the tick.
         """
         del qfrc
         self.motor.apply(data)
         if not self.any_placed:
             return
         t, mo = self.table, self.motor
-        self._along_min, n = screw_apply(
-            data.site_xpos, data.site_xmat, self.tcp, data.qpos, mo.rotor_q, mo.spindle_q,
-            self.wrench.head_sites, self._turn_q, self._turn_v, self._tendon, self._eq,
-            t.placed, t.engaged, t.slipped, t.slip_ref, t.torque, t.axial, t.clamp, t.lateral,
-            self._along, self._visit, self.hex.kernel_cfg, mo.on, self._frictionloss,
-            data.ten_length, self._tendon_length0, data.eq_active, self._eq_data,
-            data.xfrc_applied, self.housing_body, self.wrench.housing_torque, self._events,
+        cfg, heads, visit = self.hex.kernel_cfg, self.wrench.head_sites, self._visit
+        xpos, xmat = data.site_xpos, data.site_xmat
+        self._along_min, n = screw_heads(
+            xpos, xmat, self.tcp, heads, self._turn_v, t.placed, t.engaged, t.axial, t.clamp,
+            self._along, cfg, self._frictionloss, visit,
         )  # fmt: skip
-        if n:
-            self.hex.record(self._events, n, float(data.time))
+        if not n:
+            if self._near:  # the bit has left every screw: their offsets computed when asked
+                t.lateral[t.placed] = math.nan
+                self._near = False
+            return
+        self._near = True
+        n_ev = screw_hex(
+            visit, n, xpos, xmat, self.tcp, data.qpos, mo.rotor_q, mo.spindle_q, heads,
+            self._turn_q, self._tendon, self._eq, t.placed, t.engaged, t.slipped, t.slip_ref,
+            t.torque, t.axial, t.lateral, cfg, mo.on, data.ten_length, self._tendon_length0,
+            data.eq_active, self._eq_data, data.xfrc_applied, self.housing_body,
+            self.wrench.housing_torque, self._events,
+        )  # fmt: skip
+        if n_ev:
+            self.hex.record(self._events, n_ev, float(data.time))
 
     def substeps(self, data: mujoco.MjData) -> int:
         """Physics substeps for this tick (sim.screw.impact), after mj_step1; 1 unless the bit

@@ -18,7 +18,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sim.kernels.screw import screw_measure
+from sim.kernels.screw import screw_measure, screw_rows
 from sim.screw.state import ScrewSlot, ScrewTable
 
 _EQ = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
@@ -93,7 +93,8 @@ class BitScrewWrench:
 
     def measure(self, data: mujoco.MjData, any_placed: bool) -> None:
         """This step's bit-on-screw wrenches and constraint forces, right after mj_step2, in
-        one compiled call (:func:`sim.kernels.screw.screw_measure`).
+        one compiled call (:func:`sim.kernels.screw.screw_measure`; :func:`~sim.kernels.screw.
+        screw_rows` alone when the bit touches no screw now and touched none at the last call).
 
         **Contacts.** For every contact between ``bit_tip`` and a screw geom, the force in the
         contact frame as ``mj_contactForce`` gives it (this step's ``efc_force`` rows, an
@@ -113,14 +114,28 @@ class BitScrewWrench:
         locks' reaction, put back on the housing by sim.screw.drive: ``housing_torque``.
         """
         t = self.table
-        if data.ncon:
+        lo, hi = self._depth_inside
+        ncon = data.ncon
+        if not ncon and not self._n_touched:  # no contact now or at the last call: the rows
+            if any_placed:
+                peak, self._housing_set = screw_rows(
+                    data.efc_type, data.efc_id, data.efc_force, _EQ, _LIM, self._screw_of_eq,
+                    self._screw_of_jnt, t.engaged, t.placed, self._depth_q, data.qpos, lo, hi,
+                    t.torque, t.clamp, self._nonzero, data.xmat, self.spindle_body,
+                    self.housing_torque,
+                )  # fmt: skip
+                if peak > self.peak_torque:
+                    self.peak_torque = peak
+            elif self._housing_set:
+                self.release_housing()
+            return
+        if ncon:
             con = data.contact  # its fields (ncon,): MuJoCo's binding sizes them by ncon
             g1, g2, adr, dim = con.geom1, con.geom2, con.efc_address, con.dim
             frame, pos = con.frame, con.pos
         else:
             g1 = g2 = adr = dim = self._no_i
             frame, pos = self._no_f, self._no_p
-        lo, hi = self._depth_inside
         n, peak, self._housing_set = screw_measure(
             g1, g2, adr, dim, frame, pos, data.efc_type, data.efc_id, data.efc_force,
             data.site_xpos, data.site_xmat, data.xmat, data.qpos, self.bit_geom,

@@ -397,7 +397,7 @@ def test_the_warm_up_compiles_every_kernel_the_scenarios_call() -> None:
     # the kernels a tick calls from Python are all among the warmed (the 0-signature ones are
     # helpers called only from other kernels, e.g. the controller's parts from controller_step)
     for name in ("cell.gather_state", "cell.joint_drive", "cell.geom_pair_contacts",
-                 "control.controller_step", "safety.arm_guard", "screw.screw_apply",
-                 "screw.screw_measure"):  # fmt: skip
+                 "control.controller_step", "safety.arm_guard", "screw.screw_heads",
+                 "screw.screw_hex", "screw.screw_rows", "screw.screw_measure"):  # fmt: skip
         assert warm[f"sim.kernels.{name}"], name
     assert sum(1 for s in warm.values() if s) >= 12
