@@ -63,63 +63,6 @@ def heads_along(
 
 
 @_jit
-def screw_constraint_rows(
-    efc_type: np.ndarray,
-    efc_id: np.ndarray,
-    efc_force: np.ndarray,
-    eq_type: int,
-    lim_type: int,
-    screw_of_eq: np.ndarray,
-    screw_of_jnt: np.ndarray,
-    engaged: np.ndarray,
-    placed: np.ndarray,
-    depth_q: np.ndarray,
-    qpos: np.ndarray,
-    lo: float,
-    hi: float,
-    torque: np.ndarray,
-    clamp: np.ndarray,
-    nonzero: np.ndarray,
-) -> tuple[float, float, int]:
-    """:func:`screw_measure`'s scan of the constraint rows: per screw k, the
-    torque its engaged hex lock transmits (torque[k] = −f of its equality row, + = tightening)
-    and the clamp force of its seat limit (clamp[k] = |f| of its joint-limit row) [N·m, N];
-    returns (Σ f over the engaged locks' rows, max |f|, n) with nonzero[:n] the placed screws
-    whose torque or clamp is not 0, ascending. Limit rows are looked at only when a placed
-    screw's depth lies outside (lo, hi), within the joints' margin of its range."""
-    for k in range(placed.shape[0]):
-        if placed[k]:
-            torque[k] = 0.0
-            clamp[k] = 0.0
-    any_engaged = False
-    check_lim = False
-    for k in range(placed.shape[0]):
-        any_engaged = any_engaged or engaged[k]
-        if placed[k] and not lo < qpos[depth_q[k]] < hi:
-            check_lim = True
-    fsum, peak = 0.0, 0.0
-    for r in range(efc_type.shape[0]):
-        t = efc_type[r]
-        if t == eq_type and any_engaged:
-            k = screw_of_eq[efc_id[r]]
-            if k >= 0 and engaged[k]:
-                f = efc_force[r]  # on the tendon rotor + spindle − turn
-                torque[k] = -f
-                fsum += f
-                peak = max(peak, abs(f))
-        elif t == lim_type and check_lim:
-            k = screw_of_jnt[efc_id[r]]
-            if k >= 0 and placed[k]:
-                clamp[k] = abs(efc_force[r])
-    n = 0
-    for k in range(placed.shape[0]):
-        if placed[k] and (torque[k] != 0.0 or clamp[k] != 0.0):
-            nonzero[n] = k
-            n += 1
-    return fsum, peak, n
-
-
-@_jit
 def thread_friction(
     turn_v: np.ndarray,
     placed: np.ndarray,
@@ -433,21 +376,43 @@ def screw_rows(
     hi: float,
     torque: np.ndarray,
     clamp: np.ndarray,
-    nonzero: np.ndarray,
     xmat: np.ndarray,
     spindle_body: int,
     housing_torque: np.ndarray,
 ) -> tuple[float, bool]:
     """The constraint-row half of :func:`screw_measure` (all a step needs with no bit-screw
-    contact now or at the last call), with a screw placed: the hex locks' torques and the
-    seats' clamp forces (:func:`screw_constraint_rows`) and the locks' reaction to put back on
-    the housing, housing_torque ← Σ f · z of the spindle body (``xmat`` (nbody, 9)), 0 when no
-    lock holds. Returns (the largest |torque| of a lock now, whether housing_torque is not
-    0)."""
-    fsum, peak, _ = screw_constraint_rows(
-        efc_type, efc_id, efc_force, eq_type, lim_type, screw_of_eq, screw_of_jnt, engaged,
-        placed, depth_q, qpos, lo, hi, torque, clamp, nonzero,
-    )  # fmt: skip
+    contact now or at the last call), with a screw placed. Per placed screw k, from this
+    step's rows (efc_type, efc_id, efc_force (nefc,)): the torque its engaged hex lock
+    transmits (torque[k] = −f of its equality row, + = tightening) and the clamp force of its
+    seat limit (clamp[k] = |f| of its joint-limit row) [N·m, N], 0 without a row; limit rows
+    are looked at only when a placed screw's depth lies outside (lo, hi), within the joints'
+    margin of its range. Then the locks' reaction to put back on the housing, housing_torque ←
+    Σ f · z of the spindle body (``xmat`` (nbody, 9)), 0 when no lock holds. Returns (the
+    largest |f| of a lock now, whether housing_torque is not 0)."""
+    for k in range(placed.shape[0]):
+        if placed[k]:
+            torque[k] = 0.0
+            clamp[k] = 0.0
+    any_engaged = False
+    check_lim = False
+    for k in range(placed.shape[0]):
+        any_engaged = any_engaged or engaged[k]
+        if placed[k] and not lo < qpos[depth_q[k]] < hi:
+            check_lim = True
+    fsum, peak = 0.0, 0.0
+    for r in range(efc_type.shape[0]):
+        t = efc_type[r]
+        if t == eq_type and any_engaged:
+            k = screw_of_eq[efc_id[r]]
+            if k >= 0 and engaged[k]:
+                f = efc_force[r]  # on the tendon rotor + spindle − turn
+                torque[k] = -f
+                fsum += f
+                peak = max(peak, abs(f))
+        elif t == lim_type and check_lim:
+            k = screw_of_jnt[efc_id[r]]
+            if k >= 0 and placed[k]:
+                clamp[k] = abs(efc_force[r])
     # the spindle receives +f about its axis; the hinges put −f on the housing, which the
     # housing must not feel (the screw, not the housing, resists the bit)
     for i in range(3):
@@ -490,7 +455,6 @@ def screw_measure(
     wrench: np.ndarray,
     touched: np.ndarray,
     n_touched: int,
-    nonzero: np.ndarray,
     f6: np.ndarray,
     housing_torque: np.ndarray,
     any_placed: bool,
@@ -501,8 +465,8 @@ def screw_measure(
     frame (ncon, 9); empty arrays for none) summed per screw (:func:`bit_screw_wrenches`) and
     each touched placed screw's axial force, axial[k] = wrench[k, :3] · z_in with z_in = −z of
     its head site (into the hole); then, with a screw placed, the hex locks' torques and the
-    seats' clamp forces from the constraint rows (:func:`screw_constraint_rows`, with its
-    row types and depth window) and the locks' reaction to put back
+    seats' clamp forces from the constraint rows (:func:`screw_rows`, with its row types and
+    depth window) and the locks' reaction to put back
     on the housing, housing_torque ← Σ f · z of the spindle body (``xmat`` (nbody, 9)).
 
     Returns (n, the largest |torque| of a lock now, whether housing_torque is not 0) with
@@ -534,8 +498,7 @@ def screw_measure(
         return n, 0.0, False
     peak, held = screw_rows(
         efc_type, efc_id, efc_force, eq_type, lim_type, screw_of_eq, screw_of_jnt, engaged,
-        placed, depth_q, qpos, lo, hi, torque, clamp, nonzero, xmat, spindle_body,
-        housing_torque,
+        placed, depth_q, qpos, lo, hi, torque, clamp, xmat, spindle_body, housing_torque,
     )  # fmt: skip
     return n, peak, held
 

@@ -7,6 +7,7 @@ wrenches in world axes, torque about the head site.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -85,21 +86,13 @@ class ScrewTable:
         self.wrench = np.zeros((n, 6))
 
 
-def _flag(name: str) -> property:
-    def get(self: ScrewSlot) -> bool:
-        return bool(getattr(self.table, name)[self.k])
+def _column(name: str, cast: type) -> property:
+    """Row k of the table's array ``name``, read as a Python ``cast`` (bool, float)."""
 
-    def put(self: ScrewSlot, value: bool) -> None:
-        getattr(self.table, name)[self.k] = value
+    def get(self: ScrewSlot) -> Any:
+        return cast(getattr(self.table, name)[self.k])
 
-    return property(get, put, doc=f"row k of ScrewTable.{name}")
-
-
-def _value(name: str) -> property:
-    def get(self: ScrewSlot) -> float:
-        return float(getattr(self.table, name)[self.k])
-
-    def put(self: ScrewSlot, value: float) -> None:
+    def put(self: ScrewSlot, value: Any) -> None:
         getattr(self.table, name)[self.k] = value
 
     return property(get, put, doc=f"row k of ScrewTable.{name}")
@@ -123,15 +116,15 @@ class ScrewSlot:
     tendon: int  # rotor + spindle - turn [rad]
     eq: int  # the hex lock: tendon equality, active while engaged
 
-    placed = _flag("placed")
-    engaged = _flag("engaged")
-    slipped = _flag("slipped")
-    in_contact = _flag("in_contact")
-    clamp = _value("clamp")
-    slip_ref = _value("slip_ref")
-    torque = _value("torque")
-    axial = _value("axial")
-    lateral = _value("lateral")
+    placed = _column("placed", bool)
+    engaged = _column("engaged", bool)
+    slipped = _column("slipped", bool)
+    in_contact = _column("in_contact", bool)
+    clamp = _column("clamp", float)
+    slip_ref = _column("slip_ref", float)
+    torque = _column("torque", float)
+    axial = _column("axial", float)
+    lateral = _column("lateral", float)
 
     @property
     def wrench(self) -> np.ndarray:

@@ -75,7 +75,6 @@ class BitScrewWrench:
         self.head_sites = np.array([sl.head_site for sl in screws], dtype=np.int64)
         self._touched = np.zeros(ns, dtype=np.int64)  # touched[:n]: the screws the bit touches
         self._n_touched = 0
-        self._nonzero = np.zeros(ns, dtype=np.int64)
         self._f6 = np.zeros(6)
         # contact fields for a step without contacts (the kernel's types: MjData's for one)
         self._no_i = np.zeros(0, dtype=np.int32)
@@ -121,8 +120,7 @@ class BitScrewWrench:
                 peak, self._housing_set = screw_rows(
                     data.efc_type, data.efc_id, data.efc_force, _EQ, _LIM, self._screw_of_eq,
                     self._screw_of_jnt, t.engaged, t.placed, self._depth_q, data.qpos, lo, hi,
-                    t.torque, t.clamp, self._nonzero, data.xmat, self.spindle_body,
-                    self.housing_torque,
+                    t.torque, t.clamp, data.xmat, self.spindle_body, self.housing_torque,
                 )  # fmt: skip
                 if peak > self.peak_torque:
                     self.peak_torque = peak
@@ -142,7 +140,7 @@ class BitScrewWrench:
             self.spindle_body, self._screw_of_geom, self._screw_of_eq, self._screw_of_jnt,
             self.head_sites, self._depth_q, _EQ, _LIM, lo, hi, t.placed, t.engaged,
             t.in_contact, t.torque, t.axial, t.clamp, t.wrench, self._touched,
-            self._n_touched, self._nonzero, self._f6, self.housing_torque, any_placed,
+            self._n_touched, self._f6, self.housing_torque, any_placed,
         )  # fmt: skip
         self._n_touched = n
         if peak > self.peak_torque:

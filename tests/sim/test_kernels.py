@@ -26,8 +26,8 @@ from sim.kernels.screw import (
     add_contact_wrench,
     bit_screw_wrenches,
     heads_along,
-    screw_constraint_rows,
     screw_measure,
+    screw_rows,
     thread_friction,
 )
 
@@ -284,9 +284,10 @@ def test_thread_friction_sets_the_placed_and_visits_the_near_or_engaged() -> Non
     assert fl[1] == 0.2 + 0.002 * 1.0
 
 
-def test_screw_constraint_rows_names_the_screws_with_a_force() -> None:
+def test_screw_rows_reads_the_locks_and_the_seats() -> None:
     """Rows: screw 1's hex-lock equality (f = −0.8: 0.8 N m tightening), screw 2's seat limit
-    (f = 300 N), a contact row (ignored); screw 0 placed with no row, screw 3 unplaced."""
+    (f = 300 N), a contact row (ignored); screw 0 placed with no row, screw 3 unplaced. The
+    housing gets the lock's Σf along the spindle's z (world y here); none once no lock holds."""
     eq, lim, con = 3, 5, 7
     efc_type = np.array([eq, con, lim], dtype=np.int32)
     efc_id = np.array([1, 0, 2], dtype=np.int32)
@@ -298,15 +299,23 @@ def test_screw_constraint_rows_names_the_screws_with_a_force() -> None:
     depth_q = np.array([0, 1, 2, 3], dtype=np.int64)
     qpos = np.array([0.005, 0.005, 0.0119, 0.0])  # screw 2 near its range's end (0.012)
     torque, clamp = np.full(4, 9.0), np.full(4, 9.0)
-    nonzero = np.full(4, -1, dtype=np.int64)
-    fsum, peak, n = screw_constraint_rows(
+    xmat = np.zeros((1, 9))
+    xmat[0, [2, 5, 8]] = [0.0, 1.0, 0.0]
+    housing = np.full(3, 9.0)
+    peak, held = screw_rows(
         efc_type, efc_id, efc_force, eq, lim, screw_of_eq, screw_of_jnt, engaged, placed,
-        depth_q, qpos, 0.0001, 0.0118, torque, clamp, nonzero,
+        depth_q, qpos, 0.0001, 0.0118, torque, clamp, xmat, 0, housing,
     )  # fmt: skip
-    assert (fsum, peak) == (-0.8, 0.8)
+    assert (peak, held) == (0.8, True) and housing.tolist() == [0.0, -0.8, 0.0]
     assert torque[:3].tolist() == [0.0, 0.8, 0.0] and clamp[:3].tolist() == [0.0, 0.0, 300.0]
     assert torque[3] == clamp[3] == 9.0  # unplaced: left alone
-    assert nonzero[:n].tolist() == [1, 2]
+    engaged[1] = False  # let go: its row no longer counts, nothing on the housing
+    peak, held = screw_rows(
+        efc_type, efc_id, efc_force, eq, lim, screw_of_eq, screw_of_jnt, engaged, placed,
+        depth_q, qpos, 0.0001, 0.0118, torque, clamp, xmat, 0, housing,
+    )  # fmt: skip
+    assert (peak, held) == (0.0, False) and torque[1] == 0.0 and not housing.any()
+    assert not np.signbit(housing).any()
 
 
 def test_screw_measure_clears_the_last_touched_and_reads_the_new_step() -> None:
@@ -339,7 +348,7 @@ def test_screw_measure_clears_the_last_touched_and_reads_the_new_step() -> None:
         g1, g2, adr, dim, frame, pos, efc_type, efc_id, efc_force, site_xpos, site_xmat, xmat,
         np.zeros(3), bit, 1, screw_of_geom, np.array([0]), np.full(3, -1), np.arange(3),
         np.arange(3), eq_t, lim_t, -1.0, 1.0, placed, engaged, in_contact, torque, axial, clamp,
-        wrench, touched, 1, np.zeros(3, dtype=np.int64), np.zeros(6), housing, True,
+        wrench, touched, 1, np.zeros(6), housing, True,
     )  # fmt: skip
     assert n == 2 and touched[:2].tolist() == [0, 2]
     assert (wrench[1] == 0.0).all() and not in_contact[1] and axial[1] == 0.0  # cleared
@@ -353,7 +362,7 @@ def test_screw_measure_clears_the_last_touched_and_reads_the_new_step() -> None:
         g1, g2, adr, dim, frame, pos, efc_type, efc_id, efc_force, site_xpos, site_xmat, xmat,
         np.zeros(3), bit, 1, screw_of_geom, np.array([0]), np.full(3, -1), np.arange(3),
         np.arange(3), eq_t, lim_t, -1.0, 1.0, placed, engaged, in_contact, torque, axial, clamp,
-        wrench, touched, n, np.zeros(3, dtype=np.int64), np.zeros(6), housing, False,
+        wrench, touched, n, np.zeros(6), housing, False,
     )  # fmt: skip
     assert (n, peak, held) == (2, 0.0, False) and not housing.any()
 
