@@ -31,6 +31,7 @@ from bench.stages import (
     stage_profile,
     tick_us_by_holes,
     twin_build_ms,
+    two_screw_stages_us,
 )
 from sim.config import apply_overrides, load_config
 from sim.twin import Twin
@@ -121,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     result["twin_build_ms"] = twin_build_ms()
     if not args.no_vision:
         result.update(detection_figures())
+        result["two_screw_stages_us"] = two_screw_stages_us()
     if not args.no_runs:
         from bench.runs import run_runs_bench
 

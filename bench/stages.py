@@ -26,6 +26,9 @@ fell into is left out, so the stages add up to a little less than the tick). The
 about 0.2-0.4 µs per wrapped call; ``wrapped_us_per_tick`` (the least window) against
 ``us_per_tick`` (the same stretch unwrapped, CPU time) shows how much. Figures: µs per tick.
 
+:func:`two_screw_stages_us`: the same kind of exclusive timers over a whole ``cotwin run
+two-screws`` with vision, the stages as above plus the scenario's own loop.
+
 :func:`tick_us_by_holes`: the plate with 1, 6 (the model's) and 24 holes
 (``world.hole_grid``), a screw placed (idle) in every hole, the robot at home: the tick and a
 bare ``mj_step`` of the same model.
@@ -164,6 +167,80 @@ def stage_profile(ticks: int = 2000) -> dict[str, float]:
     out["wrapped_us_per_tick"] = wrapped / n * 1e6
     out["us_per_tick"] = plain_us
     return out
+
+
+#: the two-screw profile's stages: (class, method) → stage, timed exclusively at class level
+#: (the scenario builds its own twin); "scenario" is the scenario's loop outside Twin.advance
+TWO_SCREW_STAGES = (
+    "world", "screw", "controller", "reflexes", "planner", "fsm", "operator", "vision", "rest",
+    "scenario",
+)  # fmt: skip
+
+
+def _two_screw_targets() -> list[tuple[type, str, str]]:
+    import sim.control.controller as controller
+    import sim.operator as operator
+    import sim.perception as perception
+    import sim.safety as safety
+    import sim.screw.drive as drive
+    import sim.twin_core as twin_core
+    import sim.world as world
+
+    W, D = world.World, drive.ScrewDrive
+    return [
+        (W, "tick_state", "world"), (W, "robot_state", "world"), (W, "step", "world"),
+        (D, "apply", "screw"), (D, "measure", "screw"), (D, "substeps", "screw"),
+        (controller.ContactAdaptiveController, "update", "controller"),
+        (safety.ReflexMonitor, "guard", "reflexes"), (W, "cell_contact", "reflexes"),
+        (CartesianTrajectory, "sample", "planner"), (CartesianTrajectory, "done", "planner"),
+        (twin_core.TwinCore, "_check_seated", "fsm"), (twin_core.TwinCore, "_fsm", "fsm"),
+        (operator.Operator, "update", "operator"), (perception.Perception, "update", "vision"),
+        (twin_core.TwinCore, "_tick_once", "rest"),
+    ]  # fmt: skip
+
+
+def two_screw_stages_us(
+    scenario: Callable[[], dict[str, Any]] | None = None,
+) -> dict[str, float]:
+    """µs per tick by stage (exclusive, wall clock) over ``cotwin run two-screws --seed 11``
+    with vision (or ``scenario``, a callable that runs twins and returns a dict with
+    ``sim_time_s``), per tick the twin ran (``ticks``): the stages of
+    :data:`TWO_SCREW_STAGES`, ``world`` without the screw model, ``rest`` the twin's own glue
+    between them, ``scenario`` the scenario's loop around ``Twin.advance`` (its checks of the
+    run); ``wrapped_us_per_tick`` the whole run over its ticks with the timers on. One run, not
+    the least of several (a scenario is not repeatable in windows): compare stages within one
+    call; the timers cost about 0.2-0.4 µs per wrapped call."""
+    from sim.scenarios import two_screws
+
+    run = scenario or (lambda: two_screws.run({}, seed=11))
+    tm = _Timers()
+    tm.total.update(dict.fromkeys(("rest", "scenario"), 0.0))
+    targets = _two_screw_targets()
+    patches = [(cls, name, vars(cls)[name]) for cls, name, _ in targets]
+    ticks = [0]
+    for cls, name, stage in targets:
+        timed = tm.wrap(stage, vars(cls)[name])
+        if name == "_tick_once":  # and count the ticks
+
+            def counted(self: Any, _timed: Callable[..., Any] = timed) -> Any:
+                ticks[0] += 1
+                return _timed(self)
+
+            timed = counted
+        setattr(cls, name, timed)
+    try:
+        t0 = time.perf_counter()
+        out = tm.wrap("scenario", run)()
+        wall = time.perf_counter() - t0
+    finally:
+        for cls, name, orig in patches:
+            setattr(cls, name, orig)
+    n = max(1, ticks[0])
+    res = {f"{k}_us": tm.total[k] / n * 1e6 for k in TWO_SCREW_STAGES}
+    res["wrapped_us_per_tick"] = wall / n * 1e6
+    res["ticks"] = float(ticks[0])
+    res["sim_time_s"] = float(out["sim_time_s"])
+    return res
 
 
 def _idle_cell(hole_grid: tuple[int, int] | None) -> Twin:
