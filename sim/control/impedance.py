@@ -44,8 +44,6 @@ Vec = NDArray[np.float64]
 
 N_JOINTS = 7
 
-# numpy entry points bound once (positional ``out``, np.dot: the cheapest small-array calls)
-_dot = np.dot
 PANDA_TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 PANDA_DTAU_MAX = 1000.0  # N·m/s
 

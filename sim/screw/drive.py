@@ -93,15 +93,20 @@ class ScrewDrive:
                 )
             )
         self.wrench = BitScrewWrench(model, self.screws, self.table, bit_geom, spindle_body)
-        self.hex = HexEngagement(model, drill, screw)
+        self.hex = HexEngagement(drill, screw)
         #: substeps of a fast bit impact (the stepping loops run them; see sim.screw.impact)
-        self.impact = ImpactSubsteps(model, self.screws, self.table, bit_geom, self.tcp)
+        self.impact = ImpactSubsteps(
+            model, self.screws, self.table, self.wrench.head_sites, bit_geom, self.tcp
+        )
         self._along = np.zeros(n_screws)  # the bit tip above each head [m] (apply)
         self._along_min = 0.0  # and the lowest of them
-        ids = np.array(
-            [(s.turn_q, s.turn_v, s.tendon, s.eq) for s in self.screws], dtype=np.int64
-        ).reshape(n_screws, 4)
-        self._turn_q, self._turn_v, self._tendon, self._eq = (ids[:, i].copy() for i in range(4))
+
+        def ids(name: str) -> np.ndarray:  # one address of every screw (nscrew,) int64
+            return np.array([getattr(s, name) for s in self.screws], dtype=np.int64)
+
+        self._turn_q, self._turn_v, self._tendon, self._eq = map(
+            ids, ("turn_q", "turn_v", "tendon", "eq")
+        )
         self._visit = np.zeros(n_screws, dtype=np.int64)  # screws the hex lock looks at (apply)
         self._events = np.zeros((n_screws, EV_SIZE))  # apply's engagements and losses
         self._near = False  # the bit was near a screw at the last apply (its hex lock looked)
@@ -237,12 +242,9 @@ class ScrewDrive:
             xpos, xmat, self.tcp, heads, self._turn_v, t.placed, t.engaged, t.axial, t.clamp,
             self._along, cfg, self._frictionloss, visit,
         )  # fmt: skip
-        if not n:
-            if self._near:  # the bit has left every screw: their offsets computed when asked
-                t.lateral[t.placed] = math.nan
-                self._near = False
-            return
-        self._near = True
+        if not n and not self._near:
+            return  # the bit away from every screw, as at the last tick: nothing to look at
+        self._near = n > 0  # (with n = 0 the pass below just forgets the offsets it set)
         n_ev = screw_hex(
             visit, n, xpos, xmat, self.tcp, data.qpos, mo.rotor_q, mo.spindle_q, heads,
             self._turn_q, self._tendon, self._eq, t.placed, t.engaged, t.slipped, t.slip_ref,

@@ -60,12 +60,11 @@ class HexEngagement:
     hex_engagement`, run by ``ScrewDrive.apply`` for the screws near the bit) and the record
     of what it did: engagements, releases and cam-outs with their causes."""
 
-    def __init__(self, model: mujoco.MjModel, drill: DrillConfig, screw: ScrewConfig) -> None:
-        self.m = model
+    def __init__(self, drill: DrillConfig, screw: ScrewConfig) -> None:
         self.cfg = drill
-        self.cos_tol = math.cos(math.radians(drill.angle_tol_deg))
+        cos_tol = math.cos(math.radians(drill.angle_tol_deg))
         values = {
-            "lateral_tol": drill.lateral_tol_m, "cos_tol": self.cos_tol,
+            "lateral_tol": drill.lateral_tol_m, "cos_tol": cos_tol,
             "insert_engage": drill.insert_engage_m, "engage_force": drill.engage_force_n,
             "full_engage": drill.full_engage_m, "cam_base": drill.cam_base_nm,
             "cam_gain": drill.cam_gain_m, "strip": drill.strip_torque_nm,

@@ -54,6 +54,7 @@ class ImpactSubsteps:
         model: mujoco.MjModel,
         screws: list[ScrewSlot],
         table: ScrewTable,
+        head_sites: np.ndarray,
         bit_geom: int,
         tcp_site: int,
         trigger_speed_m_s: float = 0.1,
@@ -62,9 +63,8 @@ class ImpactSubsteps:
         max_substeps: int = 16,
     ) -> None:
         self.m = model
-        self.screws = screws
         self.table = table
-        self._heads = np.array([s.head_site for s in screws], dtype=np.int64)
+        self._heads = head_sites  # (nscrew,) int64, each screw's head site
         self.tcp = tcp_site
         self.trigger = trigger_speed_m_s
         self.release = release_speed_m_s
