@@ -163,6 +163,7 @@ class Operator:
         self._palm_offset = palm_centre(kp)  # wrist → palm centre of the open hand
         self._pinch_offset = pinch_offset(self.palm_normal, self.fingers)  # → the closed's pinch
         self._shown_open = -1.0
+        self._hand_mocap = world.data.mocap_pos[world.hand_mocap]  # a view: the hand's body
         self.hand_target = HAND_HOME.copy()
         # (hand, hand_target) as the hand came to rest on that target: while both are still
         # these very arrays (each is replaced, never written in place) it has not moved
@@ -288,14 +289,18 @@ class Operator:
     @property
     def wrist(self) -> np.ndarray:
         """Wrist position (ground truth for the skeleton tracker) from the reference point."""
-        if self.hand_open < 0.5:
-            return np.asarray(self.hand - self._pinch_offset)  # skeleton.wrist_for_pinch
-        return np.asarray(self.hand - self._palm_offset)
+        w: np.ndarray = self.hand - self._wrist_offset()
+        return w
+
+    def _wrist_offset(self) -> np.ndarray:
+        """Reference point − wrist: the closed hand's pinch point (skeleton.wrist_for_pinch) or
+        the open hand's palm centre."""
+        return self._pinch_offset if self.hand_open < 0.5 else self._palm_offset
 
     def _show_hand(self) -> None:
-        """Move the hand's mocap body to the wrist of the current hand pose."""
+        """Move the hand's mocap body to the wrist of the current hand pose (in place)."""
         self._shown_open = self.hand_open
-        self.world.data.mocap_pos[self.world.hand_mocap] = self.wrist
+        np.subtract(self.hand, self._wrist_offset(), out=self._hand_mocap)
 
     def hand_at_target(self) -> bool:
         return norm3(self.hand_target - self.hand) < 1e-4

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Iterator
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,21 +117,57 @@ class ControllerConfig(BaseModel):
     )
 
 
-class ControlOutput(NamedTuple):
+def _field(start: int, stop: int, doc: str) -> Any:
+    def get(self: ControlOutput) -> Vec:
+        return self.out[start:stop]
+
+    return property(get, doc=doc)
+
+
+class ControlOutput:
     """One tick of the controller (see module docstring for frames and reference points).
 
-    Immutable: a NamedTuple, built every tick for a fifth of a frozen dataclass's cost
-    (its nine fields set without one ``object.__setattr__`` call each)."""
+    A read-only view of the tick's output array ``out`` (OUT_SIZE,), laid out at the OUT_*
+    offsets of :mod:`sim.kernels.control`: each field is a view of it, sliced when it is read
+    (most ticks read one or two of the nine fields, and building all nine views and the Pose
+    every tick cost about 3 µs). The array is new each tick and never written again by the
+    controller. :meth:`_replace` gives another output, over a copy, with fields replaced."""
 
-    tau: Vec
-    x_c: Pose
-    v_c: Vec
-    x_d: Vec
-    x_q: Vec
-    E: Vec
-    F_ext_E: Vec
-    F_ext_T: Vec
-    F_H: Vec
+    __slots__ = ("out",)
+    FIELDS = ("tau", "x_c", "v_c", "x_d", "x_q", "E", "F_ext_E", "F_ext_T", "F_H")
+
+    def __init__(self, out: Vec) -> None:
+        self.out = out
+
+    tau = _field(OUT_TAU, OUT_P_C, "τ (7,) [N·m]")
+    v_c = _field(OUT_V_C, OUT_X_D, "ẋ_c (6,) [m/s, rad/s]")
+    x_d = _field(OUT_X_D, OUT_X_Q, "x_d (6,) [m, rad]")
+    x_q = _field(OUT_X_Q, OUT_E, "x_q (6,) [m, rad]")
+    E = _field(OUT_E, OUT_F_E, "E = x_d + x_q (6,) [m, rad]")
+    F_ext_E = _field(OUT_F_E, OUT_F_T, "F_ext^E (6,) about X_E, in X_B [N, N·m]")
+    F_ext_T = _field(OUT_F_T, OUT_F_H, "F_ext^T (6,) about X_E, in X_B [N, N·m]")
+    F_H = _field(OUT_F_H, OUT_SIZE, "F_H (6,) about X_E, in X_B [N, N·m]")
+
+    @property
+    def x_c(self) -> Pose:
+        """x_c, the commanded pose of X_C (views of the output)."""
+        o = self.out
+        return Pose(o[OUT_P_C:OUT_R_C], o[OUT_R_C:OUT_V_C].reshape(3, 3))
+
+    def _replace(self, **fields: Any) -> ControlOutput:
+        """A new output over a copy of this one's array, the named fields written into it
+        (``x_c`` a Pose, the others arrays of their field's size)."""
+        o = self.out.copy()
+        new = ControlOutput(o)
+        for name, value in fields.items():
+            if name == "x_c":
+                o[OUT_P_C:OUT_R_C] = value.p
+                o[OUT_R_C:OUT_V_C] = np.asarray(value.R).ravel()
+            elif name in self.FIELDS:
+                getattr(new, name)[:] = value
+            else:
+                raise TypeError(f"ControlOutput has no field {name!r}")
+        return new
 
 
 class ContactAdaptiveController:
@@ -298,11 +334,6 @@ class ContactAdaptiveController:
         )  # fmt: skip
         if inertial:
             tool._started = True  # the inertial term has a last tick now
-        x_d, x_q = o[OUT_X_D:OUT_X_Q], o[OUT_X_Q:OUT_E]
         if adaptive:
-            law._x_d, law._x_q = x_d, x_q
-        return ControlOutput(  # positional: the cheapest construction
-            o[OUT_TAU:OUT_P_C], Pose(o[OUT_P_C:OUT_R_C], o[OUT_R_C:OUT_V_C].reshape(3, 3)),
-            o[OUT_V_C:OUT_X_D], x_d, x_q, o[OUT_E:OUT_F_E], o[OUT_F_E:OUT_F_T],
-            o[OUT_F_T:OUT_F_H], o[OUT_F_H:OUT_SIZE],
-        )  # fmt: skip
+            law._x_d, law._x_q = o[OUT_X_D:OUT_X_Q], o[OUT_X_Q:OUT_E]
+        return ControlOutput(o)

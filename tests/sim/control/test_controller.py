@@ -218,6 +218,32 @@ def test_the_anti_windup_called_after_a_tick_leaves_its_output_alone() -> None:
     np.testing.assert_array_equal(out.x_d, x_d)
 
 
+def test_each_output_is_its_own_array_and_replace_copies() -> None:
+    """A ControlOutput's fields read one array that is new each tick: a later tick leaves an
+    earlier output's values alone, and _replace writes the given fields into a copy (the brake
+    reports its own torque and a command at the arm) and keeps the rest."""
+    ctrl = ContactAdaptiveController(dt=DT)
+    log = simulate(ctrl, 0.6, rest, hand=push_y)
+    first, last = log[-2][2], log[-1][2]
+    assert first.out is not last.out and not np.shares_memory(first.out, last.out)
+    assert not np.array_equal(first.F_H, last.F_H)  # the push changes F_H from tick to tick
+    fields = {f: np.array(getattr(first, f), copy=True) for f in ("tau", "x_d", "F_H")}
+    simulate(ctrl, 0.01, rest)  # more ticks of the same controller
+    for f, v in fields.items():
+        np.testing.assert_array_equal(getattr(first, f), v)
+    here = Pose(np.array([0.1, 0.2, 0.3]), so3_exp(np.array([0.0, 0.3, 0.0])))
+    tau = np.arange(7.0)
+    braked = last._replace(tau=tau, x_c=here, x_d=np.zeros(6))
+    np.testing.assert_array_equal(braked.tau, tau)
+    np.testing.assert_array_equal(braked.x_c.p, here.p)
+    np.testing.assert_array_equal(braked.x_c.R, here.R)
+    np.testing.assert_array_equal(braked.x_d, np.zeros(6))
+    np.testing.assert_array_equal(braked.F_H, last.F_H)  # not replaced: kept
+    assert not np.array_equal(last.tau, tau) and np.abs(last.x_d).max() > 0.0  # original kept
+    with pytest.raises(TypeError, match="no field 'tao'"):
+        last._replace(tao=tau)
+
+
 # ---- behaviour 3: force on the tool ------------------------------------------------------------
 
 
