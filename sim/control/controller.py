@@ -28,7 +28,8 @@ adaptive mode gives bit-identical torques to the impedance mode.
 ControlOutput (all in X_B): tau (7,) N·m; x_c Pose of X_C; v_c (6,) = ẋ_c; x_d, x_q, E = x_c − x_p
 (6,) [m, rad] (rotation vectors, E = x_d + x_q); F_ext_E, F_ext_T, F_H (6,) wrenches about X_E
 (use :func:`~sim.control.estimator.shift_wrench` for another point; the forces do not change).
-Every array in a ControlOutput is a fresh array, never touched again by the controller.
+A ControlOutput's arrays are views of one array, new each tick and never touched again by the
+controller.
 
 Steps 1-5 run as one compiled call (``sim.kernels.control.controller_step``), the tool's
 inertial gravity term (``tool_inertial``) and the guiding scale (``guide_dq_max``) with them;
@@ -118,6 +119,9 @@ class ControllerConfig(BaseModel):
 
 
 def _field(start: int, stop: int, doc: str) -> Any:
+    """A ControlOutput field: the view ``out[start:stop]`` (a property; typed Any for mypy,
+    which types only decorated properties)."""
+
     def get(self: ControlOutput) -> Vec:
         return self.out[start:stop]
 
@@ -127,7 +131,7 @@ def _field(start: int, stop: int, doc: str) -> Any:
 class ControlOutput:
     """One tick of the controller (see module docstring for frames and reference points).
 
-    A read-only view of the tick's output array ``out`` (OUT_SIZE,), laid out at the OUT_*
+    A view of the tick's output array ``out`` (OUT_SIZE,), laid out at the OUT_*
     offsets of :mod:`sim.kernels.control`: each field is a view of it, sliced when it is read
     (most ticks read one or two of the nine fields, and building all nine views and the Pose
     every tick cost about 3 µs). The array is new each tick and never written again by the
