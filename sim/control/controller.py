@@ -168,7 +168,10 @@ class ControlOutput:
                 o[OUT_P_C:OUT_R_C] = value.p
                 o[OUT_R_C:OUT_V_C] = np.asarray(value.R).ravel()
             elif name in self.FIELDS:
-                getattr(new, name)[:] = value
+                field, v = getattr(new, name), np.asarray(value, dtype=float)
+                if v.shape != field.shape:
+                    raise ValueError(f"{name} must have shape {field.shape}, got {v.shape}")
+                field[:] = v
             else:
                 raise TypeError(f"ControlOutput has no field {name!r}")
         return new

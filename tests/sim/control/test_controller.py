@@ -242,6 +242,8 @@ def test_each_output_is_its_own_array_and_replace_copies() -> None:
     assert not np.array_equal(last.tau, tau) and np.abs(last.x_d).max() > 0.0  # original kept
     with pytest.raises(TypeError, match="no field 'tao'"):
         last._replace(tao=tau)
+    with pytest.raises(ValueError, match=r"x_d must have shape \(6,\), got \(\)"):
+        last._replace(x_d=1.0)  # no broadcasting into a field
 
 
 # ---- behaviour 3: force on the tool ------------------------------------------------------------
@@ -317,7 +319,7 @@ def test_outputs_are_fresh_arrays_and_mode_switch() -> None:
         assert not np.shares_memory(getattr(a, name), getattr(b, name)), name
     assert not np.shares_memory(a.x_c.p, b.x_c.p)
     np.testing.assert_allclose(a.v_c, 0.01)  # ẋ_p is passed through (Eq. (6))
-    with pytest.raises(AttributeError):  # immutable (a NamedTuple)
+    with pytest.raises(AttributeError):  # its fields are read-only properties
         a.tau = np.zeros(7)  # type: ignore[misc]
     ctrl.law.x_d_int = np.ones(6)
     ctrl.mode = "impedance"
