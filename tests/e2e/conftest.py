@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -64,10 +65,13 @@ def _free_port() -> int:
 
 
 class ServerProcess:
-    def __init__(self, port: int, viser_port: int, proc: subprocess.Popen[bytes]) -> None:
+    def __init__(
+        self, port: int, viser_port: int, proc: subprocess.Popen[bytes], log_path: Path
+    ) -> None:
         self.port = port
         self.viser_port = viser_port
         self.proc = proc
+        self.log_path = log_path  # the server's stdout and stderr (uvicorn's and viser's)
         self.url = f"http://127.0.0.1:{port}"
         self.api = httpx.Client(base_url=self.url, timeout=10, headers=OP_HEADERS)
 
@@ -80,6 +84,63 @@ class ServerProcess:
         r.raise_for_status()
         out: dict[str, Any] = r.json()
         return out
+
+
+#: how long the embedded 3D view may take to make its canvas, per try: a deadline, not a bound
+#: on speed (about 3 s here, idle or beside six CPU-bound processes; in one fresh-clone CI run
+#: it had none after 60 s and viser had opened no WebSocket, with three runs beside it passing)
+VIEW_WAIT_S = 120.0
+_VIEW_STATE = """sel => {
+  const f = document.querySelector(sel), doc = f && f.contentDocument;
+  return {src: f && f.getAttribute("src"), url: doc && doc.location.href,
+          ready: doc && doc.readyState, scripts: doc ? doc.scripts.length : null,
+          text: doc && doc.body ? doc.body.innerText.slice(0, 300) : null,
+          throttle: window.__cotwinView || null};
+}"""
+
+
+def _view_canvas(page: Any, sel: str) -> str | None:
+    """None once the view in iframe ``sel`` has a canvas, else why not (within VIEW_WAIT_S)."""
+    try:
+        page.frame_locator(sel).locator("canvas").first.wait_for(timeout=VIEW_WAIT_S * 1e3)
+        return None
+    except Exception as exc:  # playwright's TimeoutError (or the page went away)
+        return f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+
+
+def _view_diagnosis(page: Any, srv: ServerProcess, sel: str, why: str) -> str:
+    """What a view without a canvas shows: the iframe's URL, ready state and text, the page's
+    view throttle, the server log's last lines (viser logs each WebSocket it opens); and a
+    screenshot, ``artifacts/e2e_view_missing.png``."""
+    try:
+        state = page.evaluate(_VIEW_STATE, sel)
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "e2e_view_missing.png"))
+    except Exception as exc:
+        state = f"(not readable: {type(exc).__name__})"
+    tail = " | ".join(srv.log_path.read_text(errors="replace").splitlines()[-15:])
+    return f"no canvas in {VIEW_WAIT_S:.0f} s ({why}); iframe: {state}; server log: {tail}"
+
+
+def wait_for_view(page: Any, srv: ServerProcess, sel: str = "[data-testid=viewer]") -> None:
+    """Wait for the operator page's embedded 3D view to make its canvas. A view that has none
+    after ``VIEW_WAIT_S`` is reloaded once with the page's own toggle (what an operator would
+    do), reported as a warning with its diagnosis; one that has none after that either fails
+    the test with both diagnoses."""
+    why = _view_canvas(page, sel)
+    if why is None:
+        return
+    first = _view_diagnosis(page, srv, sel, why)
+    warnings.warn(f"the embedded 3D view did not load; reloaded it: {first}", stacklevel=2)
+    toggle = page.locator("[data-testid=viewer-toggle]")
+    toggle.click()
+    until(lambda: page.locator(sel).get_attribute("src") is None, 60, "the 3D view to unload")
+    toggle.click()
+    until(lambda: page.locator(sel).get_attribute("src"), 60, "the 3D view to load again")
+    why = _view_canvas(page, sel)
+    if why is not None:
+        again = _view_diagnosis(page, srv, sel, why)
+        raise AssertionError(f"the 3D view did not load, twice: {first} || then: {again}")
 
 
 @pytest.fixture(scope="session")
@@ -116,7 +177,7 @@ def cotwin_server(
     cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1"]
     cmd += ["--port", str(port), "--viser-port", str(viser_port)]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-    srv = ServerProcess(port, viser_port, proc)
+    srv = ServerProcess(port, viser_port, proc, tmp / "server.log")
     deadline = time.monotonic() + SERVER_START_S
     try:
         while True:

@@ -21,10 +21,11 @@ import numpy as np
 import pytest
 
 from sim.operator import DRAG_SPRING_MAX_N
-from tests.e2e.conftest import NO_SHADOWS
+from tests.e2e.conftest import NO_SHADOWS, wait_for_view
 from tests.e2e.conftest import until as _until
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
+#: above the deadlines below (the view's canvas, the gizmo, four drags)
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(900)]
 SERVER_ENV = NO_SHADOWS  # what is done through the 3D view is tested here, not its shading
 
 
@@ -84,7 +85,7 @@ def _drag_hard(page: Any, srv: Any) -> dict[str, Any]:
     frame_el = page.locator("[data-testid=viewer]")
     want = "/viewer/?fixedDpr=0.5"  # viser proxied by the app; half resolution (SwiftShader)
     _until(lambda: frame_el.get_attribute("src") == want, 20, "the iframe to point at viser")
-    page.frame_locator("[data-testid=viewer]").locator("canvas").first.wait_for(timeout=60_000)
+    wait_for_view(page, srv)
     for _attempt in range(4):
         box = frame_el.bounding_box()
         # page.screenshot with a clip does not wait for the canvas to be "stable"

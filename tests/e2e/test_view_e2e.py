@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 
 from tests.e2e.conftest import until as _until
+from tests.e2e.conftest import wait_for_view
 
 WAIT_S = 60.0  # generous deadline for a condition (never a bound on how fast it happened)
 
@@ -55,7 +56,7 @@ def test_the_3d_view_renders(cotwin_server: Any, browser_context: Any, artifacts
             lambda: frame_el.get_attribute("src") == want, WAIT_S, "the iframe to point at viser"
         )
         frame = page.frame_locator("[data-testid=viewer]")
-        frame.locator("canvas").first.wait_for(timeout=4 * WAIT_S * 1e3)
+        wait_for_view(page, cotwin_server)
         cdp = browser_context.new_cdp_session(page)
         shot = b""
 
