@@ -177,8 +177,10 @@ class TwinCore:
             del self.events[: -self.MAX_EVENTS]
 
     def _x_c_now(self) -> Pose:
-        out = self.last_output
-        return Pose(out.x_c.p.copy(), out.x_c.R.copy()) if out is not None else self.x_p
+        if self.last_output is None:
+            return self.x_p
+        x_c = self.last_output.x_c  # a property: built once here
+        return Pose(x_c.p.copy(), x_c.R.copy())
 
     def _fsm(self, ev: Event) -> None:
         rec = self.fsm.handle(ev, self.world.t)

@@ -139,7 +139,8 @@ class Recording:
         dr = w.drill_state()
         screw = next((s for s in w.screw_states() if s.placed and s.engaged), None)
         z6 = np.zeros(6)
-        x_c = np.r_[out.x_c.p, _quat(out.x_c.R)] if out is not None else np.r_[X_C.p, _quat(X_C.R)]
+        pose = out.x_c if out is not None else X_C  # (out.x_c is a property: read once)
+        x_c = np.r_[pose.p, _quat(pose.R)]
         parts = [
             [t],
             d.qpos[w.qs],
