@@ -11,6 +11,14 @@
 // outcome is the answer (`recovered`); unknown (it never arrived), it is sent once more with the
 // same cmd_id (the server runs it at most once); unknown again: "not sent".
 //
+// A GO/REST that the twin has not decided yet (its ack or its recorded outcome says `queued`: a
+// paused twin, or a decision later than the server waits) is kept until the twin's `fsm` /
+// `ignored` event with its cmd_id comes on the socket (it may come before the ack: such events
+// are remembered); if the socket drops first, its outcome is asked again at the next open, as
+// for any command in flight (its server may have stopped before its twin decided: then the new
+// server has no record of it and it is sent once more). command() resolves with the final
+// answer only; `onQueued()` says when it waits for the twin.
+//
 // Access: the socket carries ?token= and ?client= (./access.js); a refusal (close code 1008,
 // no or a wrong token) stops the reconnecting and calls onAuthFailed(reason), as does a 401
 // on the REST fallback.
@@ -26,10 +34,18 @@ const REST_ROUTES = Object.fromEntries(
 const ANSWER_MS = 10000; // an open socket that does not answer a command in this long
 const ORPHAN_MS = 180000; // a command in flight when the socket dropped waits this long for it
 const ASK_AGAIN_MS = 2000; // an open socket: ask a command's outcome again this often
+// An open socket silent this long is pinged (a paused twin publishes no telemetry): the pong
+// keeps it open; silent for SILENT_MS (a frozen server answers nothing) it is dropped.
+const PING_AFTER_MS = 1500;
+const SILENT_MS = 4000;
+const DECISIONS_KEPT = 64; // twin decisions (by cmd_id) remembered for an ack that comes later
+// What a GO/REST's outcome is while the twin has not decided it (server.outcomes)
+const UNDECIDED = new Set(["pending", "queued"]);
 
 // The ack of a command, rebuilt from its recorded outcome (GET /api/commands/{cmd_id}).
-export function ackFromOutcome(out) {
-  const common = { type: "ack", cmd_id: out.cmd_id, name: out.command, recovered: true };
+// `lost`: whether the socket dropped before the answer (else the answer was only late).
+export function ackFromOutcome(out, lost = true) {
+  const common = { type: "ack", cmd_id: out.cmd_id, name: out.command, recovered: true, lost };
   if (out.status === "refused" || out.status === "error") {
     return { ...common, ok: false, error: { status: out.http_status, detail: out.detail ?? [] } };
   }
@@ -54,6 +70,8 @@ export class Connection {
     this.nextId = 1;
     this.pending = new Map(); // ws message id -> the command awaiting its ack
     this.orphans = []; // commands in flight when the socket dropped
+    this.undecided = new Map(); // cmd_id -> a GO/REST run but not decided yet by the twin
+    this.decisions = new Map(); // cmd_id -> the twin's fsm/ignored event (the last few)
     this.cmdPrefix = `${clientId()}-${Date.now().toString(36)}`.slice(0, 48);
     this.backoffMs = 250;
     this.status = "connecting";
@@ -69,11 +87,12 @@ export class Connection {
       // silence says nothing about the socket.
       const busy = now - this.lastCheck > 1500;
       this.lastCheck = now;
-      // No telemetry for 4 s on an "open" socket: treat it as dead and reconnect.
-      if (!busy && this.status === "open" && now - this.lastMessageAt > 4000 && this.ws) {
-        // (a frozen server never completes the close handshake: drop the socket now)
-        this.drop(this.ws, 1006);
-      }
+      if (this.status !== "open" || !this.ws) return;
+      const silent = now - this.lastMessageAt;
+      // Nothing for SILENT_MS on an "open" socket, pings included: treat it as dead and reconnect
+      // (a frozen server never completes the close handshake: drop the socket now).
+      if (!busy && silent > SILENT_MS) this.drop(this.ws, 1006);
+      else if (silent > PING_AFTER_MS) this.ping();
     }, 1000);
   }
 
@@ -81,6 +100,10 @@ export class Connection {
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
     const q = `token=${encodeURIComponent(token())}&client=${encodeURIComponent(clientId())}`;
     return `${proto}//${location.host}/ws?${q}`;
+  }
+
+  ping() {
+    if (this.ws?.readyState === WebSocket.OPEN) this.ws.send(JSON.stringify({ type: "ping", t: Date.now() }));
   }
 
   setStatus(s) {
@@ -123,6 +146,9 @@ export class Connection {
     if (ws.readyState === WebSocket.OPEN || ws.readyState === WebSocket.CONNECTING) ws.close();
     for (const [, p] of this.pending) this.orphan(p);
     this.pending.clear();
+    // the twin's decision on these would have come on that socket: ask for it at the next open
+    for (const [, cmd] of this.undecided) this.orphan(cmd);
+    this.undecided.clear();
     if (code === 1008) {
       this.setStatus("unauthorised");
       this.onAuthFailed?.(reason || "the server refused the token");
@@ -152,6 +178,7 @@ export class Connection {
         this.onTelemetry?.(msg);
         break;
       case "event":
+        this.noteDecision(msg.event);
         this.onEvent?.(msg.event, msg);
         break;
       case "hello":
@@ -162,13 +189,67 @@ export class Connection {
         if (p) {
           this.pending.delete(msg.id);
           clearTimeout(p.timer);
-          p.resolve(msg);
+          this.settle(p, msg);
         }
         break;
       }
       default:
         break;
     }
+  }
+
+  // A command's answer `ack`: final, or (a GO/REST the twin has not decided) kept until the
+  // twin's decision comes.
+  settle(cmd, ack) {
+    const r = ack.ok ? ack.result : null;
+    if (!r || !UNDECIDED.has(r.outcome) || !cmd.cmdId) {
+      cmd.resolve(ack);
+      return;
+    }
+    clearTimeout(cmd.timer);
+    cmd.ack = ack;
+    cmd.deadline = undefined; // its server knows it: a later drop starts a new ORPHAN_MS
+    const ev = this.decisions.get(cmd.cmdId);
+    if (ev) {
+      this.decide(cmd, ev);
+      return;
+    }
+    this.undecided.set(cmd.cmdId, cmd);
+    cmd.onQueued?.();
+  }
+
+  // A twin event: the fsm/ignored event that decides a GO/REST names its cmd_id.
+  noteDecision(ev) {
+    const cid = ev?.cmd_id;
+    if (typeof cid !== "string" || (ev.kind !== "fsm" && ev.kind !== "ignored")) return;
+    const cmd = this.undecided.get(cid);
+    if (cmd) {
+      this.undecided.delete(cid);
+      this.decide(cmd, ev);
+      return;
+    }
+    this.decisions.set(cid, ev); // its ack (or recorded outcome) has not come yet
+    if (this.decisions.size > DECISIONS_KEPT) this.decisions.delete(this.decisions.keys().next().value);
+  }
+
+  // `cmd`'s answer from the twin's decision event `ev` (an fsm or ignored event).
+  decide(cmd, ev) {
+    this.decisions.delete(cmd.cmdId);
+    const ignored = ev.kind === "ignored";
+    const result = {
+      ...(cmd.ack?.result ?? { command: cmd.name }),
+      cmd_id: cmd.cmdId,
+      outcome: ignored ? "ignored" : "accepted",
+      reason: ignored ? (ev.cause ?? ev.message ?? null) : null,
+      event_seq: typeof ev.seq === "number" ? ev.seq : null,
+    };
+    cmd.resolve({ ...(cmd.ack ?? { type: "ack", cmd_id: cmd.cmdId, ok: true }), ok: true, result, decided: true });
+  }
+
+  // A reset: the twin drops a GO/REST it has not decided yet; those commands end (`reset`).
+  forgetUndecided() {
+    for (const [, cmd] of this.undecided) cmd.reject(new Error("reset"));
+    this.undecided.clear();
   }
 
   newCmdId() {
@@ -178,15 +259,15 @@ export class Connection {
   // Send a command; resolves with {ok, result | error}. Falls back to REST when offline.
   // `onSent(cmd_id)` is called at once; `onLost()` if the socket drops before the answer (the
   // outcome is asked later).
-  command(name, args = {}, { onLost, onSent } = {}) {
+  command(name, args = {}, { onLost, onSent, onQueued } = {}) {
     const cmdId = this.newCmdId();
     onSent?.(cmdId);
     if (this.ws && this.ws.readyState === WebSocket.OPEN) {
       return new Promise((resolve, reject) => {
-        this.send({ name, args, cmdId, resolve, reject, onLost, retried: false });
+        this.send({ name, args, cmdId, resolve, reject, onLost, onQueued, retried: false, lost: false });
       });
     }
-    return this.rest(name, args, cmdId);
+    return this.rest(name, args, cmdId, { onLost, onQueued });
   }
 
   send(cmd) {
@@ -215,7 +296,10 @@ export class Connection {
       cmd.reject(new Error("outcome unknown"));
     }, Math.max(0, cmd.deadline - Date.now()));
     this.orphans.push(cmd);
-    if (lost) cmd.onLost?.();
+    if (lost) {
+      cmd.lost = true;
+      cmd.onLost?.();
+    }
   }
 
   askAgain() {
@@ -226,42 +310,38 @@ export class Connection {
   }
 
   // The socket is open again (or a command's answer is late): what became of each command
-  // that was in flight?
+  // that was in flight? Anything short of an answer (no reply, the socket dropped or dropped
+  // and opened again meanwhile, the command still running or waiting for the twin) keeps it:
+  // asked again in ASK_AGAIN_MS on an open socket, else at the next open.
   async settleOrphans() {
     const orphans = this.orphans;
     this.orphans = [];
     for (const cmd of orphans) {
       clearTimeout(cmd.timer);
       const res = await askOutcome(cmd.cmdId).catch(() => null);
-      const open = this.ws && this.ws.readyState === WebSocket.OPEN;
-      if (res?.ok) {
-        const out = await res.json().catch(() => null);
-        if (out && out.status !== "pending") {
-          cmd.resolve(ackFromOutcome(out));
-          continue;
-        }
-        if (out) {
-          this.orphan(cmd, false); // still running there: ask again
-          if (open) this.askAgain();
-          continue;
-        }
-      }
-      if (res?.status === 404 && !open) {
-        this.orphan(cmd); // the socket dropped again meanwhile: ask at the next open
-      } else if (res?.status === 404 && !cmd.retried) {
+      const open = Boolean(this.ws && this.ws.readyState === WebSocket.OPEN); // now
+      const out = res?.ok ? await res.json().catch(() => null) : null;
+      if (out && !UNDECIDED.has(out.status)) {
+        cmd.resolve(ackFromOutcome(out, cmd.lost));
+      } else if (out?.status === "queued" && open) {
+        this.settle(cmd, ackFromOutcome(out, cmd.lost)); // its decision comes on this socket
+      } else if (res?.status === 404 && open && !cmd.retried) {
         cmd.retried = true; // it never arrived: once more, with the same cmd_id
         const inner = cmd.resolve;
-        cmd.resolve = (ack) => inner({ ...ack, retried: true });
+        cmd.resolve = (ack) => inner({ ...ack, retried: true, lost: cmd.lost });
         this.send(cmd);
-      } else if (res?.status === 404) {
+      } else if (res?.status === 404 && open) {
         cmd.reject(new Error("not sent"));
       } else {
-        this.orphan(cmd); // the server is not answering yet: ask again at the next open
+        this.orphan(cmd, !open);
+        if (open) this.askAgain();
       }
     }
   }
 
-  async rest(name, args, cmdId = this.newCmdId()) {
+  // A command over REST (the socket is down). A GO/REST the twin has not decided yet is kept
+  // like one sent on the socket: its decision is asked for at the next open.
+  async rest(name, args, cmdId = this.newCmdId(), { onLost, onQueued } = {}) {
     const route = REST_ROUTES[name];
     if (!route) return { ok: false, error: { detail: [{ msg: `unknown command ${name}` }] } };
     const [method, path] = route;
@@ -272,7 +352,19 @@ export class Connection {
     });
     const body = await res.json().catch(() => ({}));
     if (res.status === 401) this.onAuthFailed?.(errorText({ error: body }));
-    return res.ok ? { ok: true, result: body } : { ok: false, error: { status: res.status, ...body } };
+    if (!res.ok) return { ok: false, error: { status: res.status, ...body } };
+    const ack = { type: "ack", cmd_id: cmdId, ok: true, result: body };
+    if (!UNDECIDED.has(body?.outcome)) return ack;
+    return new Promise((resolve, reject) => {
+      const cmd = { name, args, cmdId, resolve, reject, onLost, onQueued, retried: false, lost: false };
+      if (this.ws && this.ws.readyState === WebSocket.OPEN) {
+        this.settle(cmd, ack);
+        return;
+      }
+      cmd.ack = ack;
+      onQueued?.();
+      this.orphan(cmd, false);
+    });
   }
 }
 

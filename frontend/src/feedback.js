@@ -7,11 +7,13 @@
 // - refused by the server: the ack's error (HTTP-style {status, detail}), e.g. a 409 conflict;
 // - ignored by the twin's FSM (GO with no screw detected, REST at rest): the ack's result says
 //   `outcome: "ignored"` with the FSM's reason (the server waits for the twin's decision, whose
-//   `ignored` event carries the same cmd_id); paused, the ack says "queued" and the decision
-//   comes later as that event, which updates the feedback;
+//   `ignored` event carries the same cmd_id); paused (or a decision later than the server
+//   waits), the ack says "queued": the line says so, and the decision comes later as that
+//   event (./connection.js keeps the command until then, across a reconnect too);
 // - the socket dropped before the answer: "connection lost", then, once it is open again, the
 //   outcome the server recorded (done / refused), or, if the command never arrived, its one
-//   retry's answer, or "not sent" (./connection.js);
+//   retry's answer, or "not sent" (./connection.js); an answer only late is asked for the same
+//   way ("asked back");
 // - not sent: the socket was down and the REST fallback could not reach the server either.
 
 import { errorText } from "./connection.js";
@@ -22,17 +24,6 @@ export class Feedback {
   constructor(conn) {
     this.conn = conn;
     this.shown = new Map(); // element -> timer
-    this.queued = new Map(); // cmd_id -> {el, label}: waiting for the FSM's decision event
-  }
-
-  // A twin event: the decision on a queued GO/REST names its cmd_id.
-  noteEvent(ev) {
-    const q = ev?.cmd_id && this.queued.get(ev.cmd_id);
-    if (!q) return;
-    this.queued.delete(ev.cmd_id);
-    if (q.el?.dataset.cmdId !== ev.cmd_id) return; // a newer command owns the control's line
-    if (ev.kind === "ignored") this.show(q.el, `${q.label} refused: ${ev.cause ?? ev.message}`, "refused");
-    else if (ev.kind === "fsm") this.show(q.el, `${q.label} ✓ done`, "done");
   }
 
   show(el, text, outcome) {
@@ -58,24 +49,33 @@ export class Feedback {
   // after a reconnect (the new server's first frame may come after that answer).
   clearAll() {
     for (const el of [...this.shown.keys()]) if (!el.dataset.keep) this.clear(el);
-    this.queued.clear();
+    this.conn.forgetUndecided(); // the new twin never decides the old one's queued GO/REST
   }
 
   // Send `name` with `args`; show its progress and outcome in `el` as `label`. Returns the ack.
   async run(name, args, el, label = name.toUpperCase()) {
     const offline = this.conn.status !== "open";
-    const onSent = (cmdId) => {
-      if (el) el.dataset.cmdId = cmdId; // which command the feedback is about
+    let cmdId = null;
+    const onSent = (id) => {
+      cmdId = id;
+      if (el) el.dataset.cmdId = id; // which command the feedback is about
     };
+    // a line that a newer command took over is not written by an older one's late decision
+    const mine = () => !el || el.dataset.cmdId === cmdId;
     this.show(el, `${label} … ${offline ? "sending over REST" : "sending"}`, "pending");
     const onLost = () =>
       this.show(el, `${label}: connection lost before the answer; asking its outcome once reconnected`, "pending");
+    const onQueued = () => {
+      if (mine()) this.show(el, `${label}: queued; the robot decides at its next tick`, "pending");
+    };
     let ack;
     try {
-      ack = await this.conn.command(name, args, { onLost, onSent });
+      ack = await this.conn.command(name, args, { onLost, onSent, onQueued });
     } catch (e) {
       const why = String(e?.message ?? e);
-      if (why === "not sent") {
+      if (why === "reset") {
+        if (mine()) this.clear(el); // the twin was reset before it decided
+      } else if (why === "not sent") {
         this.show(el, `${label} not sent: the server never got it (checked after reconnecting)`, "unsent");
       } else if (why === "no answer" || why === "outcome unknown") {
         this.show(el, `${label}: ${why}; outcome unknown (see the event log)`, "unknown");
@@ -87,8 +87,14 @@ export class Feedback {
       }
       return { ok: false, error: { message: why } };
     }
-    const note = ack.recovered ? " (after reconnecting)" : ack.retried ? " (sent again after reconnecting)" : "";
+    const lost = ack.lost !== false;
+    const note = ack.recovered
+      ? lost ? " (after reconnecting)" : " (asked back: its answer was late)"
+      : ack.retried
+        ? lost ? " (sent again after reconnecting)" : " (sent again: the server had no record of it)"
+        : "";
     if (note && el) el.dataset.keep = "1"; // until its own timer, not the next reset
+    if (ack.decided && !mine()) return ack;
     if (!ack.ok) {
       this.show(el, `${label} refused: ${errorText(ack)}${note}`, "refused");
       return ack;
@@ -97,11 +103,6 @@ export class Feedback {
     if (r.outcome === "ignored") {
       this.show(el, `${label} refused: ${r.reason}${note}`, "refused");
       return { ok: false, error: { message: r.reason }, result: r };
-    }
-    if (r.outcome === "queued" || r.outcome === "pending") {
-      this.queued.set(r.cmd_id, { el, label });
-      this.show(el, `${label}: queued; the robot decides at its next tick${note}`, "pending");
-      return ack;
     }
     const res = typeof r.result === "string" ? ` (${r.result})` : "";
     this.show(el, `${label}: ${r.confirmed ?? name} ✓ done${res}${note}`, "done");

@@ -161,7 +161,6 @@ $("[data-testid=viewer-toggle]").addEventListener("click", () => {
 const conn = new Connection({
   onTelemetry,
   onEvent: (ev, msg) => {
-    feedback.noteEvent(ev);
     if (typeof msg?.generation === "number") onGeneration(msg.generation);
     eventLog.add(ev);
   },

@@ -87,6 +87,16 @@ def test_pause_shows_paused_and_disables_go(page: Any, cotwin_server: Any, artif
         expect(_tid(page, "next-action")).to_contain_text("Resume")
         expect(_tid(page, "feedback-sim")).to_contain_text("pause")
         page.screenshot(path=str(artifacts / "e2e_paused.png"))
+        # A paused twin publishes no telemetry: the page's pings keep its socket open (it is
+        # dropped after 4 s of silence), so the pill stays "paused", never "down", meanwhile.
+        page.evaluate(
+            "() => { const el = document.querySelector('[data-testid=connection]');"
+            " window.__pill = []; new MutationObserver(() => window.__pill.push("
+            "el.dataset.state)).observe(el, {attributes: true}); }"
+        )
+        page.wait_for_timeout(9000)  # twice the silence that drops a socket
+        assert page.evaluate("window.__pill.filter((s) => s !== 'open')") == []
+        expect(_tid(page, "connection")).to_have_attribute("data-fresh", "paused")
     finally:
         _tid(page, "sim-resume").click()
     expect(_tid(page, "btn-go")).to_be_enabled(timeout=MS)

@@ -23,6 +23,7 @@ from typing import Any
 
 import httpx
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from playwright.sync_api import expect
 
 from tests.e2e.conftest import (
@@ -89,6 +90,13 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Restartable]:
         srv.stop()
 
 
+@pytest.fixture(autouse=True)
+def _server_up(server: Restartable) -> None:
+    """Each test starts with the server up (one that failed midway may have left it down)."""
+    if server.proc is None:
+        server.start()
+
+
 def _run_id(server: Restartable) -> int:
     health = httpx.get(f"{server.url}/api/health", headers=OP_HEADERS, timeout=10).json()
     return int(health["run_id"])
@@ -104,6 +112,87 @@ def _events(server: Restartable, run: int) -> list[dict[str, Any]]:
 
 def _tid(page: Any, testid: str) -> Any:
     return page.locator(f"[data-testid='{testid}']")
+
+
+def _wait_outcome(
+    page: Any, server: Restartable, artifacts: Path, outcomes: tuple[str, ...]
+) -> str:
+    """Wait until the GO's line shows one of ``outcomes``; failing, say what the page showed,
+    what its link still held (commands in flight, asked for, waiting for the twin) and the
+    server's log (and keep a screenshot)."""
+    sel = "[data-testid=button-confirm]"
+    try:
+        page.wait_for_function(
+            "([sel, outs]) => outs.includes(document.querySelector(sel).dataset.outcome)",
+            arg=[sel, list(outcomes)],
+            timeout=MS,
+        )
+    except PlaywrightTimeout:
+        page.screenshot(path=str(artifacts / "e2e_reconnect_no_outcome.png"))
+        fb = _tid(page, "button-confirm")
+        link = page.evaluate(
+            "() => { const c = window.__cotwinConn;"
+            " return {status: c.status, pending: c.pending.size,"
+            " orphans: c.orphans.map((o) => [o.cmdId, o.retried, o.lost]),"
+            " undecided: c.undecided ? [...c.undecided.keys()] : null}; }"
+        )
+        log = (server.tmp / "server.log").read_text(errors="replace").splitlines()[-15:]
+        pytest.fail(
+            f"the GO's line never showed {outcomes}: {fb.get_attribute('data-outcome')!r},"
+            f" {fb.inner_text()!r}; pill {_tid(page, 'connection').inner_text()!r}; link {link};"
+            f" server log: {' | '.join(log)}"
+        )
+    return str(_tid(page, "button-confirm").get_attribute("data-outcome"))
+
+
+class Wire:
+    """The page's socket through Playwright's route: the server's telemetry can be hidden
+    (the page does not learn that the twin paused, so GO stays enabled) and its acks held
+    (``held``, sent on by :meth:`release`) or dropped."""
+
+    def __init__(self, page: Any) -> None:
+        self.hide_telemetry = False
+        self.drop_acks = False
+        self.held: list[Any] | None = None  # acks held back while a list
+        self.ws: Any = None
+        page.route_web_socket(re.compile(r"/ws\?"), self._route)
+
+    def _route(self, ws: Any) -> None:
+        upstream = ws.connect_to_server()
+        self.ws = ws
+        ws.on_message(lambda m: upstream.send(m))
+        upstream.on_message(lambda m: self._down(ws, m))
+
+    def _down(self, ws: Any, m: Any) -> None:
+        text = str(m)
+        if self.hide_telemetry and '"type":"telemetry"' in text:
+            return
+        if '"type":"ack"' in text:
+            if self.drop_acks:
+                return
+            if self.held is not None:
+                self.held.append(m)
+                return
+        ws.send(m)
+
+    def release(self) -> None:
+        held, self.held = self.held or [], None
+        for m in held:
+            self.ws.send(m)
+
+
+def _paused(server: Restartable) -> bool:
+    r = httpx.get(f"{server.url}/api/state", headers=OP_HEADERS, timeout=10)
+    return bool(r.json()["paused"])
+
+
+def _pause_unseen(page: Any, server: Restartable, wire: Wire) -> None:
+    """Pause the twin from the page, the page not seeing it (its telemetry hidden)."""
+    wire.hide_telemetry = True
+    _tid(page, "sim-pause").click()
+    expect(_tid(page, "feedback-sim")).to_have_attribute("data-outcome", "done", timeout=MS)
+    assert _paused(server)
+    expect(_tid(page, "btn-go")).to_be_enabled()
 
 
 def test_server_restart_shows_down_then_recovers(
@@ -169,18 +258,15 @@ def test_a_command_in_flight_at_a_stop_shows_its_real_outcome(
         cmd_id = fb.get_attribute("data-cmd-id")
         assert cmd_id
         server.start()
-        expect(pill).to_have_text("live", timeout=MS)
         # Its real outcome, one of two. Either the GO reached a server (the old one before it
         # stopped, or the new one on the page's one retry): no screw was ever detected, so the
         # FSM ignored it, wherever it ran (at most once). Or it reached neither (seen once in
         # CI: neither run recorded it; the likely way, the page's one retry went to the old
         # server while it shut down, the page reconnecting with back-off, and was dropped
         # unanswered): the page says "not sent", and no record anywhere has it.
-        page.wait_for_function(
-            "() => ['refused', 'unsent'].includes(document.querySelector("
-            "'[data-testid=button-confirm]').dataset.outcome)",
-            timeout=MS,
-        )
+        # (Waited for from the start: a line shows its outcome for a few seconds only.)
+        _wait_outcome(page, server, artifacts, ("refused", "unsent"))
+        expect(pill).to_have_text("live", timeout=MS)
         runs.append(_run_id(server))
         if fb.get_attribute("data-outcome") == "unsent":
             assert "the server never got it" in fb.inner_text()
@@ -260,5 +346,117 @@ def test_a_command_run_before_a_stop_whose_answer_was_lost(
         page.screenshot(path=str(artifacts / "e2e_reconnect_recorded_outcome.png"))
         out = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
         assert out.json()["previous_server"] and out.json()["status"] == "ignored"
+    finally:
+        page.close()
+
+
+def test_a_go_queued_when_its_server_stops_is_sent_again(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    """A GO queued on a paused twin (the twin decides at its next tick) whose server stops
+    before it decides: no decision ever comes from that twin. Once the new server is up the page
+    asks, the new one has no record of it (its twin never decided it), and the page sends it
+    once more: the new twin decides it."""
+    page = browser_context.new_page()
+    wire = Wire(page)
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        runs = [_run_id(server)]
+        _pause_unseen(page, server, wire)
+        fb = _tid(page, "button-confirm")
+        _tid(page, "btn-go").click()
+        expect(fb).to_contain_text("queued", timeout=MS)
+        expect(fb).to_have_attribute("data-outcome", "pending")
+        cmd_id = fb.get_attribute("data-cmd-id")
+        r = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+        assert r.json()["status"] == "queued", r.text
+        server.stop()
+        wire.hide_telemetry = False
+        expect(fb).to_contain_text("connection lost", timeout=MS)
+        server.start()
+        assert _wait_outcome(page, server, artifacts, ("refused", "unsent", "done")) == "refused"
+        expect(fb).to_contain_text("no screw detected")
+        expect(fb).to_contain_text("(sent again after reconnecting)")
+        page.screenshot(path=str(artifacts / "e2e_reconnect_queued_sent_again.png"))
+        runs.append(_run_id(server))
+        out = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+        assert out.json()["status"] == "ignored" and not out.json()["previous_server"], out.text
+        decided = [
+            (run, e["kind"]) for run in runs for e in _events(server, run)
+            if e["kind"] in ("fsm", "ignored") and (e.get("data") or {}).get("cmd_id") == cmd_id
+        ]  # fmt: skip
+        assert decided == [(runs[1], "ignored")], decided  # the old twin never decided it
+        assert not _paused(server)
+    finally:
+        page.close()
+
+
+def test_a_late_answer_asked_back_after_a_failed_question(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    """The GO's answer never comes (its ack dropped on the way) while the socket stays open:
+    the page asks by its cmd_id. Its first question fails (aborted): it asks again, and shows the
+    outcome the server recorded, as asked back."""
+    page = browser_context.new_page()
+    wire = Wire(page)
+    asked: list[str] = []
+
+    def question(route: Any) -> None:
+        asked.append(route.request.url)
+        route.abort() if len(asked) == 1 else route.continue_()
+
+    page.route(re.compile(r"/api/commands/"), question)
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        fb = _tid(page, "button-confirm")
+        wire.drop_acks = True
+        _tid(page, "btn-go").click()
+        assert _wait_outcome(page, server, artifacts, ("refused", "unknown", "unsent")) == "refused"
+        expect(fb).to_contain_text("no screw detected")
+        expect(fb).to_contain_text("(asked back: its answer was late)")
+        assert len(asked) >= 2, asked
+        assert _tid(page, "connection").get_attribute("data-state") == "open"
+    finally:
+        page.close()
+
+
+def test_a_decision_that_comes_before_its_queued_ack(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    """A GO queued on a paused twin, its ack ("queued") held back until the twin has resumed
+    and decided it (its ``ignored`` event, with the GO's cmd_id, reaches the page first, as it
+    does when the decision comes while the server is still writing the ack's record): the
+    page still shows the decision, from the socket, not asked back."""
+    page = browser_context.new_page()
+    wire = Wire(page)
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        _pause_unseen(page, server, wire)
+        fb = _tid(page, "button-confirm")
+        wire.held = []
+        _tid(page, "btn-go").click()
+        expect(fb).to_have_attribute("data-cmd-id", re.compile(r".+"), timeout=MS)
+        cmd_id = fb.get_attribute("data-cmd-id")
+        end = time.monotonic() + MS / 1e3
+        while not wire.held and time.monotonic() < end:
+            page.wait_for_timeout(50)  # (a sync Playwright call: the routed socket flows)
+        assert wire.held, "the GO's ack never came"
+        wire.hide_telemetry = False
+        page.evaluate("() => { window.__cotwinConn.command('resume', {}); }")  # its ack held too
+        page.wait_for_function(
+            "(id) => window.__cotwinConn.decisions.has(id)", arg=cmd_id, timeout=MS
+        )  # the decision reached the page, its ack not yet
+        expect(fb).to_have_attribute("data-outcome", "pending")
+        wire.release()
+        assert _wait_outcome(page, server, artifacts, ("refused", "unknown", "done")) == "refused"
+        expect(fb).to_contain_text("no screw detected")
+        assert "after reconnecting" not in fb.inner_text() and "asked back" not in fb.inner_text()
+        assert not _paused(server)
     finally:
         page.close()
