@@ -118,7 +118,10 @@ class CommandBus:
                                outcome=table.record(entry))  # fmt: skip
             raise
         frame = self.runner.latest
-        table.ran(entry, result, frame.generation if frame is not None else None)
+        generation = result.generation  # a GO/REST: read in the sim thread, at the press
+        if generation is None and frame is not None:
+            generation = frame.generation
+        table.ran(entry, result, generation)
         if fsm and not self.runner.status()["paused"]:
             await table.decision(entry, DECISION_WAIT_S)
         result = table.stamp(entry, result)

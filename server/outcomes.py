@@ -9,7 +9,8 @@ what became of each in an :class:`OutcomeTable`:
 * ``accepted``: done (a GO/REST: the FSM acted on it, ``event_seq`` of its ``fsm`` event);
 * ``refused``: the server or the twin refused it (``http_status``, ``detail``: a 409, a 422);
 * ``ignored``: the FSM ignored a GO/REST (``reason``, ``event_seq`` of the twin's ``ignored``
-  event, which carries the same ``cmd_id``: the twin threads it from ``Twin.press``);
+  event, which carries the same ``cmd_id``: the twin threads it from ``Twin.press``), or the
+  twin was reset while it still waited (:data:`RESET_REASON`, no event: a reset drops it);
 * ``error``: the server failed (5xx): it cannot tell whether it ran.
 
 A command whose ``cmd_id`` is in the table is not run again: the bus answers with the recorded
@@ -47,6 +48,8 @@ from server.schemas import CommandResult, ErrorItem, OutcomeStatus
 
 #: how many outcomes the table keeps (the oldest go first)
 MAX_ENTRIES = 256
+#: why a GO/REST queued in a twin that was then reset is ignored
+RESET_REASON = "the twin was reset before it decided"
 _STATUSES = ("pending", "queued", "accepted", "refused", "ignored", "error")
 
 
@@ -101,6 +104,7 @@ class OutcomeTable:
         self.max_entries = max_entries
         self._entries: collections.OrderedDict[str, _Entry] = collections.OrderedDict()
         self._lock = threading.Lock()
+        self._generation: int | None = None  # of the last frame seen (the sim thread's)
 
     def __len__(self) -> int:
         return len(self._entries)
@@ -136,12 +140,22 @@ class OutcomeTable:
                 del self._entries[done]
 
     def ran(self, entry: _Entry, result: CommandResult, generation: int | None) -> None:
-        """The command ran; a GO/REST stays ``queued`` until the FSM's decision arrives."""
+        """The command ran (a GO/REST pressed in ``generation``); a GO/REST stays ``queued``
+        until the FSM's decision arrives, or is ignored at once if a reset already dropped it
+        (a frame of a newer generation came first)."""
         with self._lock:
             entry.result = result
             entry.generation = entry.generation if entry.decided else generation
             if not entry.decided:
                 entry.status = "queued" if entry.fsm else "accepted"
+            newest, reset = self._generation, False
+            if entry.fsm and not entry.decided and generation is not None and newest is not None:
+                reset = generation < newest
+            if reset:
+                entry.decided = True
+                entry.status, entry.reason, entry.event_seq = "ignored", RESET_REASON, None
+        if reset and entry.decision is not None:
+            entry.decision.set()  # (the event loop: this is where ran() is called)
         if entry.done is not None:
             entry.done.set()
 
@@ -188,7 +202,13 @@ class OutcomeTable:
 
     def on_frame(self, frame: Frame) -> None:
         """Runner subscriber: the twin's ``fsm``/``ignored`` events that carry a ``cmd_id``
-        decide the GO/REST sent with it."""
+        decide the GO/REST sent with it. A frame of a new generation (a reset) decides every
+        GO/REST that an older twin held undecided: ``ignored`` (a reset drops the presses its
+        twin had not decided; no event says so)."""
+        if frame.generation != self._generation:
+            with self._lock:
+                self._generation = frame.generation
+            self._drop_undecided(frame.generation)
         for ev in frame.events:
             cid = ev.get("cmd_id")
             kind = ev.get("kind")
@@ -205,6 +225,23 @@ class OutcomeTable:
                 entry.event_seq = seq if isinstance(seq, int) else None
                 entry.generation = frame.generation
                 loop, decision = entry.loop, entry.decision
+            if loop is not None and decision is not None and not loop.is_closed():
+                with contextlib.suppress(RuntimeError):  # the loop closing
+                    loop.call_soon_threadsafe(decision.set)
+
+    def _drop_undecided(self, generation: int) -> None:
+        """The GO/REST run in a generation before ``generation`` and not decided: ignored."""
+        woken = []
+        with self._lock:
+            for e in self._entries.values():
+                if not e.fsm or e.decided or e.status != "queued" or e.generation is None:
+                    continue
+                if e.generation >= generation:
+                    continue
+                e.decided = True
+                e.status, e.reason, e.event_seq = "ignored", RESET_REASON, None
+                woken.append((e.loop, e.decision))
+        for loop, decision in woken:
             if loop is not None and decision is not None and not loop.is_closed():
                 with contextlib.suppress(RuntimeError):  # the loop closing
                     loop.call_soon_threadsafe(decision.set)

@@ -45,9 +45,12 @@ export function api(path, options = {}) {
 }
 
 // What became of the command sent with `cmdId` (server.outcomes): 200 with its outcome, 404
-// when the server has no record of it (it never arrived).
-export function askOutcome(cmdId) {
-  return api(`/api/commands/${encodeURIComponent(cmdId)}`);
+// when the server has no record of it (it never arrived). Given up after `timeoutMs` (a frozen
+// server, a half-open connection): the promise rejects, the caller asks again later.
+export function askOutcome(cmdId, timeoutMs = 10000) {
+  const ctl = new AbortController(); // (AbortSignal.timeout is missing on older tablets)
+  setTimeout(() => ctl.abort(), timeoutMs); // a no-op once the answer has been read
+  return api(`/api/commands/${encodeURIComponent(cmdId)}`, { signal: ctl.signal });
 }
 
 // The 3D view's page and its WebSocket (viser drops the query) carry the token as a cookie.

@@ -34,6 +34,10 @@ const REST_ROUTES = Object.fromEntries(
 const ANSWER_MS = 10000; // an open socket that does not answer a command in this long
 const ORPHAN_MS = 180000; // a command in flight when the socket dropped waits this long for it
 const ASK_AGAIN_MS = 2000; // an open socket: ask a command's outcome again this often
+// A GO/REST waiting for the twin is also asked for this often: its decision event may have gone
+// out before this socket opened (a REST fallback), or never come (a reset drops an undecided
+// press: the server then records it as ignored).
+const RECHECK_MS = 5000;
 // An open socket silent this long is pinged (a paused twin publishes no telemetry): the pong
 // keeps it open; silent for SILENT_MS (a frozen server answers nothing) it is dropped.
 const PING_AFTER_MS = 1500;
@@ -68,6 +72,7 @@ export class Connection {
     this.onHello = onHello;
     this.ws = null;
     this.nextId = 1;
+    this.answerMs = ANSWER_MS; // how long an open socket may take to answer a command
     this.pending = new Map(); // ws message id -> the command awaiting its ack
     this.orphans = []; // commands in flight when the socket dropped
     this.undecided = new Map(); // cmd_id -> a GO/REST run but not decided yet by the twin
@@ -215,7 +220,29 @@ export class Connection {
       return;
     }
     this.undecided.set(cmd.cmdId, cmd);
+    cmd.epoch = (cmd.epoch ?? 0) + 1; // a recheck of an earlier stay here is stale
+    cmd.timer = setTimeout(() => this.recheck(cmd), RECHECK_MS);
     cmd.onQueued?.();
+  }
+
+  // A GO/REST still waiting for the twin: what does its server say now? Decided: that answer.
+  // Unknown to the server this socket talks to (it forgot it): outcome unknown. Else: later.
+  async recheck(cmd) {
+    if (this.undecided.get(cmd.cmdId) !== cmd) return;
+    const { ws, epoch } = { ws: this.ws, epoch: cmd.epoch };
+    const res = await askOutcome(cmd.cmdId).catch(() => null);
+    const out = res?.ok ? await res.json().catch(() => null) : null;
+    // decided, or its socket dropped (and it may be waiting here again, rechecked anew), meanwhile
+    if (this.undecided.get(cmd.cmdId) !== cmd || cmd.epoch !== epoch) return;
+    if (out && !UNDECIDED.has(out.status)) {
+      this.undecided.delete(cmd.cmdId);
+      cmd.resolve({ ...ackFromOutcome(out, cmd.lost), decided: true });
+    } else if (res?.status === 404 && ws === this.ws) {
+      this.undecided.delete(cmd.cmdId);
+      cmd.reject(new Error("outcome unknown"));
+    } else {
+      cmd.timer = setTimeout(() => this.recheck(cmd), RECHECK_MS);
+    }
   }
 
   // A twin event: the fsm/ignored event that decides a GO/REST names its cmd_id.
@@ -234,6 +261,7 @@ export class Connection {
 
   // `cmd`'s answer from the twin's decision event `ev` (an fsm or ignored event).
   decide(cmd, ev) {
+    clearTimeout(cmd.timer);
     this.decisions.delete(cmd.cmdId);
     const ignored = ev.kind === "ignored";
     const result = {
@@ -248,7 +276,10 @@ export class Connection {
 
   // A reset: the twin drops a GO/REST it has not decided yet; those commands end (`reset`).
   forgetUndecided() {
-    for (const [, cmd] of this.undecided) cmd.reject(new Error("reset"));
+    for (const [, cmd] of this.undecided) {
+      clearTimeout(cmd.timer);
+      cmd.reject(new Error("reset"));
+    }
     this.undecided.clear();
   }
 
@@ -282,7 +313,7 @@ export class Connection {
       // a slow server (a loaded machine): its outcome is known by its cmd_id, ask for it
       this.orphan(cmd, false);
       this.askAgain();
-    }, ANSWER_MS);
+    }, this.answerMs);
     this.ws.send(JSON.stringify({ type: "command", id, cmd_id: cmd.cmdId, name: cmd.name, args: cmd.args }));
   }
 
@@ -293,6 +324,7 @@ export class Connection {
     cmd.deadline ??= Date.now() + ORPHAN_MS;
     cmd.timer = setTimeout(() => {
       this.orphans = this.orphans.filter((c) => c !== cmd);
+      cmd.expired = true; // (a question about it still under way drops its answer)
       cmd.reject(new Error("outcome unknown"));
     }, Math.max(0, cmd.deadline - Date.now()));
     this.orphans.push(cmd);
@@ -317,6 +349,7 @@ export class Connection {
     const orphans = this.orphans;
     this.orphans = [];
     for (const cmd of orphans) {
+      if (cmd.expired) continue; // given up while an earlier one was asked
       clearTimeout(cmd.timer);
       const res = await askOutcome(cmd.cmdId).catch(() => null);
       const open = Boolean(this.ws && this.ws.readyState === WebSocket.OPEN); // now
@@ -362,6 +395,7 @@ export class Connection {
         return;
       }
       cmd.ack = ack;
+      cmd.lost = true; // its decision is learnt once the socket is open again
       onQueued?.();
       this.orphan(cmd, false);
     });

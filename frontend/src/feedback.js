@@ -13,7 +13,7 @@
 // - the socket dropped before the answer: "connection lost", then, once it is open again, the
 //   outcome the server recorded (done / refused), or, if the command never arrived, its one
 //   retry's answer, or "not sent" (./connection.js); an answer only late is asked for the same
-//   way ("asked back");
+//   way ("asked back"), as is a GO/REST waiting for the twin now and then;
 // - not sent: the socket was down and the REST fallback could not reach the server either.
 
 import { errorText } from "./connection.js";
@@ -53,6 +53,8 @@ export class Feedback {
   }
 
   // Send `name` with `args`; show its progress and outcome in `el` as `label`. Returns the ack.
+  // Once a newer command has taken `el` over, this one's progress and outcome are not written
+  // there (a GO/REST may wait long for a paused twin, or for a reconnect).
   async run(name, args, el, label = name.toUpperCase()) {
     const offline = this.conn.status !== "open";
     let cmdId = null;
@@ -60,14 +62,13 @@ export class Feedback {
       cmdId = id;
       if (el) el.dataset.cmdId = id; // which command the feedback is about
     };
-    // a line that a newer command took over is not written by an older one's late decision
-    const mine = () => !el || el.dataset.cmdId === cmdId;
-    this.show(el, `${label} … ${offline ? "sending over REST" : "sending"}`, "pending");
-    const onLost = () =>
-      this.show(el, `${label}: connection lost before the answer; asking its outcome once reconnected`, "pending");
-    const onQueued = () => {
-      if (mine()) this.show(el, `${label}: queued; the robot decides at its next tick`, "pending");
+    const mine = () => !el || cmdId === null || el.dataset.cmdId === cmdId;
+    const say = (text, outcome) => {
+      if (mine()) this.show(el, text, outcome);
     };
+    this.show(el, `${label} … ${offline ? "sending over REST" : "sending"}`, "pending");
+    const onLost = () => say(`${label}: connection lost before the answer; asking its outcome once reconnected`, "pending");
+    const onQueued = () => say(`${label}: queued; the robot decides at its next tick`, "pending");
     let ack;
     try {
       ack = await this.conn.command(name, args, { onLost, onSent, onQueued });
@@ -76,36 +77,35 @@ export class Feedback {
       if (why === "reset") {
         if (mine()) this.clear(el); // the twin was reset before it decided
       } else if (why === "not sent") {
-        this.show(el, `${label} not sent: the server never got it (checked after reconnecting)`, "unsent");
+        say(`${label} not sent: the server never got it (checked after reconnecting)`, "unsent");
       } else if (why === "no answer" || why === "outcome unknown") {
-        this.show(el, `${label}: ${why}; outcome unknown (see the event log)`, "unknown");
+        say(`${label}: ${why}; outcome unknown (see the event log)`, "unknown");
       } else if (e instanceof TypeError) {
         // fetch() of the REST fallback failed: nothing reached the server
-        this.show(el, `${label} not sent: disconnected (the server is unreachable)`, "unsent");
+        say(`${label} not sent: disconnected (the server is unreachable)`, "unsent");
       } else {
-        this.show(el, `${label} not sent: ${why}`, "unsent");
+        say(`${label} not sent: ${why}`, "unsent");
       }
       return { ok: false, error: { message: why } };
     }
     const lost = ack.lost !== false;
-    const note = ack.recovered
-      ? lost ? " (after reconnecting)" : " (asked back: its answer was late)"
-      : ack.retried
-        ? lost ? " (sent again after reconnecting)" : " (sent again: the server had no record of it)"
+    const note = ack.retried
+      ? lost ? " (sent again after reconnecting)" : " (sent again: the server had no record of it)"
+      : ack.recovered
+        ? lost ? " (after reconnecting)" : " (asked back)"
         : "";
-    if (note && el) el.dataset.keep = "1"; // until its own timer, not the next reset
-    if (ack.decided && !mine()) return ack;
+    if (note && el && mine()) el.dataset.keep = "1"; // until its own timer, not the next reset
     if (!ack.ok) {
-      this.show(el, `${label} refused: ${errorText(ack)}${note}`, "refused");
+      say(`${label} refused: ${errorText(ack)}${note}`, "refused");
       return ack;
     }
     const r = ack.result ?? {};
     if (r.outcome === "ignored") {
-      this.show(el, `${label} refused: ${r.reason}${note}`, "refused");
+      say(`${label} refused: ${r.reason}${note}`, "refused");
       return { ok: false, error: { message: r.reason }, result: r };
     }
     const res = typeof r.result === "string" ? ` (${r.result})` : "";
-    this.show(el, `${label}: ${r.confirmed ?? name} ✓ done${res}${note}`, "done");
+    say(`${label}: ${r.confirmed ?? name} ✓ done${res}${note}`, "done");
     return ack;
   }
 }

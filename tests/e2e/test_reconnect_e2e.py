@@ -147,12 +147,13 @@ def _wait_outcome(
 
 class Wire:
     """The page's socket through Playwright's route: the server's telemetry can be hidden
-    (the page does not learn that the twin paused, so GO stays enabled) and its acks held
-    (``held``, sent on by :meth:`release`) or dropped."""
+    (the page does not learn that the twin paused, so GO stays enabled), its acks held
+    (``held``, sent on by :meth:`release`) or dropped, and its events dropped."""
 
     def __init__(self, page: Any) -> None:
         self.hide_telemetry = False
         self.drop_acks = False
+        self.drop_events = False
         self.held: list[Any] | None = None  # acks held back while a list
         self.ws: Any = None
         page.route_web_socket(re.compile(r"/ws\?"), self._route)
@@ -166,6 +167,8 @@ class Wire:
     def _down(self, ws: Any, m: Any) -> None:
         text = str(m)
         if self.hide_telemetry and '"type":"telemetry"' in text:
+            return
+        if self.drop_events and '"type":"event"' in text:
             return
         if '"type":"ack"' in text:
             if self.drop_acks:
@@ -417,7 +420,7 @@ def test_a_late_answer_asked_back_after_a_failed_question(
         _tid(page, "btn-go").click()
         assert _wait_outcome(page, server, artifacts, ("refused", "unknown", "unsent")) == "refused"
         expect(fb).to_contain_text("no screw detected")
-        expect(fb).to_contain_text("(asked back: its answer was late)")
+        expect(fb).to_contain_text("(asked back)")
         assert len(asked) >= 2, asked
         assert _tid(page, "connection").get_attribute("data-state") == "open"
     finally:
@@ -439,6 +442,9 @@ def test_a_decision_that_comes_before_its_queued_ack(
         expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
         _pause_unseen(page, server, wire)
         fb = _tid(page, "button-confirm")
+        # (its held ack is not asked back meanwhile, however slow this machine: only the path
+        # under test answers it)
+        page.evaluate("() => { window.__cotwinConn.answerMs = 600000; }")
         wire.held = []
         _tid(page, "btn-go").click()
         expect(fb).to_have_attribute("data-cmd-id", re.compile(r".+"), timeout=MS)
@@ -457,6 +463,41 @@ def test_a_decision_that_comes_before_its_queued_ack(
         assert _wait_outcome(page, server, artifacts, ("refused", "unknown", "done")) == "refused"
         expect(fb).to_contain_text("no screw detected")
         assert "after reconnecting" not in fb.inner_text() and "asked back" not in fb.inner_text()
+        assert not _paused(server)
+    finally:
+        page.close()
+
+
+def test_a_queued_go_whose_decision_event_is_lost_is_asked_for(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    """A GO queued on a paused twin whose decision event never reaches the page (dropped on the
+    way): the page asks for a queued command's outcome now and then, and shows the decision."""
+    page = browser_context.new_page()
+    wire = Wire(page)
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        _pause_unseen(page, server, wire)
+        fb = _tid(page, "button-confirm")
+        _tid(page, "btn-go").click()
+        expect(fb).to_contain_text("queued", timeout=MS)
+        cmd_id = fb.get_attribute("data-cmd-id")
+        wire.drop_events = True
+        wire.hide_telemetry = False
+        page.evaluate("() => { window.__cotwinConn.command('resume', {}); }")
+        end = time.monotonic() + MS / 1e3
+        while time.monotonic() < end:  # the twin decided it; the page was not told
+            r = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+            if r.json()["status"] != "queued":
+                break
+            page.wait_for_timeout(100)
+        assert r.json()["status"] == "ignored", r.text
+        assert _wait_outcome(page, server, artifacts, ("refused", "unknown", "done")) == "refused"
+        expect(fb).to_contain_text("no screw detected")
+        expect(fb).to_contain_text("(asked back)")
+        assert _tid(page, "connection").get_attribute("data-state") == "open"
         assert not _paused(server)
     finally:
         page.close()

@@ -5,6 +5,7 @@ knows what the previous one did (from the run store)."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 from pathlib import Path
@@ -13,6 +14,10 @@ from typing import Any
 from fastapi.testclient import TestClient
 
 from server.app import create_app
+from server.frames import Frame
+from server.outcomes import RESET_REASON, OutcomeTable
+from server.schemas import CommandResult
+from sim.snapshot import blank
 from tests.server.conftest import OP_HEADERS, OPERATOR_TOKEN, make_settings, real_twin_factory
 
 CLIENT = "outcomes"
@@ -157,6 +162,32 @@ def test_a_go_sent_while_paused_is_queued_then_decided(client: TestClient) -> No
     assert isinstance(out["event_seq"], int)
 
 
+def test_a_go_queued_when_the_twin_is_reset_is_ignored(client: TestClient) -> None:
+    """A reset drops the presses its twin had not decided, and no event says so: the table
+    records such a GO as ignored, with the reason, so that a client asking is not told
+    "queued" for ever."""
+    assert client.post("/api/sim/pause", headers=HEADERS).status_code == 200
+    try:
+        r = _rest(client, "/api/buttons/go", {"source": "api"}, "go-reset-1")
+        assert r.status_code == 200 and r.json()["outcome"] == "queued", r.text
+        assert client.post("/api/sim/reset", headers=HEADERS, json={}).status_code == 200
+        out = client.get("/api/commands/go-reset-1", headers=HEADERS).json()
+        assert out["status"] == "ignored", out
+        assert out["reason"] == "the twin was reset before it decided"
+        assert out["event_seq"] is None  # no twin event decided it
+        # a GO queued in the new twin is not touched by that reset
+        r = _rest(client, "/api/buttons/go", {"source": "api"}, "go-reset-2")
+        assert r.json()["outcome"] == "queued", r.text
+    finally:
+        assert client.post("/api/sim/resume", headers=HEADERS).status_code == 200
+    for _ in range(200):  # the next tick decides it
+        out = client.get("/api/commands/go-reset-2", headers=HEADERS).json()
+        if out["status"] != "queued":
+            break
+        time.sleep(0.02)
+    assert out["status"] == "ignored" and "no screw detected" in out["reason"], out
+
+
 def test_a_command_cut_off_by_its_socket_closing_still_gets_its_outcome(
     client: TestClient,
 ) -> None:
@@ -240,3 +271,35 @@ def test_seeding_takes_the_newest_record_of_an_id_and_an_accepted_decision() -> 
     b = table.get("b")
     assert b is not None and b.previous_server
     assert (b.status, b.reason, b.event_seq) == ("accepted", "IDLE -> S1", 7)
+
+
+def _frame(generation: int) -> Frame:
+    return Frame(seq=generation, generation=generation, snapshot=blank(0.0), data={},
+                 t_wall_tick=0.0, sim_time_s=0.0, paused=True, speed=1.0, rtf=0.0)  # fmt: skip
+
+
+def test_a_go_whose_twin_is_reset_before_its_answer_is_ignored() -> None:
+    """A GO pressed into twin 0 with a reset right behind it, whose frame (generation 1) reaches
+    the table before the GO's answer is recorded: ignored at once, not queued for ever; a GO
+    pressed into twin 1 waits for that twin, until a reset drops it too."""
+
+    async def go() -> None:
+        table = OutcomeTable()
+        table.on_frame(_frame(0))
+        before, _ = table.begin("go-before", "go", "{}", fsm=True)
+        table.on_frame(_frame(1))  # the reset, ahead of the GO's answer
+        after, _ = table.begin("go-after", "go", "{}", fsm=True)
+        table.ran(before, CommandResult(command="go"), 0)
+        table.ran(after, CommandResult(command="go"), 1)
+        out = table.get("go-before")
+        assert out is not None and out.status == "ignored" and out.reason == RESET_REASON
+        assert before.decision is not None and before.decision.is_set()  # its waiter woken
+        out = table.get("go-after")
+        assert out is not None and out.status == "queued"
+        table.on_frame(_frame(2))
+        await asyncio.sleep(0)  # (the waiter is woken through the loop)
+        out = table.get("go-after")
+        assert out is not None and out.status == "ignored" and out.reason == RESET_REASON
+        assert after.decision is not None and after.decision.is_set()
+
+    asyncio.run(go())
