@@ -11,6 +11,7 @@ more) and artifacts/e2e_reconnect_recorded_outcome.png (ran, its answer lost: as
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -182,6 +183,30 @@ class Wire:
         held, self.held = self.held or [], None
         for m in held:
             self.ws.send(m)
+
+
+@contextlib.contextmanager
+def _idle_page(browser_context: Any, server: Restartable) -> Iterator[tuple[Any, Wire]]:
+    """A new operator page, its socket through a :class:`Wire`, live and the robot idle."""
+    page = browser_context.new_page()
+    wire = Wire(page)
+    try:
+        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
+        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
+        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+        yield page, wire
+    finally:
+        page.close()
+
+
+def _queue_go(page: Any, server: Restartable, wire: Wire) -> tuple[Any, str]:
+    """GO pressed on a twin paused unseen: its line says queued. Its line and its cmd_id."""
+    _pause_unseen(page, server, wire)
+    fb = _tid(page, "button-confirm")
+    _tid(page, "btn-go").click()
+    expect(fb).to_contain_text("queued", timeout=MS)
+    expect(fb).to_have_attribute("data-outcome", "pending")
+    return fb, str(fb.get_attribute("data-cmd-id"))
 
 
 def _paused(server: Restartable) -> bool:
@@ -360,19 +385,9 @@ def test_a_go_queued_when_its_server_stops_is_sent_again(
     before it decides: no decision ever comes from that twin. Once the new server is up the page
     asks, the new one has no record of it (its twin never decided it), and the page sends it
     once more: the new twin decides it."""
-    page = browser_context.new_page()
-    wire = Wire(page)
-    try:
-        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
-        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
-        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+    with _idle_page(browser_context, server) as (page, wire):
         runs = [_run_id(server)]
-        _pause_unseen(page, server, wire)
-        fb = _tid(page, "button-confirm")
-        _tid(page, "btn-go").click()
-        expect(fb).to_contain_text("queued", timeout=MS)
-        expect(fb).to_have_attribute("data-outcome", "pending")
-        cmd_id = fb.get_attribute("data-cmd-id")
+        fb, cmd_id = _queue_go(page, server, wire)
         r = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
         assert r.json()["status"] == "queued", r.text
         server.stop()
@@ -392,8 +407,6 @@ def test_a_go_queued_when_its_server_stops_is_sent_again(
         ]  # fmt: skip
         assert decided == [(runs[1], "ignored")], decided  # the old twin never decided it
         assert not _paused(server)
-    finally:
-        page.close()
 
 
 def test_a_late_answer_asked_back_after_a_failed_question(
@@ -402,19 +415,14 @@ def test_a_late_answer_asked_back_after_a_failed_question(
     """The GO's answer never comes (its ack dropped on the way) while the socket stays open:
     the page asks by its cmd_id. Its first question fails (aborted): it asks again, and shows the
     outcome the server recorded, as asked back."""
-    page = browser_context.new_page()
-    wire = Wire(page)
     asked: list[str] = []
 
     def question(route: Any) -> None:
         asked.append(route.request.url)
         route.abort() if len(asked) == 1 else route.continue_()
 
-    page.route(re.compile(r"/api/commands/"), question)
-    try:
-        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
-        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
-        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+    with _idle_page(browser_context, server) as (page, wire):
+        page.route(re.compile(r"/api/commands/"), question)
         fb = _tid(page, "button-confirm")
         wire.drop_acks = True
         _tid(page, "btn-go").click()
@@ -423,8 +431,6 @@ def test_a_late_answer_asked_back_after_a_failed_question(
         expect(fb).to_contain_text("(asked back)")
         assert len(asked) >= 2, asked
         assert _tid(page, "connection").get_attribute("data-state") == "open"
-    finally:
-        page.close()
 
 
 def test_a_decision_that_comes_before_its_queued_ack(
@@ -434,12 +440,7 @@ def test_a_decision_that_comes_before_its_queued_ack(
     and decided it (its ``ignored`` event, with the GO's cmd_id, reaches the page first, as it
     does when the decision comes while the server is still writing the ack's record): the
     page still shows the decision, from the socket, not asked back."""
-    page = browser_context.new_page()
-    wire = Wire(page)
-    try:
-        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
-        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
-        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
+    with _idle_page(browser_context, server) as (page, wire):
         _pause_unseen(page, server, wire)
         fb = _tid(page, "button-confirm")
         # (its held ack is not asked back meanwhile, however slow this machine: only the path
@@ -464,8 +465,6 @@ def test_a_decision_that_comes_before_its_queued_ack(
         expect(fb).to_contain_text("no screw detected")
         assert "after reconnecting" not in fb.inner_text() and "asked back" not in fb.inner_text()
         assert not _paused(server)
-    finally:
-        page.close()
 
 
 def test_a_queued_go_whose_decision_event_is_lost_is_asked_for(
@@ -473,17 +472,8 @@ def test_a_queued_go_whose_decision_event_is_lost_is_asked_for(
 ) -> None:
     """A GO queued on a paused twin whose decision event never reaches the page (dropped on the
     way): the page asks for a queued command's outcome now and then, and shows the decision."""
-    page = browser_context.new_page()
-    wire = Wire(page)
-    try:
-        page.goto(f"{server.url}/?view=off#token={OPERATOR_TOKEN}")
-        expect(_tid(page, "connection")).to_have_text("live", timeout=MS)
-        expect(_tid(page, "robot-state")).to_have_attribute("data-state", "idle", timeout=MS)
-        _pause_unseen(page, server, wire)
-        fb = _tid(page, "button-confirm")
-        _tid(page, "btn-go").click()
-        expect(fb).to_contain_text("queued", timeout=MS)
-        cmd_id = fb.get_attribute("data-cmd-id")
+    with _idle_page(browser_context, server) as (page, wire):
+        fb, cmd_id = _queue_go(page, server, wire)
         wire.drop_events = True
         wire.hide_telemetry = False
         page.evaluate("() => { window.__cotwinConn.command('resume', {}); }")
@@ -499,5 +489,3 @@ def test_a_queued_go_whose_decision_event_is_lost_is_asked_for(
         expect(fb).to_contain_text("(asked back)")
         assert _tid(page, "connection").get_attribute("data-state") == "open"
         assert not _paused(server)
-    finally:
-        page.close()
