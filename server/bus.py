@@ -52,7 +52,7 @@ class CommandBus:
         self.access = access
         self.control = control if control is not None else ControlLock()
         self.limiter = limiter
-        self.outcomes = OutcomeTable()
+        self.outcomes = OutcomeTable(on_dropped=self._record_dropped)
         self._unsubscribe = runner.subscribe(self.outcomes.on_frame)
 
     def admit(self, client: str) -> None:
@@ -181,6 +181,13 @@ class CommandBus:
                 out["trace_id"] = exc.trace_id
             return False, out
         return True, result.model_dump(mode="json")
+
+    def _record_dropped(self, generation: int, record: dict[str, Any]) -> None:
+        """Sim thread: a GO/REST a reset dropped after its record said ``queued``: its decision
+        in that generation's run (the newest record of a ``cmd_id`` is the one a restarted
+        server seeds from). Queued, not waited for."""
+        if self.store is not None:
+            self.store.record_event(generation, "command", record, t_wall=time.time())
 
     async def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:
         """Record the command and wait (at most ``ACK_WAIT_S``) until the record is committed:

@@ -10,7 +10,8 @@ what became of each in an :class:`OutcomeTable`:
 * ``refused``: the server or the twin refused it (``http_status``, ``detail``: a 409, a 422);
 * ``ignored``: the FSM ignored a GO/REST (``reason``, ``event_seq`` of the twin's ``ignored``
   event, which carries the same ``cmd_id``: the twin threads it from ``Twin.press``), or the
-  twin was reset while it still waited (:data:`RESET_REASON`, no event: a reset drops it);
+  twin was reset while it still waited (:data:`RESET_REASON`, no event: a reset drops it; a
+  command record with ``source`` ``reset`` keeps that decision in the run store);
 * ``error``: the server failed (5xx): it cannot tell whether it ran.
 
 A command whose ``cmd_id`` is in the table is not run again: the bus answers with the recorded
@@ -36,7 +37,7 @@ import contextlib
 import json
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -86,6 +87,7 @@ class _Entry:
     generation: int | None = None
     result: CommandResult | None = None
     decided: bool = False  # the FSM's decision arrived
+    recorded: bool = False  # its record was handed to the run store (:meth:`OutcomeTable.record`)
     previous_server: bool = False
     loop: asyncio.AbstractEventLoop | None = None
     done: asyncio.Event | None = None  # not pending any more
@@ -100,8 +102,16 @@ def args_key(args: BaseModel) -> str:
 class OutcomeTable:
     """The bounded ``cmd_id`` → outcome table (see the module docstring)."""
 
-    def __init__(self, max_entries: int = MAX_ENTRIES) -> None:
+    def __init__(
+        self,
+        max_entries: int = MAX_ENTRIES,
+        on_dropped: Callable[[int, dict[str, Any]], None] | None = None,
+    ) -> None:
+        """``on_dropped(generation, record)``: called in the sim thread for each GO/REST that a
+        reset dropped after its record was written (``queued``), with its new record (a command
+        record, as :meth:`seed` reads them), so that the run store has the decision too."""
         self.max_entries = max_entries
+        self.on_dropped = on_dropped
         self._entries: collections.OrderedDict[str, _Entry] = collections.OrderedDict()
         self._lock = threading.Lock()
         self._generation: int | None = None  # of the last frame seen (the sim thread's)
@@ -231,7 +241,7 @@ class OutcomeTable:
 
     def _drop_undecided(self, generation: int) -> None:
         """The GO/REST run in a generation before ``generation`` and not decided: ignored."""
-        woken = []
+        woken, records = [], []
         with self._lock:
             for e in self._entries.values():
                 if not e.fsm or e.decided or e.status != "queued" or e.generation is None:
@@ -241,6 +251,11 @@ class OutcomeTable:
                 e.decided = True
                 e.status, e.reason, e.event_seq = "ignored", RESET_REASON, None
                 woken.append((e.loop, e.decision))
+                if e.recorded:  # as queued: the store needs the decision too
+                    records.append((e.generation, self._command_record(e)))
+        if self.on_dropped is not None:
+            for gen, rec in records:
+                self.on_dropped(gen, rec)
         for loop, decision in woken:
             if loop is not None and decision is not None and not loop.is_closed():
                 with contextlib.suppress(RuntimeError):  # the loop closing
@@ -270,14 +285,26 @@ class OutcomeTable:
     def record(self, entry: _Entry) -> dict[str, Any]:
         """The outcome part of the command's run-store record (what :meth:`seed` reads)."""
         with self._lock:
-            return {
-                "status": entry.status,
-                "reason": entry.reason,
-                "http_status": entry.http_status,
-                "event_seq": entry.event_seq,
-                "generation": entry.generation,
-                "t_wall": entry.t_wall,
-            }
+            entry.recorded = True
+            return self._outcome(entry)
+
+    @staticmethod
+    def _outcome(entry: _Entry) -> dict[str, Any]:
+        return {
+            "status": entry.status,
+            "reason": entry.reason,
+            "http_status": entry.http_status,
+            "event_seq": entry.event_seq,
+            "generation": entry.generation,
+            "t_wall": entry.t_wall,
+        }
+
+    def _command_record(self, entry: _Entry) -> dict[str, Any]:
+        """A whole command record of ``entry`` (a GO/REST decided here, not by its twin)."""
+        result = entry.result.result if entry.result is not None else None
+        return {"name": entry.command, "args": json.loads(entry.args_key), "source": "reset",
+                "ok": True, "result": result, "cmd_id": entry.cmd_id,
+                "outcome": self._outcome(entry)}  # fmt: skip
 
     def seed(self, records: Iterable[dict[str, Any]]) -> int:
         """Fill the table from the run store's command records, oldest first (the ones with a

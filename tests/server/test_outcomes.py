@@ -188,6 +188,27 @@ def test_a_go_queued_when_the_twin_is_reset_is_ignored(client: TestClient) -> No
     assert out["status"] == "ignored" and "no screw detected" in out["reason"], out
 
 
+def test_a_go_a_reset_dropped_is_still_ignored_after_a_restart(tmp_path: Path) -> None:
+    """The reset's decision on a queued GO is in the run store too: a restarted server answers
+    it as ignored (the previous server's), and the same cmd_id sent again runs nothing."""
+    settings = make_settings(tmp_path)
+    with TestClient(create_app(settings, twin_factory=real_twin_factory())) as c:
+        assert c.post("/api/sim/pause", headers=HEADERS).status_code == 200
+        r = _rest(c, "/api/buttons/go", {"source": "api"}, "go-reset-restart")
+        assert r.json()["outcome"] == "queued", r.text
+        assert c.post("/api/sim/reset", headers=HEADERS, json={}).status_code == 200
+        assert c.get("/api/commands/go-reset-restart", headers=HEADERS).json()["status"] == (
+            "ignored"
+        )
+    with TestClient(create_app(settings, twin_factory=real_twin_factory())) as c:
+        out = c.get("/api/commands/go-reset-restart", headers=HEADERS).json()
+        assert out["previous_server"] and out["status"] == "ignored", out
+        assert out["reason"] == "the twin was reset before it decided"
+        r = _rest(c, "/api/buttons/go", {"source": "api"}, "go-reset-restart")
+        assert r.status_code == 200 and r.json()["repeated"], r.text
+        assert r.json()["outcome"] == "ignored"
+
+
 def test_a_command_cut_off_by_its_socket_closing_still_gets_its_outcome(
     client: TestClient,
 ) -> None:
