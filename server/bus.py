@@ -52,7 +52,7 @@ class CommandBus:
         self.access = access
         self.control = control if control is not None else ControlLock()
         self.limiter = limiter
-        self.outcomes = OutcomeTable(on_dropped=self._record_dropped)
+        self.outcomes = OutcomeTable()
         self._unsubscribe = runner.subscribe(self.outcomes.on_frame)
 
     def admit(self, client: str) -> None:
@@ -118,10 +118,7 @@ class CommandBus:
                                outcome=table.record(entry))  # fmt: skip
             raise
         frame = self.runner.latest
-        generation = result.generation  # a GO/REST: read in the sim thread, at the press
-        if generation is None and frame is not None:
-            generation = frame.generation
-        table.ran(entry, result, generation)
+        table.ran(entry, result, frame.generation if frame is not None else None)
         if fsm and not self.runner.status()["paused"]:
             await table.decision(entry, DECISION_WAIT_S)
         result = table.stamp(entry, result)
@@ -181,13 +178,6 @@ class CommandBus:
                 out["trace_id"] = exc.trace_id
             return False, out
         return True, result.model_dump(mode="json")
-
-    def _record_dropped(self, generation: int, record: dict[str, Any]) -> None:
-        """Sim thread: a GO/REST a reset dropped after its record said ``queued``: its decision
-        in that generation's run (the newest record of a ``cmd_id`` is the one a restarted
-        server seeds from). Queued, not waited for."""
-        if self.store is not None:
-            self.store.record_event(generation, "command", record, t_wall=time.time())
 
     async def _record(self, name: str, args: BaseModel, source: str, **outcome: Any) -> None:
         """Record the command and wait (at most ``ACK_WAIT_S``) until the record is committed:

@@ -143,14 +143,8 @@ def _jsonable(value: Any) -> Any:
 
 async def _press(runner: SimRunner, button: str, args: ButtonRequest) -> CommandResult:
     cmd_id = CURRENT_CMD_ID.get()
-
-    def press(twin: TwinLike) -> int:
-        twin.press(button, source=args.source, cmd_id=cmd_id)
-        return runner.generation  # the twin it went into (a reset may follow at once)
-
-    generation = await _twin_call(runner, press)
-    result = _result(button.lower(), runner, None, confirmed=f"BUTTON_{button}")
-    return result.pressed_in(generation)
+    await _twin_call(runner, lambda twin: twin.press(button, source=args.source, cmd_id=cmd_id))
+    return _result(button.lower(), runner, None, confirmed=f"BUTTON_{button}")
 
 
 async def _go(runner: SimRunner, args: ButtonRequest) -> CommandResult:

@@ -9,9 +9,8 @@ what became of each in an :class:`OutcomeTable`:
 * ``accepted``: done (a GO/REST: the FSM acted on it, ``event_seq`` of its ``fsm`` event);
 * ``refused``: the server or the twin refused it (``http_status``, ``detail``: a 409, a 422);
 * ``ignored``: the FSM ignored a GO/REST (``reason``, ``event_seq`` of the twin's ``ignored``
-  event, which carries the same ``cmd_id``: the twin threads it from ``Twin.press``), or the
-  twin was reset while it still waited (:data:`RESET_REASON`, no event: a reset drops it; a
-  command record with ``source`` ``reset`` keeps that decision in the run store);
+  event, which carries the same ``cmd_id``: the twin threads it from ``Twin.press``; a reset's
+  new twin ignores so every press its old one had not decided, ``sim.twin.RESET_CAUSE``);
 * ``error``: the server failed (5xx): it cannot tell whether it ran.
 
 A command whose ``cmd_id`` is in the table is not run again: the bus answers with the recorded
@@ -37,7 +36,7 @@ import contextlib
 import json
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -49,8 +48,6 @@ from server.schemas import CommandResult, ErrorItem, OutcomeStatus
 
 #: how many outcomes the table keeps (the oldest go first)
 MAX_ENTRIES = 256
-#: why a GO/REST queued in a twin that was then reset is ignored
-RESET_REASON = "the twin was reset before it decided"
 _STATUSES = ("pending", "queued", "accepted", "refused", "ignored", "error")
 
 
@@ -87,7 +84,6 @@ class _Entry:
     generation: int | None = None
     result: CommandResult | None = None
     decided: bool = False  # the FSM's decision arrived
-    recorded: bool = False  # its record was handed to the run store (:meth:`OutcomeTable.record`)
     previous_server: bool = False
     loop: asyncio.AbstractEventLoop | None = None
     done: asyncio.Event | None = None  # not pending any more
@@ -102,19 +98,10 @@ def args_key(args: BaseModel) -> str:
 class OutcomeTable:
     """The bounded ``cmd_id`` → outcome table (see the module docstring)."""
 
-    def __init__(
-        self,
-        max_entries: int = MAX_ENTRIES,
-        on_dropped: Callable[[int, dict[str, Any]], None] | None = None,
-    ) -> None:
-        """``on_dropped(generation, record)``: called in the sim thread for each GO/REST that a
-        reset dropped after its record was written (``queued``), with its new record (a command
-        record, as :meth:`seed` reads them), so that the run store has the decision too."""
+    def __init__(self, max_entries: int = MAX_ENTRIES) -> None:
         self.max_entries = max_entries
-        self.on_dropped = on_dropped
         self._entries: collections.OrderedDict[str, _Entry] = collections.OrderedDict()
         self._lock = threading.Lock()
-        self._generation: int | None = None  # of the last frame seen (the sim thread's)
 
     def __len__(self) -> int:
         return len(self._entries)
@@ -150,22 +137,12 @@ class OutcomeTable:
                 del self._entries[done]
 
     def ran(self, entry: _Entry, result: CommandResult, generation: int | None) -> None:
-        """The command ran (a GO/REST pressed in ``generation``); a GO/REST stays ``queued``
-        until the FSM's decision arrives, or is ignored at once if a reset already dropped it
-        (a frame of a newer generation came first)."""
+        """The command ran; a GO/REST stays ``queued`` until the FSM's decision arrives."""
         with self._lock:
             entry.result = result
             entry.generation = entry.generation if entry.decided else generation
             if not entry.decided:
                 entry.status = "queued" if entry.fsm else "accepted"
-            newest, reset = self._generation, False
-            if entry.fsm and not entry.decided and generation is not None and newest is not None:
-                reset = generation < newest
-            if reset:
-                entry.decided = True
-                entry.status, entry.reason, entry.event_seq = "ignored", RESET_REASON, None
-        if reset and entry.decision is not None:
-            entry.decision.set()  # (the event loop: this is where ran() is called)
         if entry.done is not None:
             entry.done.set()
 
@@ -212,13 +189,7 @@ class OutcomeTable:
 
     def on_frame(self, frame: Frame) -> None:
         """Runner subscriber: the twin's ``fsm``/``ignored`` events that carry a ``cmd_id``
-        decide the GO/REST sent with it. A frame of a new generation (a reset) decides every
-        GO/REST that an older twin held undecided: ``ignored`` (a reset drops the presses its
-        twin had not decided; no event says so)."""
-        if frame.generation != self._generation:
-            with self._lock:
-                self._generation = frame.generation
-            self._drop_undecided(frame.generation)
+        decide the GO/REST sent with it."""
         for ev in frame.events:
             cid = ev.get("cmd_id")
             kind = ev.get("kind")
@@ -235,28 +206,6 @@ class OutcomeTable:
                 entry.event_seq = seq if isinstance(seq, int) else None
                 entry.generation = frame.generation
                 loop, decision = entry.loop, entry.decision
-            if loop is not None and decision is not None and not loop.is_closed():
-                with contextlib.suppress(RuntimeError):  # the loop closing
-                    loop.call_soon_threadsafe(decision.set)
-
-    def _drop_undecided(self, generation: int) -> None:
-        """The GO/REST run in a generation before ``generation`` and not decided: ignored."""
-        woken, records = [], []
-        with self._lock:
-            for e in self._entries.values():
-                if not e.fsm or e.decided or e.status != "queued" or e.generation is None:
-                    continue
-                if e.generation >= generation:
-                    continue
-                e.decided = True
-                e.status, e.reason, e.event_seq = "ignored", RESET_REASON, None
-                woken.append((e.loop, e.decision))
-                if e.recorded:  # as queued: the store needs the decision too
-                    records.append((e.generation, self._command_record(e)))
-        if self.on_dropped is not None:
-            for gen, rec in records:
-                self.on_dropped(gen, rec)
-        for loop, decision in woken:
             if loop is not None and decision is not None and not loop.is_closed():
                 with contextlib.suppress(RuntimeError):  # the loop closing
                     loop.call_soon_threadsafe(decision.set)
@@ -285,26 +234,14 @@ class OutcomeTable:
     def record(self, entry: _Entry) -> dict[str, Any]:
         """The outcome part of the command's run-store record (what :meth:`seed` reads)."""
         with self._lock:
-            entry.recorded = True
-            return self._outcome(entry)
-
-    @staticmethod
-    def _outcome(entry: _Entry) -> dict[str, Any]:
-        return {
-            "status": entry.status,
-            "reason": entry.reason,
-            "http_status": entry.http_status,
-            "event_seq": entry.event_seq,
-            "generation": entry.generation,
-            "t_wall": entry.t_wall,
-        }
-
-    def _command_record(self, entry: _Entry) -> dict[str, Any]:
-        """A whole command record of ``entry`` (a GO/REST decided here, not by its twin)."""
-        result = entry.result.result if entry.result is not None else None
-        return {"name": entry.command, "args": json.loads(entry.args_key), "source": "reset",
-                "ok": True, "result": result, "cmd_id": entry.cmd_id,
-                "outcome": self._outcome(entry)}  # fmt: skip
+            return {
+                "status": entry.status,
+                "reason": entry.reason,
+                "http_status": entry.http_status,
+                "event_seq": entry.event_seq,
+                "generation": entry.generation,
+                "t_wall": entry.t_wall,
+            }
 
     def seed(self, records: Iterable[dict[str, Any]]) -> int:
         """Fill the table from the run store's command records, oldest first (the ones with a

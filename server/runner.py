@@ -186,11 +186,6 @@ class SimRunner:
     # ------------------------------------------------------------------ publication
 
     @property
-    def generation(self) -> int:
-        """The twin generation (one more at every reset); exact in the sim thread."""
-        return self._generation
-
-    @property
     def latest(self) -> Frame | None:
         return self._latest
 

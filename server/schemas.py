@@ -16,7 +16,6 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
-    PrivateAttr,
     field_validator,
     model_validator,
 )
@@ -218,19 +217,6 @@ class CommandResult(BaseModel):
     reason: str | None = Field(None, description="why the FSM ignored it (outcome ignored)")
     event_seq: int | None = Field(None, description="seq of the twin event that decided it")
     repeated: bool = False
-    #: the runner generation a GO/REST was pressed in, read in the sim thread (not sent): a
-    #: reset right behind it drops the press (server.outcomes)
-    _generation: int | None = PrivateAttr(default=None)
-
-    def pressed_in(self, generation: int | None) -> CommandResult:
-        """This result, noting the generation its GO/REST went into."""
-        self._generation = generation
-        return self
-
-    @property
-    def generation(self) -> int | None:
-        """The generation its GO/REST went into (None: not a press, or not known)."""
-        return self._generation
 
 
 class RunnerStatus(BaseModel):

@@ -315,14 +315,16 @@ class RunStore:
 
     @staticmethod
     def _decision(con: sqlite3.Connection, run_id: int, cmd_id: str) -> dict[str, Any] | None:
-        """The twin's ``fsm``/``ignored`` event of run ``run_id`` (the twin generation the
-        command was recorded in: a reset drops a press not yet decided) that decided the GO/REST
-        sent with ``cmd_id``, the first one as :meth:`OutcomeTable.on_frame` takes it, or None:
-        its data, as the twin emitted it. One run's events only (the ``events_run`` index)."""
+        """The twin's ``fsm``/``ignored`` event that decided the GO/REST sent with ``cmd_id``,
+        the first one as :meth:`OutcomeTable.on_frame` takes it, or None: its data, as the twin
+        emitted it. Looked for in run ``run_id`` (the twin generation the command was recorded
+        in) and the run after it (a reset's new twin says which presses the old one dropped:
+        ``sim.twin.RESET_CAUSE``); two runs' events only (the ``events_run`` index)."""
         row = con.execute(
-            "SELECT kind, data FROM events WHERE run_id = ? AND kind IN ('fsm', 'ignored') "
+            "SELECT kind, data FROM events WHERE run_id IN (?, "
+            "(SELECT MIN(id) FROM runs WHERE id > ?)) AND kind IN ('fsm', 'ignored') "
             "AND json_extract(data, '$.cmd_id') = ? ORDER BY id LIMIT 1",
-            (run_id, cmd_id),
+            (run_id, run_id, cmd_id),
         ).fetchone()
         if row is None:
             return None

@@ -48,6 +48,9 @@ from sim.twin_core import TwinCore
 if TYPE_CHECKING:
     from sim.runs.record import Recording
 
+#: the cause of the ``ignored`` event of a GO/REST that a reset dropped before its decision
+RESET_CAUSE = "the twin was reset before it decided"
+
 
 def _vec(x: np.ndarray) -> tuple[float, ...]:
     return tuple(float(v) for v in x)
@@ -73,10 +76,18 @@ class Twin(TwinCore):
             hook(self)
 
     def reset(self, seed: int | None = None) -> None:
-        """A fresh cell with the configured gains (live changes undone); every fault cleared."""
+        """A fresh cell with the configured gains (live changes undone); every fault cleared.
+        A GO/REST pressed but not decided yet (paused, or pressed in the same tick) is dropped:
+        the new cell's first events say so, an ``ignored`` event per press (its ``cmd_id``,
+        cause :data:`RESET_CAUSE`), so that whoever sent it learns its outcome."""
+        dropped = [ev for ev in self._pending if isinstance(ev, ButtonPressed)]
         self.seed = self.seed if seed is None else seed
         self.config = self._configured
         self._build(self.seed)
+        for ev in dropped:
+            link = {"cmd_id": ev.cmd_id} if ev.cmd_id is not None else {}
+            msg = f"{type(ev).__name__} ignored: {RESET_CAUSE}"
+            self._event("ignored", msg, {**link, "cause": RESET_CAUSE, "button": ev.button.value})
 
     def estop(self, source: str = "api") -> None:
         """The emergency stop: trips the ``estop`` reflex at once (drill off, arm braked)."""

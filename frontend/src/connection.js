@@ -35,8 +35,8 @@ const ANSWER_MS = 10000; // an open socket that does not answer a command in thi
 const ORPHAN_MS = 180000; // a command in flight when the socket dropped waits this long for it
 const ASK_AGAIN_MS = 2000; // an open socket: ask a command's outcome again this often
 // A GO/REST waiting for the twin is also asked for this often: its decision event may have gone
-// out before this socket opened (a REST fallback), or never come (a reset drops an undecided
-// press: the server then records it as ignored).
+// out before this socket opened (a REST fallback), or been lost on the way. (A reset decides it
+// too: the new twin's first events ignore the presses the old one had not decided.)
 const RECHECK_MS = 5000;
 // An open socket silent this long is pinged (a paused twin publishes no telemetry): the pong
 // keeps it open; silent for SILENT_MS (a frozen server answers nothing) it is dropped.
@@ -48,7 +48,7 @@ const UNDECIDED = new Set(["pending", "queued"]);
 
 // The ack of a command, rebuilt from its recorded outcome (GET /api/commands/{cmd_id}).
 // `lost`: whether the socket dropped before the answer (else the answer was only late).
-export function ackFromOutcome(out, lost = true) {
+export function ackFromOutcome(out, lost) {
   const common = { type: "ack", cmd_id: out.cmd_id, name: out.command, recovered: true, lost };
   if (out.status === "refused" || out.status === "error") {
     return { ...common, ok: false, error: { status: out.http_status, detail: out.detail ?? [] } };
@@ -107,8 +107,13 @@ export class Connection {
     return `${proto}//${location.host}/ws?${q}`;
   }
 
+  // Whether the socket is open now.
+  isOpen() {
+    return this.ws?.readyState === WebSocket.OPEN;
+  }
+
   ping() {
-    if (this.ws?.readyState === WebSocket.OPEN) this.ws.send(JSON.stringify({ type: "ping", t: Date.now() }));
+    if (this.isOpen()) this.ws.send(JSON.stringify({ type: "ping", t: Date.now() }));
   }
 
   setStatus(s) {
@@ -229,7 +234,8 @@ export class Connection {
   // Unknown to the server this socket talks to (it forgot it): outcome unknown. Else: later.
   async recheck(cmd) {
     if (this.undecided.get(cmd.cmdId) !== cmd) return;
-    const { ws, epoch } = { ws: this.ws, epoch: cmd.epoch };
+    const ws = this.ws;
+    const epoch = cmd.epoch;
     const res = await askOutcome(cmd.cmdId).catch(() => null);
     const out = res?.ok ? await res.json().catch(() => null) : null;
     // decided, or its socket dropped (and it may be waiting here again, rechecked anew), meanwhile
@@ -274,15 +280,6 @@ export class Connection {
     cmd.resolve({ ...(cmd.ack ?? { type: "ack", cmd_id: cmd.cmdId, ok: true }), ok: true, result, decided: true });
   }
 
-  // A reset: the twin drops a GO/REST it has not decided yet; those commands end (`reset`).
-  forgetUndecided() {
-    for (const [, cmd] of this.undecided) {
-      clearTimeout(cmd.timer);
-      cmd.reject(new Error("reset"));
-    }
-    this.undecided.clear();
-  }
-
   newCmdId() {
     return `${this.cmdPrefix}-${this.nextId++}`;
   }
@@ -293,7 +290,7 @@ export class Connection {
   command(name, args = {}, { onLost, onSent, onQueued } = {}) {
     const cmdId = this.newCmdId();
     onSent?.(cmdId);
-    if (this.ws && this.ws.readyState === WebSocket.OPEN) {
+    if (this.isOpen()) {
       return new Promise((resolve, reject) => {
         this.send({ name, args, cmdId, resolve, reject, onLost, onQueued, retried: false, lost: false });
       });
@@ -337,7 +334,7 @@ export class Connection {
   askAgain() {
     clearTimeout(this.askTimer);
     this.askTimer = setTimeout(() => {
-      if (this.orphans.length && this.ws?.readyState === WebSocket.OPEN) this.settleOrphans();
+      if (this.orphans.length && this.isOpen()) this.settleOrphans();
     }, ASK_AGAIN_MS);
   }
 
@@ -352,7 +349,7 @@ export class Connection {
       if (cmd.expired) continue; // given up while an earlier one was asked
       clearTimeout(cmd.timer);
       const res = await askOutcome(cmd.cmdId).catch(() => null);
-      const open = Boolean(this.ws && this.ws.readyState === WebSocket.OPEN); // now
+      const open = this.isOpen(); // now
       const out = res?.ok ? await res.json().catch(() => null) : null;
       if (out && !UNDECIDED.has(out.status)) {
         cmd.resolve(ackFromOutcome(out, cmd.lost));
@@ -390,7 +387,7 @@ export class Connection {
     if (!UNDECIDED.has(body?.outcome)) return ack;
     return new Promise((resolve, reject) => {
       const cmd = { name, args, cmdId, resolve, reject, onLost, onQueued, retried: false, lost: false };
-      if (this.ws && this.ws.readyState === WebSocket.OPEN) {
+      if (this.isOpen()) {
         this.settle(cmd, ack);
         return;
       }

@@ -49,7 +49,6 @@ export class Feedback {
   // after a reconnect (the new server's first frame may come after that answer).
   clearAll() {
     for (const el of [...this.shown.keys()]) if (!el.dataset.keep) this.clear(el);
-    this.conn.forgetUndecided(); // the new twin never decides the old one's queued GO/REST
   }
 
   // Send `name` with `args`; show its progress and outcome in `el` as `label`. Returns the ack.
@@ -74,9 +73,7 @@ export class Feedback {
       ack = await this.conn.command(name, args, { onLost, onSent, onQueued });
     } catch (e) {
       const why = String(e?.message ?? e);
-      if (why === "reset") {
-        if (mine()) this.clear(el); // the twin was reset before it decided
-      } else if (why === "not sent") {
+      if (why === "not sent") {
         say(`${label} not sent: the server never got it (checked after reconnecting)`, "unsent");
       } else if (why === "no answer" || why === "outcome unknown") {
         say(`${label}: ${why}; outcome unknown (see the event log)`, "unknown");

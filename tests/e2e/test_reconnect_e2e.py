@@ -489,3 +489,24 @@ def test_a_queued_go_whose_decision_event_is_lost_is_asked_for(
         expect(fb).to_contain_text("(asked back)")
         assert _tid(page, "connection").get_attribute("data-state") == "open"
         assert not _paused(server)
+
+
+def test_a_queued_go_the_twin_is_reset_before_deciding(
+    server: Restartable, browser_context: Any, artifacts: Path
+) -> None:
+    """A GO queued on a paused twin, then the twin is reset (not from the GO's own Reset
+    button, whose answer clears the lines): the new twin's first event ignores it, and the page
+    shows that, not "queued" for ever."""
+    with _idle_page(browser_context, server) as (page, wire):
+        fb, cmd_id = _queue_go(page, server, wire)
+        wire.hide_telemetry = False
+        page.evaluate("() => { window.__cotwinConn.command('reset', {}); }")
+        assert _wait_outcome(page, server, artifacts, ("refused", "unknown", "done")) == "refused"
+        expect(fb).to_contain_text("the twin was reset before it decided")
+        out = httpx.get(f"{server.url}/api/commands/{cmd_id}", headers=OP_HEADERS, timeout=10)
+        assert out.json()["status"] == "ignored", out.text
+        assert out.json()["reason"] == "the twin was reset before it decided"
+        assert _paused(server)  # a reset keeps the clock as it was
+        ack = page.evaluate("() => window.__cotwinConn.command('resume', {})")
+        assert ack["ok"], ack
+        assert not _paused(server)

@@ -15,9 +15,10 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.frames import Frame
-from server.outcomes import RESET_REASON, OutcomeTable
+from server.outcomes import OutcomeTable
 from server.schemas import CommandResult
 from sim.snapshot import blank
+from sim.twin import RESET_CAUSE
 from tests.server.conftest import OP_HEADERS, OPERATOR_TOKEN, make_settings, real_twin_factory
 
 CLIENT = "outcomes"
@@ -163,8 +164,8 @@ def test_a_go_sent_while_paused_is_queued_then_decided(client: TestClient) -> No
 
 
 def test_a_go_queued_when_the_twin_is_reset_is_ignored(client: TestClient) -> None:
-    """A reset drops the presses its twin had not decided, and no event says so: the table
-    records such a GO as ignored, with the reason, so that a client asking is not told
+    """A reset drops the presses its twin had not decided; the new twin's ``ignored`` event
+    (the GO's cmd_id, the reset as cause) decides it, so that a client asking is not told
     "queued" for ever."""
     assert client.post("/api/sim/pause", headers=HEADERS).status_code == 200
     try:
@@ -174,7 +175,9 @@ def test_a_go_queued_when_the_twin_is_reset_is_ignored(client: TestClient) -> No
         out = client.get("/api/commands/go-reset-1", headers=HEADERS).json()
         assert out["status"] == "ignored", out
         assert out["reason"] == "the twin was reset before it decided"
-        assert out["event_seq"] is None  # no twin event decided it
+        events = client.get("/api/state", headers=HEADERS).json()["events"]
+        decided = [e for e in events if e.get("cmd_id") == "go-reset-1"]
+        assert [(e["kind"], e["seq"]) for e in decided] == [("ignored", out["event_seq"])]
         # a GO queued in the new twin is not touched by that reset
         r = _rest(client, "/api/buttons/go", {"source": "api"}, "go-reset-2")
         assert r.json()["outcome"] == "queued", r.text
@@ -294,33 +297,28 @@ def test_seeding_takes_the_newest_record_of_an_id_and_an_accepted_decision() -> 
     assert (b.status, b.reason, b.event_seq) == ("accepted", "IDLE -> S1", 7)
 
 
-def _frame(generation: int) -> Frame:
-    return Frame(seq=generation, generation=generation, snapshot=blank(0.0), data={},
-                 t_wall_tick=0.0, sim_time_s=0.0, paused=True, speed=1.0, rtf=0.0)  # fmt: skip
-
-
-def test_a_go_whose_twin_is_reset_before_its_answer_is_ignored() -> None:
-    """A GO pressed into twin 0 with a reset right behind it, whose frame (generation 1) reaches
-    the table before the GO's answer is recorded: ignored at once, not queued for ever; a GO
-    pressed into twin 1 waits for that twin, until a reset drops it too."""
+def test_a_reset_decision_that_comes_before_the_gos_answer_stands() -> None:
+    """A GO with a reset right behind it: the new twin's ``ignored`` event for it reaches the
+    table (in the reset's frame) before the GO's answer is recorded; that answer does not put
+    it back to ``queued``. A GO pressed into the new twin waits for it."""
 
     async def go() -> None:
         table = OutcomeTable()
-        table.on_frame(_frame(0))
         before, _ = table.begin("go-before", "go", "{}", fsm=True)
-        table.on_frame(_frame(1))  # the reset, ahead of the GO's answer
+        reset = {"kind": "ignored", "seq": 1, "cmd_id": "go-before", "cause": RESET_CAUSE}
+        frame = Frame(seq=1, generation=1, snapshot=blank(0.0), data={}, t_wall_tick=0.0,
+                      sim_time_s=0.0, paused=True, speed=1.0, rtf=0.0, events=(reset,))  # fmt: skip
+        table.on_frame(frame)  # the reset's frame
         after, _ = table.begin("go-after", "go", "{}", fsm=True)
-        table.ran(before, CommandResult(command="go"), 0)
+        table.ran(before, CommandResult(command="go"), 1)
         table.ran(after, CommandResult(command="go"), 1)
+        await asyncio.sleep(0)  # (the waiter is woken through the loop)
         out = table.get("go-before")
-        assert out is not None and out.status == "ignored" and out.reason == RESET_REASON
+        assert out is not None and (out.status, out.reason, out.event_seq) == (
+            "ignored", RESET_CAUSE, 1
+        )  # fmt: skip
         assert before.decision is not None and before.decision.is_set()  # its waiter woken
         out = table.get("go-after")
         assert out is not None and out.status == "queued"
-        table.on_frame(_frame(2))
-        await asyncio.sleep(0)  # (the waiter is woken through the loop)
-        out = table.get("go-after")
-        assert out is not None and out.status == "ignored" and out.reason == RESET_REASON
-        assert after.decision is not None and after.decision.is_set()
 
     asyncio.run(go())

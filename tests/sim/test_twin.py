@@ -10,7 +10,7 @@ import pytest
 from sim.config import apply_overrides, load_config
 from sim.errors import ConflictError
 from sim.so3 import pose7
-from sim.twin import CommandError, Twin
+from sim.twin import RESET_CAUSE, CommandError, Twin
 
 
 @pytest.fixture()
@@ -100,3 +100,20 @@ def test_gains_change_live_and_are_validated(twin: Twin) -> None:
     with pytest.raises(ValueError):
         twin.set_gains({"impedance.K_trans": -1.0})
     assert twin.config.controller.impedance.K_trans == 800.0  # nothing lost on a bad change
+
+
+def test_a_reset_says_which_presses_it_dropped(twin: Twin) -> None:
+    """GO and REST pressed but not decided (no tick yet) when the twin is reset: the new cell's
+    first events are one ``ignored`` event per press, with its cmd_id and the reset as cause;
+    the new FSM never sees them."""
+    twin.press("GO", source="gui", cmd_id="go-1")
+    twin.press("REST")
+    twin.reset()
+    dropped = [(e.kind, e.seq, e.data) for e in twin.events]
+    assert dropped == [
+        ("ignored", 1, {"cmd_id": "go-1", "cause": RESET_CAUSE, "button": "GO"}),
+        ("ignored", 2, {"cause": RESET_CAUSE, "button": "REST"}),
+    ]
+    twin.step(5)
+    assert [e.seq for e in twin.events] == [1, 2]  # nothing left for the new FSM to decide
+    assert twin.snapshot().fsm.state == "IDLE"
